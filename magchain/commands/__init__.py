@@ -1,0 +1,1 @@
+"""Subcommands of the ``magchain`` command line; each module has ``register(subparsers)``."""

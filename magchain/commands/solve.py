@@ -1,0 +1,32 @@
+"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..outputs import save_figure, write_json
+from ..scene_io import load_scene
+from ..solve.scene_solve import scene_json, solve_scene
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``solve`` subcommand."""
+    p = sub.add_parser("solve", help="static shape of a scene's robot, step by step")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--out", help="write the JSON here (default: standard output)")
+    p.add_argument("--plot", help="draw side and top views into this image file")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
+    scene = load_scene(args.scene)
+    result = solve_scene(scene)
+    write_json(args.out, scene_json(result))
+    if args.plot:
+        from ..plotting import solve_figure
+
+        save_figure(solve_figure(scene, result.steps), args.plot)
+    return 0 if result.success else 1

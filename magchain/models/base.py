@@ -1,0 +1,123 @@
+"""What every symbolic robot model provides to the solvers, and the shared parameter vector.
+
+A model is built once per robot structure (number of spheres or segments, sizes, stiffness, the
+model rung); everything that changes from one solve to the next is in the parameter vector ``p``:
+
+=========  =====  ======================================================
+slice      unit   meaning
+=========  =====  ======================================================
+base_pos   m      centre of the clamped first sphere (first rod node)
+base_dir   --     unit direction of the robot at its base
+field      T      uniform flux density
+mag_pos    m      centre of the external magnet (point dipole)
+mag_mom    A m²   moment vector of the external magnet (zero: no magnet)
+gravity    m/s²   gravitational acceleration
+=========  =====  ======================================================
+
+Decision variables are scaled (positions in units of a model length, energies in units of a model
+energy) so that IPOPT sees numbers near one; models convert back to SI in ``positions`` and in
+:attr:`SymbolicModel.energy_scale`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from ..scene import Base, Environment
+
+__all__ = ["FAR_AWAY", "N_PARAMS", "PARAM_SLICES", "SymbolicModel", "pack_params"]
+
+PARAM_SLICES: dict[str, slice] = {
+    "base_pos": slice(0, 3),
+    "base_dir": slice(3, 6),
+    "field": slice(6, 9),
+    "mag_pos": slice(9, 12),
+    "mag_mom": slice(12, 15),
+    "gravity": slice(15, 18),
+}
+N_PARAMS = 18
+FAR_AWAY = 1.0e3
+"""Distance in m at which an absent magnet is parked (its moment is zero, so it adds nothing)."""
+
+
+def pack_params(base: Base, env: Environment) -> NDArray[np.float64]:
+    """The parameter vector (shape (18,), see module doc) for a base pose and an environment."""
+    p = np.zeros(N_PARAMS)
+    p[PARAM_SLICES["base_pos"]] = base.position
+    p[PARAM_SLICES["base_dir"]] = base.direction
+    p[PARAM_SLICES["field"]] = env.field_vector
+    if env.magnet is None:
+        p[PARAM_SLICES["mag_pos"]] = np.asarray(base.position) - FAR_AWAY * np.asarray(
+            base.direction
+        )
+    else:
+        p[PARAM_SLICES["mag_pos"]] = env.magnet.position
+        p[PARAM_SLICES["mag_mom"]] = env.magnet.moment_vector
+    p[PARAM_SLICES["gravity"]] = env.gravity_vector
+    return p
+
+
+def split_params(p: ca.SX) -> dict[str, ca.SX]:
+    """The named pieces of a symbolic parameter vector."""
+    return {k: p[s] for k, s in PARAM_SLICES.items()}
+
+
+@dataclass(frozen=True)
+class SymbolicModel:
+    """A robot's statics as a CasADi graph: min Σ terms(x, p) s.t. lbg <= g(x, p) <= ubg.
+
+    Attributes
+    ----------
+    name : str
+        The design (``"ball_chain"``, ...).
+    rung : str
+        The model rung (``"full"``, ``"k2"``, ...), for results and benchmarks.
+    x, p : casadi.SX
+        Decision variables (scaled) and the parameter vector (module doc).
+    terms : dict of str to casadi.SX
+        Energy terms in units of ``energy_scale``; keys ``chain``, ``external``, ``skin``,
+        ``gravity`` (every key present; zero where a design has no such term).
+    g, lbg, ubg : casadi.SX, ndarray, ndarray
+        Constraints; the first ``n_eq`` are equalities.
+    positions, dipoles : casadi.SX, shape (n, 3)
+        Sphere centres (or rod nodes) in m and unit dipole (segment) directions, as functions
+        of ``x`` and ``p``.
+    tip : casadi.SX, shape (3,)
+        The tip point in m (the distal pole of the last sphere; the rod's free end).
+    energy_scale, length_scale : float
+        J and m per unit of the scaled problem.
+    initial : callable
+        ``initial(p) -> x0``, the straight robot along the base direction (numbers).
+    """
+
+    name: str
+    rung: str
+    x: ca.SX
+    p: ca.SX
+    terms: dict[str, ca.SX]
+    g: ca.SX
+    lbg: NDArray[np.float64]
+    ubg: NDArray[np.float64]
+    n_eq: int
+    positions: ca.SX
+    dipoles: ca.SX
+    tip: ca.SX
+    energy_scale: float
+    length_scale: float
+    initial: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    meta: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def objective(self) -> ca.SX:
+        """Total scaled energy, the one place the terms are summed."""
+        return sum(self.terms.values(), ca.SX(0))
+
+    @property
+    def nx(self) -> int:
+        """Number of decision variables."""
+        return int(self.x.numel())

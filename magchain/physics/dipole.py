@@ -1,0 +1,84 @@
+"""Point-dipole fields and energies (exact for uniformly magnetized spheres).
+
+Every kernel exists twice: a vectorized NumPy version (``dipole_field``) and a CasADi version
+(``dipole_field_sym``) used to build the NLP graphs. Both take ``r`` as the vector from the dipole
+to the observer, in m, and a moment in A m².
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.constants import mu_0
+
+__all__ = [
+    "KM",
+    "cylinder_moment",
+    "dipole_energy",
+    "dipole_field",
+    "dipole_field_sym",
+    "dipole_pair_energy",
+    "dipole_pair_energy_sym",
+    "sphere_moment",
+]
+
+KM = mu_0 / (4.0 * math.pi)
+"""μ0/(4π) in T m/A."""
+
+
+def sphere_moment(diameter: float, remanence: float) -> float:
+    """Moment of a uniformly magnetized sphere, |m| = Br·(πd³/6)/μ0, in A m² (d in m, Br in T)."""
+    return remanence * math.pi * diameter**3 / 6.0 / mu_0
+
+
+def cylinder_moment(diameter: float, length: float, remanence: float) -> float:
+    """Moment of a uniformly magnetized cylinder, |m| = Br·(πD²L/4)/μ0, in A m² (m, m, T)."""
+    return remanence * math.pi * diameter**2 * length / 4.0 / mu_0
+
+
+def dipole_field(r: ArrayLike, m: ArrayLike) -> NDArray[np.float64]:
+    """Flux density of a point dipole, B = μ0/(4π|r|³)·(3 r̂ r̂ᵀ − I) m.
+
+    Parameters
+    ----------
+    r : array-like, shape (..., 3)
+        Vectors from the dipole to the observers, in m (non-zero).
+    m : array-like, shape (3,) or (..., 3)
+        Dipole moment in A m².
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Flux density in T.
+    """
+    r = np.asarray(r, dtype=float)
+    m = np.asarray(m, dtype=float)
+    dist = np.linalg.norm(r, axis=-1, keepdims=True)
+    rhat = r / dist
+    mr = np.sum(m * rhat, axis=-1, keepdims=True)
+    return KM / dist**3 * (3.0 * mr * rhat - m)
+
+
+def dipole_energy(m: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Potential energy U = −m·B of a dipole m (A m²) in a flux density B (T), in J."""
+    return -np.sum(np.asarray(m, dtype=float) * np.asarray(b, dtype=float), axis=-1)
+
+
+def dipole_pair_energy(r: ArrayLike, m1: ArrayLike, m2: ArrayLike) -> NDArray[np.float64]:
+    """Interaction energy of two dipoles, −m2·B(r, m1), in J; ``r`` from dipole 1 to 2 in m."""
+    return dipole_energy(m2, dipole_field(r, m1))
+
+
+def dipole_field_sym(r: ca.SX, m: ca.SX) -> ca.SX:
+    """CasADi version of :func:`dipole_field` for one 3-vector ``r`` (m) and moment ``m`` (A m²)."""
+    r2 = ca.dot(r, r)
+    return KM * (3.0 * ca.dot(m, r) * r / r2 - m) / (r2 * ca.sqrt(r2))
+
+
+def dipole_pair_energy_sym(r: ca.SX, m1: ca.SX, m2: ca.SX) -> ca.SX:
+    """CasADi version of :func:`dipole_pair_energy`: (μ0/4π)(m1·m2 − 3(m1·r̂)(m2·r̂))/|r|³."""
+    r2 = ca.dot(r, r)
+    return KM * (ca.dot(m1, m2) - 3.0 * ca.dot(m1, r) * ca.dot(m2, r) / r2) / (r2 * ca.sqrt(r2))

@@ -1,0 +1,248 @@
+"""Scenes as validated, frozen data (SI units): a robot, its clamped base, and its loads.
+
+TOML is parsed elsewhere (:mod:`magchain.scene_io`); everything here can also be built in Python.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+from .physics.dipole import cylinder_moment
+from .validate import non_negative, positive, unit_vector, vector3
+
+__all__ = [
+    "Base",
+    "Environment",
+    "Gravity",
+    "Magnet",
+    "ModelSettings",
+    "PlanSettings",
+    "Scene",
+    "UniformField",
+]
+
+
+def _set(obj: object, name: str, value: Any) -> None:
+    object.__setattr__(obj, name, value)
+
+
+@dataclass(frozen=True)
+class Base:
+    """Clamped pose of sphere 1 (or of a rod's first node).
+
+    Attributes
+    ----------
+    position : tuple of 3 floats
+        Centre of sphere 1 in m (default origin).
+    direction : tuple of 3 floats
+        Unit direction of the chain at its base, normalized on construction (default +x).
+    """
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _set(self, "position", vector3("position", self.position))
+        _set(self, "direction", unit_vector("direction", self.direction))
+
+
+@dataclass(frozen=True)
+class UniformField:
+    """A uniform flux density of ``strength`` T (>= 0) along the unit ``direction``."""
+
+    strength: float
+    direction: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        _set(self, "strength", non_negative("strength", self.strength))
+        _set(self, "direction", unit_vector("direction", self.direction))
+
+    @property
+    def vector(self) -> NDArray[np.float64]:
+        """Flux density vector in T, shape (3,)."""
+        return self.strength * np.asarray(self.direction)
+
+
+@dataclass(frozen=True)
+class Magnet:
+    """An axially magnetized cylinder permanent magnet, modelled as a point dipole at its centre.
+
+    Attributes
+    ----------
+    diameter, length : float
+        Cylinder size in m (> 0).
+    moment : float
+        Dipole moment magnitude in A m² (> 0); :meth:`from_remanence` computes it from Br.
+    position : tuple of 3 floats
+        Centre in m.
+    direction : tuple of 3 floats
+        Unit dipole direction (along the cylinder axis).
+    remanence : float or None
+        Remanence in T when known (used by the exact cylinder field), else None.
+    """
+
+    diameter: float
+    length: float
+    moment: float
+    position: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    remanence: float | None = None
+
+    def __post_init__(self) -> None:
+        _set(self, "diameter", positive("diameter", self.diameter))
+        _set(self, "length", positive("length", self.length))
+        _set(self, "moment", positive("moment", self.moment))
+        _set(self, "position", vector3("position", self.position))
+        _set(self, "direction", unit_vector("direction", self.direction))
+        if self.remanence is not None:
+            _set(self, "remanence", positive("remanence", self.remanence))
+
+    @classmethod
+    def from_remanence(cls, diameter: float, length: float, remanence: float,
+                       position: Any, direction: Any) -> Magnet:
+        """A magnet whose moment is Br·(πD²L/4)/μ0."""
+        d = positive("diameter", diameter)
+        ln = positive("length", length)
+        br = positive("remanence", remanence)
+        return cls(d, ln, cylinder_moment(d, ln, br), position, direction, br)
+
+    @property
+    def moment_vector(self) -> NDArray[np.float64]:
+        """Dipole moment vector in A m², shape (3,)."""
+        return self.moment * np.asarray(self.direction)
+
+    def moved(self, position: Any = None, direction: Any = None) -> Magnet:
+        """The same magnet at another pose (None keeps the current value)."""
+        return replace(
+            self,
+            position=self.position if position is None else position,
+            direction=self.direction if direction is None else direction,
+        )
+
+
+@dataclass(frozen=True)
+class Gravity:
+    """Gravitational acceleration vector in m/s² (pointing down, e.g. (0, 0, −9.81))."""
+
+    acceleration: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self) -> None:
+        _set(self, "acceleration", vector3("acceleration", self.acceleration))
+
+
+@dataclass(frozen=True)
+class Environment:
+    """Everything that loads the robot in one step: optional uniform field, magnet and gravity.
+
+    ``label`` names the step in plots and reports (e.g. ``"psi = 30 deg"``).
+    """
+
+    field: UniformField | None = None
+    magnet: Magnet | None = None
+    gravity: Gravity | None = None
+    label: str = ""
+
+    @property
+    def gravity_vector(self) -> NDArray[np.float64]:
+        """Gravitational acceleration in m/s² (zeros without gravity), shape (3,)."""
+        return np.zeros(3) if self.gravity is None else np.asarray(self.gravity.acceleration)
+
+    @property
+    def field_vector(self) -> NDArray[np.float64]:
+        """Uniform flux density in T (zeros without a field), shape (3,)."""
+        return np.zeros(3) if self.field is None else self.field.vector
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """Limits of the inverse problem (``[plan]`` table); lengths in m.
+
+    Attributes
+    ----------
+    target : tuple of 3 floats or None
+        Tip target in the world frame.
+    min_distance : float or None
+        Least distance from the magnet centre to every sphere centre; None: the magnet diameter.
+    position_lower, position_upper : tuple of 3 floats or None
+        Optional box for the magnet centre.
+    tolerance : float
+        Tip error that counts as reached (default 0.1 mm).
+    """
+
+    target: tuple[float, float, float] | None = None
+    min_distance: float | None = None
+    position_lower: tuple[float, float, float] | None = None
+    position_upper: tuple[float, float, float] | None = None
+    tolerance: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if self.target is not None:
+            _set(self, "target", vector3("target", self.target))
+        if self.min_distance is not None:
+            _set(self, "min_distance", positive("min_distance", self.min_distance))
+        for key in ("position_lower", "position_upper"):
+            if getattr(self, key) is not None:
+                _set(self, key, vector3(key, getattr(self, key)))
+        _set(self, "tolerance", positive("tolerance", self.tolerance))
+        lo, hi = self.position_lower, self.position_upper
+        if lo is not None and hi is not None and any(a > b for a, b in zip(lo, hi, strict=True)):
+            raise InputError("position_lower", "must be <= position_upper in every component")
+
+
+FIDELITIES = ("auto", "full")
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """Which model rung to solve (``[model]`` table).
+
+    Attributes
+    ----------
+    fidelity : str
+        ``"full"`` (all pairs, dipole magnet) or ``"auto"`` (cheapest rung whose estimated
+        position error is below ``tolerance``), or a rung's name.
+    tolerance : float
+        Position error in m that ``auto`` may spend (default 10 µm).
+    """
+
+    fidelity: str = "full"
+    tolerance: float = 1e-5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.fidelity, str):
+            raise InputError("fidelity", f"must be a string; instead received {self.fidelity!r}")
+        _set(self, "tolerance", positive("tolerance", self.tolerance))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A robot, its base and the sequence of environments (steps) to solve in order.
+
+    Attributes
+    ----------
+    robot : a robot design (e.g. :class:`magchain.robots.BallChain`)
+    base : Base
+    steps : tuple of Environment
+        At least one; solved in order, each from the previous shape.
+    name, description : str
+    plan : PlanSettings
+    model : ModelSettings
+    """
+
+    robot: Any
+    base: Base = field(default_factory=Base)
+    steps: tuple[Environment, ...] = (Environment(),)
+    name: str = "scene"
+    description: str = ""
+    plan: PlanSettings = field(default_factory=PlanSettings)
+    model: ModelSettings = field(default_factory=ModelSettings)
+
+    def __post_init__(self) -> None:
+        _set(self, "steps", tuple(self.steps))
+        if not self.steps:
+            raise InputError("steps", "must hold at least one step")

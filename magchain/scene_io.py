@@ -1,0 +1,215 @@
+"""Scene files (TOML, CONTRACT.md) to validated :class:`magchain.scene.Scene` objects.
+
+Every error names the file and the dotted key: ``problems/x.toml: robot.spheres: must be >= 2;
+instead received 0``. Unknown keys are errors, not silently ignored.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import replace
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError, SceneError
+from .robots import BallChain
+from .scene import (
+    Base,
+    Environment,
+    Gravity,
+    Magnet,
+    ModelSettings,
+    PlanSettings,
+    Scene,
+    UniformField,
+)
+
+__all__ = ["ROBOT_PARSERS", "load_scene", "parse_scene"]
+
+_TOP = {"name", "description", "robot", "base", "field", "magnet", "gravity", "steps", "plan",
+        "model"}
+
+
+def _table(value: Any, key: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise InputError(key, f"must be a table; instead received {value!r}")
+    return value
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], prefix: str,
+                required: tuple[str, ...] = ()) -> None:
+    for k in table:
+        if k not in allowed:
+            raise InputError(f"{prefix}.{k}" if prefix else k,
+                             f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    for k in required:
+        if k not in table:
+            raise InputError(f"{prefix}.{k}", "missing")
+
+
+def _within(prefix: str, fn: Callable[[], Any]) -> Any:
+    try:
+        return fn()
+    except InputError as err:
+        raise err.within(prefix) from None
+
+
+def _string(table: Mapping[str, Any], key: str, default: str) -> str:
+    value = table.get(key, default)
+    if not isinstance(value, str):
+        raise InputError(key, f"must be a string; instead received {value!r}")
+    return value
+
+
+# -- robots ---------------------------------------------------------------------------------
+def _ball_chain(t: Mapping[str, Any]) -> BallChain:
+    _check_keys(
+        t,
+        {"design", "spheres", "sphere_diameter", "sphere_remanence", "sphere_moment",
+         "sphere_mass", "skin_youngs_modulus", "skin_thickness"},
+        "",
+        ("spheres", "sphere_diameter"),
+    )
+    extra = {k: t[k] for k in ("sphere_mass", "skin_youngs_modulus", "skin_thickness") if k in t}
+    if "sphere_remanence" in t and "sphere_moment" in t:
+        raise InputError("sphere_moment", "give sphere_remanence or sphere_moment, not both")
+    if "sphere_remanence" in t:
+        return BallChain.from_remanence(t["spheres"], t["sphere_diameter"],
+                                        t["sphere_remanence"], **extra)
+    if "sphere_moment" in t:
+        return BallChain(t["spheres"], t["sphere_diameter"], t["sphere_moment"], **extra)
+    raise InputError("sphere_remanence", "missing (or give sphere_moment)")
+
+
+ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {"ball_chain": _ball_chain}
+"""Design name -> parser of its ``[robot]`` table (raises InputError with the key)."""
+
+
+def _robot(t: Mapping[str, Any]) -> Any:
+    design = _string(t, "design", "ball_chain")
+    if design not in ROBOT_PARSERS:
+        raise InputError("design", f"unknown design {design!r} (known: "
+                         f"{', '.join(sorted(ROBOT_PARSERS))})")
+    return ROBOT_PARSERS[design](t)
+
+
+# -- loads ----------------------------------------------------------------------------------
+def _field(t: Mapping[str, Any], prev: UniformField | None) -> UniformField:
+    _check_keys(t, {"strength", "direction"}, "")
+    strength = t.get("strength", None if prev is None else prev.strength)
+    direction = t.get("direction", None if prev is None else prev.direction)
+    if strength is None:
+        raise InputError("strength", "missing")
+    if direction is None:
+        raise InputError("direction", "missing")
+    return UniformField(strength, direction)
+
+
+def _magnet(t: Mapping[str, Any]) -> Magnet:
+    _check_keys(t, {"diameter", "length", "remanence", "moment", "position", "direction"}, "",
+                ("diameter", "length", "position", "direction"))
+    if "remanence" in t and "moment" in t:
+        raise InputError("moment", "give remanence or moment, not both")
+    if "remanence" in t:
+        return Magnet.from_remanence(t["diameter"], t["length"], t["remanence"],
+                                     t["position"], t["direction"])
+    if "moment" in t:
+        return Magnet(t["diameter"], t["length"], t["moment"], t["position"], t["direction"])
+    raise InputError("remanence", "missing (or give moment)")
+
+
+def _gravity(t: Mapping[str, Any]) -> Gravity:
+    _check_keys(t, {"acceleration"}, "")
+    return Gravity(t["acceleration"]) if "acceleration" in t else Gravity()
+
+
+def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Environment:
+    _check_keys(t, {"magnet", "field", "gravity", "label"}, "")
+    env = replace(prev, label=_string(t, "label", ""))
+    if "field" in t:
+        ft = _table(t["field"], "field")
+        env = replace(env, field=_within("field", lambda: _field(ft, prev.field)))
+    if "magnet" in t:
+        mt = _table(t["magnet"], "magnet")
+        if env.magnet is None or not magnet_table:
+            raise InputError("magnet", "a step can move the magnet only when the scene has a "
+                             "[magnet] table")
+
+        def moved() -> Magnet:
+            _check_keys(mt, {"position", "direction"}, "")
+            return env.magnet.moved(mt.get("position"), mt.get("direction"))
+
+        env = replace(env, magnet=_within("magnet", moved))
+    if "gravity" in t:
+        gt = _table(t["gravity"], "gravity")
+        env = replace(env, gravity=_within("gravity", lambda: _gravity(gt)))
+    return env
+
+
+def _plan(t: Mapping[str, Any]) -> PlanSettings:
+    _check_keys(t, {"target", "min_distance", "position_lower", "position_upper", "tolerance"}, "")
+    return PlanSettings(**dict(t))
+
+
+def _model(t: Mapping[str, Any]) -> ModelSettings:
+    _check_keys(t, {"fidelity", "tolerance"}, "")
+    return ModelSettings(**dict(t))
+
+
+def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
+    """A :class:`Scene` from a parsed TOML mapping; raises :class:`InputError` naming the key."""
+    _check_keys(data, _TOP, "", ("robot",))
+    name = _string(data, "name", default_name)
+    description = _string(data, "description", "")
+    robot = _within("robot", lambda: _robot(_table(data["robot"], "robot")))
+    base = _within("base", lambda: _base(data))
+    first = Environment(
+        field=_within("field", lambda: _field(_table(data["field"], "field"), None))
+        if "field" in data else None,
+        magnet=_within("magnet", lambda: _magnet(_table(data["magnet"], "magnet")))
+        if "magnet" in data else None,
+        gravity=_within("gravity", lambda: _gravity(_table(data["gravity"], "gravity")))
+        if "gravity" in data else None,
+    )
+    steps_data = data.get("steps", [])
+    if not isinstance(steps_data, list):
+        raise InputError("steps", "must be an array of tables ([[steps]])")
+    steps: list[Environment] = []
+    prev = first
+    for i, st in enumerate(steps_data):
+        prev = _within(f"steps[{i}]", lambda st=st, prev=prev: _step(
+            _table(st, ""), prev, "magnet" in data))
+        steps.append(prev)
+    plan = _within("plan", lambda: _plan(_table(data["plan"], "plan"))) if "plan" in data \
+        else PlanSettings()
+    model = _within("model", lambda: _model(_table(data["model"], "model"))) if "model" in data \
+        else ModelSettings()
+    return Scene(robot=robot, base=base, steps=tuple(steps) or (first,), name=name,
+                 description=description, plan=plan, model=model)
+
+
+def _base(data: Mapping[str, Any]) -> Base:
+    if "base" not in data:
+        return Base()
+    t = _table(data["base"], "base")
+    _check_keys(t, {"position", "direction"}, "")
+    return Base(**dict(t))
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise SceneError(str(path), "", "no such file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(str(path), "", f"not valid TOML ({err})") from None
+    except OSError as err:
+        raise SceneError(str(path), "", f"cannot be read ({err.strerror})") from None
+    try:
+        return parse_scene(data, default_name=path.stem)
+    except InputError as err:
+        raise SceneError(str(path), err.key, err.message) from None

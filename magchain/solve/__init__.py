@@ -1,0 +1,1 @@
+"""Solvers: forward statics (IPOPT), stability, continuation; inverse planning; sweeps."""

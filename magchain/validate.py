@@ -1,0 +1,72 @@
+"""Checks shared by the validated data classes; each raises :class:`InputError` naming the key."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["finite", "integer", "non_negative", "positive", "unit_vector", "vector3"]
+
+
+def _number(key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise InputError(key, f"must be a number; instead received {value!r}")
+    return float(value)
+
+
+def finite(key: str, value: object) -> float:
+    """``value`` as a float; it must be a finite number."""
+    x = _number(key, value)
+    if not math.isfinite(x):
+        raise InputError(key, f"must be finite; instead received {value!r}")
+    return x
+
+
+def positive(key: str, value: object) -> float:
+    """``value`` as a float; it must be finite and > 0."""
+    x = finite(key, value)
+    if x <= 0.0:
+        raise InputError(key, f"must be > 0; instead received {value!r}")
+    return x
+
+
+def non_negative(key: str, value: object) -> float:
+    """``value`` as a float; it must be finite and >= 0."""
+    x = finite(key, value)
+    if x < 0.0:
+        raise InputError(key, f"must be >= 0; instead received {value!r}")
+    return x
+
+
+def integer(key: str, value: object, minimum: int) -> int:
+    """``value`` as an int; it must be an integer >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise InputError(key, f"must be an integer; instead received {value!r}")
+    if value < minimum:
+        raise InputError(key, f"must be >= {minimum}; instead received {value!r}")
+    return int(value)
+
+
+def vector3(key: str, value: object) -> tuple[float, float, float]:
+    """``value`` as a 3-tuple of finite floats."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise InputError(key, f"must be a list of 3 numbers; instead received {value!r}")
+    items = list(value)
+    if len(items) != 3:
+        raise InputError(key, f"must have 3 components; instead received {len(items)}")
+    x, y, z = (finite(f"{key}[{i}]", v) for i, v in enumerate(items))
+    return (x, y, z)
+
+
+def unit_vector(key: str, value: object) -> tuple[float, float, float]:
+    """``value`` normalized to unit length; it must have a finite, non-zero length."""
+    v = np.asarray(vector3(key, value))
+    norm = float(np.linalg.norm(v))
+    if not norm > 1e-12 or not math.isfinite(norm):
+        raise InputError(key, f"must be a non-zero direction; instead received {list(value)!r}")
+    u = v / norm
+    return (float(u[0]), float(u[1]), float(u[2]))
