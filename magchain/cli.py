@@ -52,8 +52,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as err:  # a bug; say so in one line
         if os.environ.get("MAGCHAIN_DEBUG"):
             raise
-        print(f"magchain: internal error: {type(err).__name__}: {err} "
-              "(set MAGCHAIN_DEBUG=1 for a traceback)", file=sys.stderr)
+        print(
+            f"magchain: internal error: {type(err).__name__}: {err} "
+            "(set MAGCHAIN_DEBUG=1 for a traceback)",
+            file=sys.stderr,
+        )
         return EXIT_INTERNAL
 
 

@@ -11,15 +11,15 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+from numpy.typing import NDArray
 
-from .results import Equilibrium  # noqa: E402
-from .scene import Environment, Scene  # noqa: E402
+from .results import Equilibrium
+from .scene import Environment, Scene
 
 __all__ = ["VIEWS", "draw_robot", "draw_source_arrow", "solve_figure"]
 
@@ -47,9 +47,17 @@ def _outline(pts: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]
     return pts + radius * normal, pts - radius * normal
 
 
-def draw_robot(ax: Axes, eq: Equilibrium, robot: Any, view: str = "side", *,
-               color: str | None = None, arrows: bool = True, alpha: float = 1.0,
-               label: str | None = None) -> None:
+def draw_robot(
+    ax: Axes,
+    eq: Equilibrium,
+    robot: Any,
+    view: str = "side",
+    *,
+    color: str | None = None,
+    arrows: bool = True,
+    alpha: float = 1.0,
+    label: str | None = None,
+) -> None:
     """Draw one equilibrium in a view (``"side"``: x-z, ``"top"``: x-y), in mm, to scale."""
     i, j, xl, yl = VIEWS[view]
     pts = 1e3 * eq.positions[:, [i, j]]
@@ -62,21 +70,45 @@ def draw_robot(ax: Axes, eq: Equilibrium, robot: Any, view: str = "side", *,
             ax.plot(a[:, 0], a[:, 1], color=skin_color, lw=0.8, alpha=alpha)
             ax.plot(b[:, 0], b[:, 1], color=skin_color, lw=0.8, alpha=alpha)
         for k, c in enumerate(pts):
-            ax.add_patch(Circle(c, r_sphere, facecolor=SPHERE if color is None else color, edgecolor="k", lw=0.4,
-                                alpha=0.6 * alpha, label=label if k == 0 else None))
+            ax.add_patch(
+                Circle(
+                    c,
+                    r_sphere,
+                    facecolor=SPHERE if color is None else color,
+                    edgecolor="k",
+                    lw=0.4,
+                    alpha=0.6 * alpha,
+                    label=label if k == 0 else None,
+                )
+            )
         if arrows:
             d = eq.dipoles[:, [i, j]] * r_sphere * 0.9
-            ax.quiver(pts[:, 0] - 0.5 * d[:, 0], pts[:, 1] - 0.5 * d[:, 1], d[:, 0], d[:, 1],
-                      angles="xy", scale_units="xy", scale=1, width=0.004, color="crimson",
-                      alpha=alpha)
+            ax.quiver(
+                pts[:, 0] - 0.5 * d[:, 0],
+                pts[:, 1] - 0.5 * d[:, 1],
+                d[:, 0],
+                d[:, 1],
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                width=0.004,
+                color="crimson",
+                alpha=alpha,
+            )
     else:
         a, b = _outline(pts, r_skin)
-        ax.fill(np.concatenate([a[:, 0], b[::-1, 0]]), np.concatenate([a[:, 1], b[::-1, 1]]),
-                color=skin_color, alpha=0.5 * alpha, lw=0, label=label)
+        ax.fill(
+            np.concatenate([a[:, 0], b[::-1, 0]]),
+            np.concatenate([a[:, 1], b[::-1, 1]]),
+            color=skin_color,
+            alpha=0.5 * alpha,
+            lw=0,
+            label=label,
+        )
         ax.plot(pts[:, 0], pts[:, 1], color="k" if color is None else color, lw=0.8, alpha=alpha)
         magnet_nodes = getattr(robot, "magnet_nodes", 0)
         if magnet_nodes:
-            seg = pts[-magnet_nodes - 1:]
+            seg = pts[-magnet_nodes - 1 :]
             ax.plot(seg[:, 0], seg[:, 1], color="crimson", lw=3, alpha=alpha)
     ax.plot(*(1e3 * eq.tip[[i, j]]), "o", ms=2.5, color="k", alpha=alpha)
     ax.set_aspect("equal")
@@ -91,25 +123,29 @@ def draw_source_arrow(ax: Axes, env: Environment, eq: Equilibrium, view: str = "
     i, j, _, _ = VIEWS[view]
     b = env.field_vector.copy()
     if env.magnet is not None:
-        b = b + dipole_field(eq.positions[0] - np.asarray(env.magnet.position),
-                             env.magnet.moment_vector)
+        b = b + dipole_field(
+            eq.positions[0] - np.asarray(env.magnet.position), env.magnet.moment_vector
+        )
     mag = float(np.linalg.norm(b))
     if mag == 0.0:
         return
     v = b[[i, j]] / mag
     x0, y0 = 0.12, 0.85
-    ax.annotate("", xy=(x0 + 0.08 * v[0], y0 + 0.08 * v[1]), xytext=(x0, y0),
-                xycoords="axes fraction", arrowprops={"arrowstyle": "->", "color": "navy"})
+    ax.annotate(
+        "",
+        xy=(x0 + 0.08 * v[0], y0 + 0.08 * v[1]),
+        xytext=(x0, y0),
+        xycoords="axes fraction",
+        arrowprops={"arrowstyle": "->", "color": "navy"},
+    )
     text = f"B at base {1e3 * mag:.2f} mT"
     if env.magnet is not None:
         md = np.asarray(env.magnet.direction)[[i, j]]
         text += f"\nmagnet dipole ({md[0]:+.2f}, {md[1]:+.2f})"
-    ax.text(x0 + 0.1, y0, text, transform=ax.transAxes, fontsize=7, color="navy",
-            va="center")
+    ax.text(x0 + 0.1, y0, text, transform=ax.transAxes, fontsize=7, color="navy", va="center")
 
 
-def solve_figure(scene: Scene, steps: Sequence[Equilibrium], *,
-                 title: str | None = None) -> Figure:
+def solve_figure(scene: Scene, steps: Sequence[Equilibrium], *, title: str | None = None) -> Figure:
     """Side (x-z) and top (x-y) views of every step of a solved scene, overlaid."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
     colors = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(steps), 1)))
@@ -120,8 +156,9 @@ def solve_figure(scene: Scene, steps: Sequence[Equilibrium], *,
                 lab = f"{lab or 'step'} (not converged)"
             elif not eq.stable:
                 lab = f"{lab or 'step'} (unstable)"
-            draw_robot(ax, eq, scene.robot, view, color=colors[k] if len(steps) > 1 else None,
-                       label=lab)
+            draw_robot(
+                ax, eq, scene.robot, view, color=colors[k] if len(steps) > 1 else None, label=lab
+            )
         draw_source_arrow(ax, scene.steps[-1], steps[-1], view)
         ax.set_title(f"{view} view")
         ax.autoscale_view()

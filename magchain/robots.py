@@ -68,8 +68,9 @@ class BallChain:
         object.__setattr__(self, "skin_thickness", t)
 
     @classmethod
-    def from_remanence(cls, spheres: int, sphere_diameter: float, sphere_remanence: float,
-                       **kwargs: float) -> BallChain:
+    def from_remanence(
+        cls, spheres: int, sphere_diameter: float, sphere_remanence: float, **kwargs: float
+    ) -> BallChain:
         """A chain whose sphere moment is Br·V/μ0 (remanence in T, diameter in m)."""
         d = positive("sphere_diameter", sphere_diameter)
         br = positive("sphere_remanence", sphere_remanence)

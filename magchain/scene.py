@@ -103,8 +103,9 @@ class Magnet:
             _set(self, "remanence", positive("remanence", self.remanence))
 
     @classmethod
-    def from_remanence(cls, diameter: float, length: float, remanence: float,
-                       position: Any, direction: Any) -> Magnet:
+    def from_remanence(
+        cls, diameter: float, length: float, remanence: float, position: Any, direction: Any
+    ) -> Magnet:
         """A magnet whose moment is Br·(πD²L/4)/μ0."""
         d = positive("diameter", diameter)
         ln = positive("length", length)

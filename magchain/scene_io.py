@@ -7,8 +7,8 @@ instead received 0``. Unknown keys are errors, not silently ignored.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import replace
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,18 @@ from .scene import (
 
 __all__ = ["ROBOT_PARSERS", "load_scene", "parse_scene"]
 
-_TOP = {"name", "description", "robot", "base", "field", "magnet", "gravity", "steps", "plan",
-        "model"}
+_TOP = {
+    "name",
+    "description",
+    "robot",
+    "base",
+    "field",
+    "magnet",
+    "gravity",
+    "steps",
+    "plan",
+    "model",
+}
 
 
 def _table(value: Any, key: str) -> Mapping[str, Any]:
@@ -37,12 +47,15 @@ def _table(value: Any, key: str) -> Mapping[str, Any]:
     return value
 
 
-def _check_keys(table: Mapping[str, Any], allowed: set[str], prefix: str,
-                required: tuple[str, ...] = ()) -> None:
+def _check_keys(
+    table: Mapping[str, Any], allowed: set[str], prefix: str, required: tuple[str, ...] = ()
+) -> None:
     for k in table:
         if k not in allowed:
-            raise InputError(f"{prefix}.{k}" if prefix else k,
-                             f"unknown key (allowed: {', '.join(sorted(allowed))})")
+            raise InputError(
+                f"{prefix}.{k}" if prefix else k,
+                f"unknown key (allowed: {', '.join(sorted(allowed))})",
+            )
     for k in required:
         if k not in table:
             raise InputError(f"{prefix}.{k}", "missing")
@@ -66,8 +79,16 @@ def _string(table: Mapping[str, Any], key: str, default: str) -> str:
 def _ball_chain(t: Mapping[str, Any]) -> BallChain:
     _check_keys(
         t,
-        {"design", "spheres", "sphere_diameter", "sphere_remanence", "sphere_moment",
-         "sphere_mass", "skin_youngs_modulus", "skin_thickness"},
+        {
+            "design",
+            "spheres",
+            "sphere_diameter",
+            "sphere_remanence",
+            "sphere_moment",
+            "sphere_mass",
+            "skin_youngs_modulus",
+            "skin_thickness",
+        },
         "",
         ("spheres", "sphere_diameter"),
     )
@@ -75,8 +96,9 @@ def _ball_chain(t: Mapping[str, Any]) -> BallChain:
     if "sphere_remanence" in t and "sphere_moment" in t:
         raise InputError("sphere_moment", "give sphere_remanence or sphere_moment, not both")
     if "sphere_remanence" in t:
-        return BallChain.from_remanence(t["spheres"], t["sphere_diameter"],
-                                        t["sphere_remanence"], **extra)
+        return BallChain.from_remanence(
+            t["spheres"], t["sphere_diameter"], t["sphere_remanence"], **extra
+        )
     if "sphere_moment" in t:
         return BallChain(t["spheres"], t["sphere_diameter"], t["sphere_moment"], **extra)
     raise InputError("sphere_remanence", "missing (or give sphere_moment)")
@@ -89,8 +111,9 @@ ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {"ball_chain": _b
 def _robot(t: Mapping[str, Any]) -> Any:
     design = _string(t, "design", "ball_chain")
     if design not in ROBOT_PARSERS:
-        raise InputError("design", f"unknown design {design!r} (known: "
-                         f"{', '.join(sorted(ROBOT_PARSERS))})")
+        raise InputError(
+            "design", f"unknown design {design!r} (known: {', '.join(sorted(ROBOT_PARSERS))})"
+        )
     return ROBOT_PARSERS[design](t)
 
 
@@ -107,13 +130,18 @@ def _field(t: Mapping[str, Any], prev: UniformField | None) -> UniformField:
 
 
 def _magnet(t: Mapping[str, Any]) -> Magnet:
-    _check_keys(t, {"diameter", "length", "remanence", "moment", "position", "direction"}, "",
-                ("diameter", "length", "position", "direction"))
+    _check_keys(
+        t,
+        {"diameter", "length", "remanence", "moment", "position", "direction"},
+        "",
+        ("diameter", "length", "position", "direction"),
+    )
     if "remanence" in t and "moment" in t:
         raise InputError("moment", "give remanence or moment, not both")
     if "remanence" in t:
-        return Magnet.from_remanence(t["diameter"], t["length"], t["remanence"],
-                                     t["position"], t["direction"])
+        return Magnet.from_remanence(
+            t["diameter"], t["length"], t["remanence"], t["position"], t["direction"]
+        )
     if "moment" in t:
         return Magnet(t["diameter"], t["length"], t["moment"], t["position"], t["direction"])
     raise InputError("remanence", "missing (or give moment)")
@@ -133,8 +161,9 @@ def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Enviro
     if "magnet" in t:
         mt = _table(t["magnet"], "magnet")
         if env.magnet is None or not magnet_table:
-            raise InputError("magnet", "a step can move the magnet only when the scene has a "
-                             "[magnet] table")
+            raise InputError(
+                "magnet", "a step can move the magnet only when the scene has a [magnet] table"
+            )
 
         def moved() -> Magnet:
             _check_keys(mt, {"position", "direction"}, "")
@@ -166,11 +195,14 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
     base = _within("base", lambda: _base(data))
     first = Environment(
         field=_within("field", lambda: _field(_table(data["field"], "field"), None))
-        if "field" in data else None,
+        if "field" in data
+        else None,
         magnet=_within("magnet", lambda: _magnet(_table(data["magnet"], "magnet")))
-        if "magnet" in data else None,
+        if "magnet" in data
+        else None,
         gravity=_within("gravity", lambda: _gravity(_table(data["gravity"], "gravity")))
-        if "gravity" in data else None,
+        if "gravity" in data
+        else None,
     )
     steps_data = data.get("steps", [])
     if not isinstance(steps_data, list):
@@ -178,15 +210,29 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
     steps: list[Environment] = []
     prev = first
     for i, st in enumerate(steps_data):
-        prev = _within(f"steps[{i}]", lambda st=st, prev=prev: _step(
-            _table(st, ""), prev, "magnet" in data))
+        prev = _within(
+            f"steps[{i}]", lambda st=st, prev=prev: _step(_table(st, ""), prev, "magnet" in data)
+        )
         steps.append(prev)
-    plan = _within("plan", lambda: _plan(_table(data["plan"], "plan"))) if "plan" in data \
+    plan = (
+        _within("plan", lambda: _plan(_table(data["plan"], "plan")))
+        if "plan" in data
         else PlanSettings()
-    model = _within("model", lambda: _model(_table(data["model"], "model"))) if "model" in data \
+    )
+    model = (
+        _within("model", lambda: _model(_table(data["model"], "model")))
+        if "model" in data
         else ModelSettings()
-    return Scene(robot=robot, base=base, steps=tuple(steps) or (first,), name=name,
-                 description=description, plan=plan, model=model)
+    )
+    return Scene(
+        robot=robot,
+        base=base,
+        steps=tuple(steps) or (first,),
+        name=name,
+        description=description,
+        plan=plan,
+        model=model,
+    )
 
 
 def _base(data: Mapping[str, Any]) -> Base:

@@ -17,8 +17,10 @@ def _ball_chain(robot: Any, rung: str) -> SymbolicModel:
         return build_ball_chain(robot)
     if rung.startswith("k") and rung[1:].isdigit() and int(rung[1:]) >= 1:
         return build_ball_chain(robot, neighbours=int(rung[1:]))
-    raise InputError("model.fidelity", f"unknown rung {rung!r} for a ball chain "
-                     "(known: full, kN for N nearest neighbours)")
+    raise InputError(
+        "model.fidelity",
+        f"unknown rung {rung!r} for a ball chain (known: full, kN for N nearest neighbours)",
+    )
 
 
 MODEL_BUILDERS: dict[str, Callable[[Any, str], SymbolicModel]] = {"ball_chain": _ball_chain}

@@ -61,8 +61,9 @@ def slerp(a: NDArray[np.float64], b: NDArray[np.float64], s: float) -> NDArray[n
     return ((1.0 - s) * na + s * nb) * u
 
 
-def interpolate_params(pa: NDArray[np.float64], pb: NDArray[np.float64],
-                       s: float) -> NDArray[np.float64]:
+def interpolate_params(
+    pa: NDArray[np.float64], pb: NDArray[np.float64], s: float
+) -> NDArray[np.float64]:
     """Loads a fraction ``s`` of the way from ``pa`` to ``pb`` (parameter vectors).
 
     Field and magnet moment turn along great circles, positions and gravity move linearly; a
@@ -84,9 +85,13 @@ def _moved(a: Equilibrium, b: Equilibrium, length: float) -> float:
     return float(np.max(np.linalg.norm(a.positions - b.positions, axis=1))) / length
 
 
-def continue_to(solver: ForwardSolver, p_from: NDArray[np.float64], start: Equilibrium,
-                p_to: NDArray[np.float64],
-                options: ContinuationOptions | None = None) -> Equilibrium:
+def continue_to(
+    solver: ForwardSolver,
+    p_from: NDArray[np.float64],
+    start: Equilibrium,
+    p_to: NDArray[np.float64],
+    options: ContinuationOptions | None = None,
+) -> Equilibrium:
     """The equilibrium at loads ``p_to`` reached continuously from ``start`` (at ``p_from``)."""
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
@@ -113,13 +118,17 @@ def continue_to(solver: ForwardSolver, p_from: NDArray[np.float64], start: Equil
         # the last leg was an inner one: test it now
         sol = solver.solve(p_to, sol.x, sol.lam_g)
         counter["solves"] += 1
-    return replace(sol, snap=counter["snap"], substeps=counter["solves"],
-                   solve_time_s=time.perf_counter() - t0)
+    return replace(
+        sol, snap=counter["snap"], substeps=counter["solves"], solve_time_s=time.perf_counter() - t0
+    )
 
 
-def solve_path(solver: ForwardSolver, params: Sequence[NDArray[np.float64]],
-               options: ContinuationOptions | None = None,
-               start: Equilibrium | None = None) -> list[Equilibrium]:
+def solve_path(
+    solver: ForwardSolver,
+    params: Sequence[NDArray[np.float64]],
+    options: ContinuationOptions | None = None,
+    start: Equilibrium | None = None,
+) -> list[Equilibrium]:
     """Solve loads ``params`` in order: the first cold from straight (or from ``start``, taken
     as the equilibrium at ``params[0]``'s predecessor), each next one by :func:`continue_to`."""
     out: list[Equilibrium] = []

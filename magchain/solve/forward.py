@@ -111,18 +111,24 @@ class ForwardSolver:
         """The straight start point for parameters ``p``."""
         return self.model.initial(np.asarray(p, dtype=float))
 
-    def stability(self, x: NDArray[np.float64], p: NDArray[np.float64],
-                  lam_g: NDArray[np.float64]) -> StabilityVerdict:
+    def stability(
+        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+    ) -> StabilityVerdict:
         """Reduced-Hessian test at ``x`` with multipliers ``lam_g``."""
         hess, jac, g = self._kkt(x, p, lam_g)
         return reduced_hessian_test(
-            np.asarray(hess), np.asarray(jac), np.asarray(g).ravel(), self.model.lbg,
-            np.asarray(lam_g, dtype=float).ravel(), self.model.n_eq,
+            np.asarray(hess),
+            np.asarray(jac),
+            np.asarray(g).ravel(),
+            self.model.lbg,
+            np.asarray(lam_g, dtype=float).ravel(),
+            self.model.n_eq,
             symmetry=self.symmetry_generator(x, p),
         )
 
-    def symmetry_generator(self, x: NDArray[np.float64],
-                           p: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    def symmetry_generator(
+        self, x: NDArray[np.float64], p: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
         """The rotation about the base axis at ``x``, when the loads are symmetric about it.
 
         The loads are axisymmetric when the uniform field, the magnet's offset from the base and
@@ -207,7 +213,7 @@ class ForwardSolver:
         p = np.asarray(p, dtype=float)
         if x0 is None:
             x0, lam_g0 = self.initial(p), None
-        x, lam_g, f, ok, status, iters = self._ipopt(p, x0, lam_g0, None, warm)
+        x, lam_g, _, ok, status, iters = self._ipopt(p, x0, lam_g0, None, warm)
         verdict = self.stability(x, p, lam_g) if (stability and ok) else None
         escaped = False
         if verdict is not None and not verdict.stable and escape:
@@ -222,7 +228,7 @@ class ForwardSolver:
                 if vt.stable and (best is None or cand[2] < best[0][2] - 1e-12):
                     best = (cand, vt)
             if best is not None:
-                (x, lam_g, f, ok, status, iters), verdict = best
+                (x, lam_g, _f, ok, status, iters), verdict = best
                 escaped = True
         shape = self.evaluate(x, p)
         return Equilibrium(

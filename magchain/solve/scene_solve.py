@@ -17,8 +17,9 @@ __all__ = ["SceneResult", "scene_json", "solve_scene", "solver_for"]
 _SOLVERS: dict[tuple[Any, str, SolverOptions], ForwardSolver] = {}
 
 
-def solver_for(robot: Any, rung: str = "full",
-               options: SolverOptions | None = None) -> ForwardSolver:
+def solver_for(
+    robot: Any, rung: str = "full", options: SolverOptions | None = None
+) -> ForwardSolver:
     """The forward solver of ``robot`` at model rung ``rung``, built on first use and cached."""
     opts = options or SolverOptions()
     key = (robot, rung, opts)
@@ -42,8 +43,7 @@ class SceneResult:
 
     scene: Scene
     steps: tuple[Equilibrium, ...]
-    model: dict[str, Any] = field(default_factory=lambda: {"name": "full",
-                                                           "estimated_error": 0.0})
+    model: dict[str, Any] = field(default_factory=lambda: {"name": "full", "estimated_error": 0.0})
 
     @property
     def success(self) -> bool:
@@ -59,8 +59,11 @@ def choose_rung(scene: Scene) -> tuple[str, float | None]:
     return fidelity, None
 
 
-def solve_scene(scene: Scene, options: SolverOptions | None = None,
-                continuation: ContinuationOptions | None = None) -> SceneResult:
+def solve_scene(
+    scene: Scene,
+    options: SolverOptions | None = None,
+    continuation: ContinuationOptions | None = None,
+) -> SceneResult:
     """Solve every step of ``scene`` in order, each from the previous shape."""
     rung, estimate = choose_rung(scene)
     solver = solver_for(scene.robot, rung, options)
