@@ -104,7 +104,12 @@ class ForwardSolver:
         self._kkt = ca.Function("kkt", [x, p, lam], [hess, ca.jacobian(g, x), g])
         self.build_time_s = time.perf_counter() - t0
         if self.options.hessian != "exact":
-            self.method = f"ipopt-{self.options.hessian}"
+            self.method = "ipopt-lbfgs"
+
+    @property
+    def name(self) -> str:
+        """The method's registry name (``"ipopt"``, ``"ipopt-lbfgs"``)."""
+        return self.method
 
     # -- pieces ------------------------------------------------------------------------------
     def initial(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
