@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from ..models.base import PARAM_SLICES
 from ..results import Equilibrium
 from .forward import ForwardSolver
+from .threads import single_threaded
 
 __all__ = ["ContinuationOptions", "continue_to", "interpolate_params", "slerp", "solve_path"]
 
@@ -85,6 +86,7 @@ def _moved(a: Equilibrium, b: Equilibrium, length: float) -> float:
     return float(np.max(np.linalg.norm(a.positions - b.positions, axis=1))) / length
 
 
+@single_threaded
 def continue_to(
     solver: ForwardSolver,
     p_from: NDArray[np.float64],
@@ -92,37 +94,52 @@ def continue_to(
     p_to: NDArray[np.float64],
     options: ContinuationOptions | None = None,
 ) -> Equilibrium:
-    """The equilibrium at loads ``p_to`` reached continuously from ``start`` (at ``p_from``)."""
+    """The equilibrium at loads ``p_to`` reached continuously from ``start`` (at ``p_from``).
+
+    Every leg is solved from the previous leg's shape and multipliers and tested for stability,
+    without the saddle escape. A leg is accepted when it converged to a stable shape that moved
+    at most ``jump_tol``; otherwise its loads are bisected. At ``max_depth`` the branch has
+    ended: an unstable result is escaped from (the chain snaps to the stable shape nearby), and
+    the step is flagged as a snap when the shape jumped or escaped.
+    """
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
     length = solver.model.length_scale
-    counter = {"solves": 0, "snap": False}
+    state = {"solves": 0, "snap": False, "ended": False}
 
-    def leg(pa, eq, pb, depth, final):
-        sol = solver.solve(pb, eq.x, eq.lam_g, stability=final, escape=final)
-        counter["solves"] += 1
-        if sol.success and (_moved(sol, eq, length) <= opts.jump_tol or depth >= opts.max_depth):
-            if _moved(sol, eq, length) > opts.jump_tol or sol.escaped_saddle:
-                counter["snap"] = True
-            return sol
-        if depth >= opts.max_depth:
-            return sol
-        pm = interpolate_params(pa, pb, 0.5)
-        mid = leg(pa, eq, pm, depth + 1, False)
-        if not mid.success:
-            return sol if sol.success else mid
-        return leg(pm, mid, pb, depth + 1, final)
+    def solve(p, eq, escape):
+        state["solves"] += 1
+        return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape)
 
-    sol = leg(np.asarray(p_from, float), start, np.asarray(p_to, float), 0, True)
-    if not np.isfinite(sol.min_eigenvalue) and sol.success:
-        # the last leg was an inner one: test it now
-        sol = solver.solve(p_to, sol.x, sol.lam_g)
-        counter["solves"] += 1
+    def leg(pa, eq, pb, depth):
+        sol = solve(pb, eq, False)
+        if sol.success and sol.stable and _moved(sol, eq, length) <= opts.jump_tol:
+            return sol
+        if state["ended"]:  # no stable branch to follow any more: just carry on
+            return sol
+        if depth < opts.max_depth:
+            pm = interpolate_params(pa, pb, 0.5)
+            mid = leg(pa, eq, pm, depth + 1)
+            if not mid.success:
+                return sol if sol.success else mid
+            return leg(pm, mid, pb, depth + 1)
+        if sol.success and not sol.stable:  # the branch ends here: fall off it
+            sol = solve(pb, eq, True)
+            state["ended"] = not sol.stable
+        if sol.success and (_moved(sol, eq, length) > opts.jump_tol or sol.escaped_saddle):
+            state["snap"] = True
+        return sol
+
+    sol = leg(np.asarray(p_from, float), start, np.asarray(p_to, float), 0)
+    if state["ended"] and sol.success and not sol.stable:
+        sol = solve(p_to, sol, True)
+        state["snap"] = state["snap"] or sol.escaped_saddle
     return replace(
-        sol, snap=counter["snap"], substeps=counter["solves"], solve_time_s=time.perf_counter() - t0
+        sol, snap=state["snap"], substeps=state["solves"], solve_time_s=time.perf_counter() - t0
     )
 
 
+@single_threaded
 def solve_path(
     solver: ForwardSolver,
     params: Sequence[NDArray[np.float64]],

@@ -1,12 +1,30 @@
 """Forward statics: the minimum-energy shape for given loads, with IPOPT.
 
 :class:`ForwardSolver` builds the NLP graph and the IPOPT solvers once for a model; every solve
-after that only changes the parameter vector, the start point and the multipliers.
+after that only changes the parameter vector, the start point and the multipliers. It is the
+``"ipopt"`` method of :mod:`magchain.solve.methods`; the other methods subclass it and replace
+how the NLP itself is solved (:meth:`ForwardSolver._nlp_solve`), keeping the start point, the
+stability test, the saddle escape and the result.
+
+Cold solves and the reach box
+-----------------------------
+From the straight chain the Newton steps of the first iterations are huge: the loads bend the
+chain by several sphere diameters, the Hessian there is indefinite, and an unguarded IPOPT
+step throws the spheres tens of diameters away, then spends hundreds of iterations untangling
+the chain (289 iterations at ψ = 60° for the validation chain). Every block of x is a node's
+offset from the base or a unit direction, and no node of an inextensible robot can be farther
+from the base than in the straight configuration, so the box ``|x_j| <= |block(x_straight)| +
+REACH_MARGIN`` contains every configuration. Given to IPOPT as variable bounds, its
+fraction-to-the-boundary rule keeps the early steps inside it (10–25 iterations instead). The
+box is never active at a physical solution; if a solution comes within half the margin of it
+(a model that does not follow the convention), the solve is repeated without it.
 """
 
 from __future__ import annotations
 
+import threading
 import time
+import weakref
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -16,31 +34,56 @@ from numpy.typing import NDArray
 
 from ..models.base import PARAM_SLICES, SymbolicModel
 from ..results import ENERGY_TERMS, Equilibrium
+from .fastcall import DenseCall
 from .stability import StabilityVerdict, reduced_hessian_test
+from .threads import single_threaded
 
-__all__ = ["ForwardSolver", "SolverOptions"]
+__all__ = [
+    "REACH_MARGIN",
+    "ForwardSolver",
+    "NlpOutcome",
+    "SolverOptions",
+    "model_functions",
+    "reach_box",
+]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_ONE = np.ones(1)
+REACH_MARGIN = 0.5
+"""Margin of the reach box beyond the straight configuration, in model lengths."""
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Options of :class:`ForwardSolver`.
+    """Options of :class:`ForwardSolver` and the methods derived from it.
 
     Attributes
     ----------
     tol : float
-        IPOPT's convergence tolerance on the scaled problem.
+        Convergence tolerance on the scaled problem (IPOPT's ``tol``, the SQP's KKT
+        tolerance, scipy's ``ftol``/``gtol``).
     max_iter : int
-        IPOPT iteration limit per solve.
+        Iteration limit per solve.
     hessian : str
         ``"exact"`` or ``"limited-memory"`` (IPOPT's quasi-Newton).
     warm_mu : float
         Initial barrier parameter of a warm-started solve.
     escape_step : float
-        Largest change of a scaled variable when leaving a saddle along negative curvature.
+        Largest change of a scaled variable when leaving a saddle along negative curvature;
+        when neither direction leads to a stable shape, ten times that is tried.
+    escape_max_iter : int
+        Iteration limit of each solve that leaves a saddle (IPOPT-based methods).
     feasibility_tol : float
         Largest constraint violation (scaled) accepted as converged.
+    reach_box : bool
+        Bound the variables by the reach box (module doc) to keep early steps physical.
+    newton_tol : float
+        Newton method: KKT residual (scaled) at which the iteration stops.
+    newton_max_iter : int
+        Newton method: iterations before the step is handed to IPOPT.
+    newton_max_step : float
+        Newton method: largest change of a scaled variable in one iteration before the step
+        is handed to IPOPT (a step that long is not a local correction).
     """
 
     tol: float = 1e-10
@@ -48,7 +91,12 @@ class SolverOptions:
     hessian: str = "exact"
     warm_mu: float = 1e-7
     escape_step: float = 0.1
+    escape_max_iter: int = 200
     feasibility_tol: float = 1e-7
+    reach_box: bool = True
+    newton_tol: float = 1e-10
+    newton_max_iter: int = 10
+    newton_max_step: float = 0.5
 
     def ipopt(self, warm: bool) -> dict[str, Any]:
         """The nlpsol options dictionary."""
@@ -61,6 +109,8 @@ class SolverOptions:
             "ipopt.max_iter": self.max_iter,
             "ipopt.hessian_approximation": self.hessian,
         }
+        if self.hessian == "limited-memory":  # the default init. stalls on this problem
+            opts["ipopt.limited_memory_initialization"] = "scalar2"
         if warm:
             opts.update(
                 {
@@ -76,8 +126,98 @@ class SolverOptions:
         return opts
 
 
+@dataclass(frozen=True)
+class NlpOutcome:
+    """What one NLP solve returned (scaled variables, the solver's own words).
+
+    Attributes
+    ----------
+    x, lam_g : ndarray
+        Solution and constraint multipliers (Lagrangian f + λᵀg).
+    f : float
+        Objective (E0 units).
+    ok : bool
+        Converged and feasible within ``feasibility_tol``.
+    status : str
+        The solver's return status.
+    iterations : int
+        Its iteration count.
+    """
+
+    x: NDArray[np.float64]
+    lam_g: NDArray[np.float64]
+    f: float
+    ok: bool
+    status: str
+    iterations: int
+
+
+def reach_box(model: SymbolicModel, p: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Half-widths (shape (nx,)) of a box about the base that holds every configuration.
+
+    ``model.meta["x_bound"]`` when the model gives one; else, for the stack-of-3-vectors
+    convention, each block's length in the straight configuration plus ``REACH_MARGIN``;
+    None when x is not a stack of 3-vectors.
+    """
+    given = model.meta.get("x_bound")
+    if given is not None:
+        return np.broadcast_to(np.asarray(given, dtype=float), (model.nx,)).copy()
+    if model.nx % 3:
+        return None
+    x0 = np.asarray(model.initial(np.asarray(p, dtype=float)), dtype=float).reshape(-1, 3)
+    return np.repeat(np.linalg.norm(x0, axis=1) + REACH_MARGIN, 3)
+
+
+_FUNCTIONS: dict[int, dict[str, ca.Function]] = {}
+_FUNCTIONS_LOCK = threading.Lock()
+
+
+def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
+    """The CasADi Functions every method of ``model`` evaluates, built once per model.
+
+    ``shape(x, p) -> (positions, dipoles, tip, terms, g)``; ``hess_lag(x, p, σ, λ)``, the upper
+    triangle of the Hessian of σ·f + λᵀg in IPOPT's convention (given to every IPOPT instance,
+    which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g,
+    gradient of the Lagrangian)``, dense; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``. Generating
+    the Hessian is most of the cost of building a solver for a long chain, so the methods of one
+    model share them (the cache lives as long as the model).
+    """
+    key = id(model)
+    with _FUNCTIONS_LOCK:
+        if key in _FUNCTIONS:
+            return _FUNCTIONS[key]
+    x, p, g = model.x, model.p, model.g
+    terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
+    shape = ca.Function(
+        "shape",
+        [x, p],
+        [ca.densify(model.positions), ca.densify(model.dipoles), model.tip, terms, g],
+    )
+    lam_f = ca.SX.sym("lam_f")
+    lam = ca.SX.sym("lam", g.numel())
+    hess, grad = ca.hessian(lam_f * model.objective + ca.dot(lam, g), x)
+    hess_lag = ca.Function(
+        "nlp_hess_l",
+        [x, p, lam_f, lam],
+        [ca.triu(hess)],
+        ["x", "p", "lam_f", "lam_g"],
+        ["triu_hess_gamma_x_x"],
+    )
+    kkt = ca.Function(
+        "kkt", [x, p, lam_f, lam], [ca.densify(hess), ca.densify(ca.jacobian(g, x)), g, grad]
+    )
+    grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
+    residual = ca.Function("residual", [x, p, lam], [grad1, g])
+    funcs = {"shape": shape, "hess_lag": hess_lag, "kkt": kkt, "residual": residual}
+    with _FUNCTIONS_LOCK:
+        _FUNCTIONS.setdefault(key, funcs)
+        funcs = _FUNCTIONS[key]
+    weakref.finalize(model, _FUNCTIONS.pop, key, None)
+    return funcs
+
+
 class ForwardSolver:
-    """The statics of one model, built once and solved for any parameters.
+    """The statics of one model, built once and solved for any parameters (IPOPT).
 
     Parameters
     ----------
@@ -86,45 +226,86 @@ class ForwardSolver:
     """
 
     method = "ipopt"
+    plugin = "ipopt"
+    result_extra: dict[str, Any] = {}  # noqa: RUF012 (read-only default; instances replace it)
+    """Keys every result of this solver carries in ``Equilibrium.extra``."""
 
     def __init__(self, model: SymbolicModel, options: SolverOptions | None = None) -> None:
         self.model = model
         self.options = options or SolverOptions()
-        t0 = time.perf_counter()
-        x, p, g = model.x, model.p, model.g
-        nlp = {"x": x, "p": p, "f": model.objective, "g": g}
-        self._cold = ca.nlpsol("cold", "ipopt", nlp, self.options.ipopt(warm=False))
-        self._warm = ca.nlpsol("warm", "ipopt", nlp, self.options.ipopt(warm=True))
-        terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
-        self._shape = ca.Function(
-            "shape", [x, p], [model.positions, model.dipoles, model.tip, terms]
-        )
-        lam = ca.SX.sym("lam", g.numel())
-        hess = ca.hessian(model.objective + ca.dot(lam, g), x)[0]
-        self._kkt = ca.Function("kkt", [x, p, lam], [hess, ca.jacobian(g, x), g])
-        self.build_time_s = time.perf_counter() - t0
-        if self.options.hessian != "exact":
+        if self.options.hessian != "exact" and type(self).method == "ipopt":
             self.method = "ipopt-lbfgs"
+        t0 = time.perf_counter()
+        self._build_functions()
+        self._build_solvers()
+        self.build_time_s = time.perf_counter() - t0
 
     @property
     def name(self) -> str:
-        """The method's registry name (``"ipopt"``, ``"ipopt-lbfgs"``)."""
+        """The method's registry name."""
         return self.method
+
+    # -- building ----------------------------------------------------------------------------
+    def _build_functions(self) -> None:
+        funcs = model_functions(self.model)
+        self._shape = funcs["shape"]
+        self._hess_lag = funcs["hess_lag"]
+        self._kkt = funcs["kkt"]
+        self._shape_call = DenseCall(self._shape)
+        self._kkt_call = DenseCall(self._kkt)
+        self._last_kkt: tuple[NDArray[np.float64], ...] | None = None
+        """(x, hess, jac, g) of the last stability test, which a continuation step may reuse."""
+
+    def _nlpsol_options(self, warm: bool) -> dict[str, Any]:
+        opts = self.options.ipopt(warm)
+        if self.options.hessian == "exact":
+            opts["hess_lag"] = self._hess_lag
+        return opts
+
+    def _build_solvers(self) -> None:
+        model = self.model
+        nlp = {"x": model.x, "p": model.p, "f": model.objective, "g": model.g}
+        self._nlp_spec: Any = nlp
+        self._cold = ca.nlpsol("cold", self.plugin, nlp, self._nlpsol_options(False))
+        self._warm = ca.nlpsol("warm", self.plugin, nlp, self._nlpsol_options(True))
+        self._escape_solver: Any = None
+
+    def _escape_nlpsol(self) -> Any:
+        """The cold solver with ``escape_max_iter`` (built on first use), or ``_cold``."""
+        if getattr(self, "_escape_solver", None) is None:
+            spec = getattr(self, "_nlp_spec", None)
+            if spec is None or self.plugin != "ipopt":
+                return self._cold
+            opts = self._nlpsol_options(False)
+            if isinstance(spec, str):  # compiled: every function comes from the library
+                opts.pop("hess_lag", None)
+            opts["ipopt.max_iter"] = self.options.escape_max_iter
+            self._escape_solver = ca.nlpsol("escape", self.plugin, spec, opts)
+        return self._escape_solver
 
     # -- pieces ------------------------------------------------------------------------------
     def initial(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """The straight start point for parameters ``p``."""
         return self.model.initial(np.asarray(p, dtype=float))
 
+    def kkt(
+        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], ...]:
+        """Hessian of the Lagrangian (nx, nx), constraint Jacobian (ng, nx), g (ng,) and the
+        gradient of the Lagrangian (nx,) at ``x`` (scaled units, Lagrangian f + λᵀg)."""
+        return self._kkt_call(x, p, _ONE, lam_g)
+
+    @single_threaded
     def stability(
         self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
     ) -> StabilityVerdict:
         """Reduced-Hessian test at ``x`` with multipliers ``lam_g``."""
-        hess, jac, g = self._kkt(x, p, lam_g)
+        hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
+        self._last_kkt = (np.array(x, dtype=float), hess, jac, g)
         return reduced_hessian_test(
-            np.asarray(hess),
-            np.asarray(jac),
-            np.asarray(g).ravel(),
+            hess,
+            jac,
+            g,
             self.model.lbg,
             np.asarray(lam_g, dtype=float).ravel(),
             self.model.n_eq,
@@ -139,7 +320,10 @@ class ForwardSolver:
         The loads are axisymmetric when the uniform field, the magnet's offset from the base and
         its moment, and gravity (if the robot has mass) are all parallel to the base direction.
         Models stack x as 3-vectors in the base-centred frame, so the generator is u × block.
+        A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane.
         """
+        if "to_spatial" in self.model.meta:
+            return None
         u = p[PARAM_SLICES["base_dir"]]
         vecs = [p[PARAM_SLICES["field"]], p[PARAM_SLICES["mag_mom"]]]
         if np.linalg.norm(p[PARAM_SLICES["mag_mom"]]) > 0.0:
@@ -147,45 +331,87 @@ class ForwardSolver:
         if self.model.meta.get("gravity", True):
             vecs.append(p[PARAM_SLICES["gravity"]])
         for v in vecs:
-            nv = np.linalg.norm(v)
-            if nv > 0.0 and np.linalg.norm(np.cross(u, v)) > 1e-9 * nv:
+            nv = float(np.sqrt(v @ v))
+            c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+            if nv > 0.0 and float(np.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2)) > 1e-9 * nv:
                 return None
-        return np.cross(u, np.asarray(x, dtype=float).reshape(-1, 3)).ravel()
+        b = np.asarray(x, dtype=float).reshape(-1, 3)
+        gen = np.empty_like(b)
+        gen[:, 0] = u[1] * b[:, 2] - u[2] * b[:, 1]
+        gen[:, 1] = u[2] * b[:, 0] - u[0] * b[:, 2]
+        gen[:, 2] = u[0] * b[:, 1] - u[1] * b[:, 0]
+        return gen.ravel()
 
     def evaluate(self, x: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
-        """Positions (m), dipoles, tip (m) and energy terms (J) at ``x``."""
-        pos, dip, tip, terms = self._shape(x, p)
-        e = self.model.energy_scale * np.asarray(terms).ravel()
+        """Positions (m), dipoles, tip (m), energy terms (J) and constraint values g at ``x``."""
+        pos, dip, tip, terms, g = self._shape_call(x, p)
+        e = self.model.energy_scale * terms
         energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
         energy["total"] = float(sum(energy.values()))
-        return {
-            "positions": np.asarray(pos),
-            "dipoles": np.asarray(dip),
-            "tip": np.asarray(tip).ravel(),
-            "energy": energy,
-        }
+        return {"positions": pos, "dipoles": dip, "tip": tip, "energy": energy, "g": g}
 
-    def _ipopt(self, p, x0, lam_g0, lam_x0, warm: bool):
+    def violation(self, g: NDArray[np.float64]) -> float:
+        """Largest constraint violation of constraint values ``g`` (scaled)."""
+        n_eq = self.model.n_eq
+        viol = np.concatenate([np.abs(g[:n_eq]), np.maximum(self.model.lbg[n_eq:] - g[n_eq:], 0.0)])
+        return float(np.max(viol, initial=0.0))
+
+    # -- one NLP solve -----------------------------------------------------------------------
+    def _nlp_solve(
+        self,
+        p: NDArray[np.float64],
+        x0: NDArray[np.float64],
+        lam_g0: NDArray[np.float64] | None,
+        warm: bool,
+        escape: bool = False,
+    ) -> NlpOutcome:
+        """Solve the NLP once from ``x0`` (warm-started with ``lam_g0`` when ``warm``; with the
+        escape iteration limit when ``escape``)."""
+        box = reach_box(self.model, p) if self.options.reach_box else None
+        out = self._nlpsol_call(p, x0, lam_g0, warm, box, escape)
+        if box is not None and np.any(np.abs(out.x) > box - 0.5 * REACH_MARGIN):
+            out = self._nlpsol_call(p, x0, lam_g0, warm, None, escape)
+        return out
+
+    def _nlpsol_call(self, p, x0, lam_g0, warm, box, escape=False) -> NlpOutcome:
         args: dict[str, Any] = {"x0": x0, "p": p, "lbg": self.model.lbg, "ubg": self.model.ubg}
-        solver = self._cold
+        if box is not None:
+            args["lbx"], args["ubx"] = -box, box
+        solver = self._escape_nlpsol() if escape else self._cold
         if warm and lam_g0 is not None:
             solver = self._warm
             args["lam_g0"] = lam_g0
-            args["lam_x0"] = np.zeros(self.model.nx) if lam_x0 is None else lam_x0
-        sol = solver(**args)
-        stats = solver.stats()
-        x = np.asarray(sol["x"]).ravel()
-        lam_g = np.asarray(sol["lam_g"]).ravel()
-        g = np.asarray(sol["g"]).ravel()
-        viol = np.concatenate(
-            [np.abs(g[: self.model.n_eq]), np.maximum(self.model.lbg - g, 0.0)[self.model.n_eq :]]
+            args["lam_x0"] = np.zeros(self.model.nx)
+        try:
+            sol = solver(**args)
+            stats = solver.stats()
+        except RuntimeError as exc:  # a solver that fails by raising, not by a status
+            status = f"Error: {str(exc).strip().splitlines()[-1][:120]}"
+            return NlpOutcome(
+                np.array(x0, float),
+                np.zeros(self.model.lbg.shape[0]),
+                float("nan"),
+                False,
+                status,
+                -1,
+            )
+        x = sol["x"].full().ravel()
+        g = sol["g"].full().ravel()
+        status = str(stats["return_status"])
+        ok = (status in SUCCESS_STATUSES or bool(stats.get("success", False))) and (
+            self.violation(g) < self.options.feasibility_tol
         )
-        ok = stats["return_status"] in SUCCESS_STATUSES and float(np.max(viol, initial=0.0)) < (
-            self.options.feasibility_tol
+        return NlpOutcome(
+            x,
+            sol["lam_g"].full().ravel(),
+            float(sol["f"]),
+            ok,
+            status,
+            int(stats.get("iter_count", -1)),
         )
-        return x, lam_g, float(sol["f"]), ok, stats["return_status"], int(stats["iter_count"])
 
     # -- the solve ---------------------------------------------------------------------------
+    @single_threaded
     def solve(
         self,
         p: NDArray[np.float64],
@@ -218,42 +444,71 @@ class ForwardSolver:
         p = np.asarray(p, dtype=float)
         if x0 is None:
             x0, lam_g0 = self.initial(p), None
-        x, lam_g, _, ok, status, iters = self._ipopt(p, x0, lam_g0, None, warm)
-        verdict = self.stability(x, p, lam_g) if (stability and ok) else None
+        out = self._nlp_solve(p, np.asarray(x0, dtype=float), lam_g0, warm)
+        return self._finish(p, out, t0, stability, escape)
+
+    def _finish(
+        self,
+        p: NDArray[np.float64],
+        out: NlpOutcome,
+        t0: float,
+        stability: bool,
+        escape: bool,
+        verdict: StabilityVerdict | None = None,
+        extra: dict[str, Any] | None = None,
+        shape: dict[str, Any] | None = None,
+    ) -> Equilibrium:
+        """Stability test, saddle escape and the result for a solved NLP (``verdict`` and
+        ``shape``, when given, are those of ``out``)."""
+        if verdict is None and stability and out.ok:
+            verdict = self.stability(out.x, p, out.lam_g)
         escaped = False
         if verdict is not None and not verdict.stable and escape:
-            best = None
-            step = self.options.escape_step / max(np.max(np.abs(verdict.direction)), 1e-12)
-            for sign in (1.0, -1.0):
-                xt = x + sign * step * verdict.direction
-                cand = self._ipopt(p, xt, None, None, False)
-                if not cand[3]:
-                    continue
-                vt = self.stability(cand[0], p, cand[1])
-                if vt.stable and (best is None or cand[2] < best[0][2] - 1e-12):
-                    best = (cand, vt)
-            if best is not None:
-                (x, lam_g, _f, ok, status, iters), verdict = best
+            found = self._escape(p, out, verdict)
+            if found is not None:
+                out, verdict = found
                 escaped = True
-        shape = self.evaluate(x, p)
+                shape = None
+        if shape is None:
+            shape = self.evaluate(out.x, p)
         return Equilibrium(
             positions=shape["positions"],
             dipoles=shape["dipoles"],
             tip=shape["tip"],
             energy=shape["energy"],
-            success=ok,
-            status=status,
-            iterations=iters,
+            success=out.ok,
+            status=out.status,
+            iterations=out.iterations,
             solve_time_s=time.perf_counter() - t0,
             stable=bool(verdict.stable) if verdict is not None else False,
             min_eigenvalue=verdict.min_eigenvalue if verdict is not None else float("nan"),
-            x=x,
-            lam_g=lam_g,
+            x=out.x,
+            lam_g=out.lam_g,
             escaped_saddle=escaped,
             method=self.method,
             model=self.model.rung,
+            extra={**self.result_extra, **(extra or {})},
         )
 
+    def _escape(
+        self, p: NDArray[np.float64], out: NlpOutcome, verdict: StabilityVerdict
+    ) -> tuple[NlpOutcome, StabilityVerdict] | None:
+        """Leave an unstable stationary point along its most negative curvature, both ways,
+        first by ``escape_step`` then by ten times that; the lower stable result, or None."""
+        unit = verdict.direction / max(float(np.max(np.abs(verdict.direction))), 1e-12)
+        for size in (self.options.escape_step, 10.0 * self.options.escape_step):
+            best: tuple[NlpOutcome, StabilityVerdict] | None = None
+            for sign in (1.0, -1.0):
+                cand = self._nlp_solve(p, out.x + sign * size * unit, None, False, escape=True)
+                if not cand.ok:
+                    continue
+                vt = self.stability(cand.x, p, cand.lam_g)
+                if vt.stable and (best is None or cand.f < best[0].f - 1e-12):
+                    best = (cand, vt)
+            if best is not None:
+                return best
+        return None
+
     def with_options(self, **changes: Any) -> ForwardSolver:
-        """A new solver of the same model with some options changed."""
-        return ForwardSolver(self.model, replace(self.options, **changes))
+        """A new solver of the same model and method with some options changed."""
+        return type(self)(self.model, replace(self.options, **changes))

@@ -7,8 +7,20 @@ point, applies the same second-order stability test and returns the same
 ==================  ==============================================================================
 name                what it is
 ==================  ==============================================================================
-ipopt               IPOPT, exact Hessian, tuned warm starts (:class:`ForwardSolver`)
+newton              (default) Newton steps on the KKT system of the previous solution's active set
+                    for continuation steps, IPOPT for cold solves and as the fallback
+                    (:class:`~magchain.solve.newton.NewtonSolver`)
+ipopt               IPOPT, exact Hessian, tuned warm starts
+                    (:class:`~magchain.solve.forward.ForwardSolver`)
 ipopt-lbfgs         IPOPT with its limited-memory (L-BFGS) Hessian
+sqp                 CasADi ``sqpmethod`` with the ``qrqp`` QP solver
+                    (:class:`~magchain.solve.sqp.SqpSolver`)
+ipopt-codegen       IPOPT on C code generated from the graph, compiled once and cached
+newton-codegen      Newton steps and IPOPT fallback on compiled code
+                    (:mod:`magchain.solve.codegen`; both fall back to the graphs without a compiler)
+scipy-slsqp         baseline: scipy SLSQP with exact CasADi derivatives
+scipy-trust-constr  baseline: scipy trust-constr with exact CasADi derivatives and Hessians
+                    (:class:`~magchain.solve.baselines.ScipySolver`)
 ==================  ==============================================================================
 
 Use :func:`make_method` (it validates the name) or ``METHODS[name](model)``.
@@ -17,6 +29,7 @@ Use :func:`make_method` (it validates the name) or ``METHODS[name](model)``.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -25,10 +38,14 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..models.base import SymbolicModel
 from ..results import Equilibrium
+from .baselines import ScipySolver
+from .codegen import CodegenIpopt, CodegenNewton
 from .forward import ForwardSolver, SolverOptions
+from .newton import NewtonSolver
+from .sqp import SqpSolver
 from .stability import StabilityVerdict
 
-__all__ = ["DEFAULT_METHOD", "METHODS", "Method", "make_method"]
+__all__ = ["BASELINES", "DEFAULT_METHOD", "METHODS", "Method", "check_method", "make_method"]
 
 
 @runtime_checkable
@@ -73,35 +90,80 @@ class Method(Protocol):
         ...
 
 
-def _ipopt(model: SymbolicModel) -> Method:
-    return ForwardSolver(model)
+def _ipopt(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return ForwardSolver(model, options)
 
 
-def _ipopt_lbfgs(model: SymbolicModel) -> Method:
-    return ForwardSolver(model, SolverOptions(hessian="limited-memory"))
+def _ipopt_lbfgs(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return ForwardSolver(model, replace(options or SolverOptions(), hessian="limited-memory"))
 
 
-METHODS: dict[str, Callable[[SymbolicModel], Method]] = {
+def _sqp(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return SqpSolver(model, options)
+
+
+def _newton(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return NewtonSolver(model, options)
+
+
+def _ipopt_codegen(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return CodegenIpopt(model, options)
+
+
+def _newton_codegen(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return CodegenNewton(model, options)
+
+
+def _slsqp(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return ScipySolver(model, options, "slsqp")
+
+
+def _trust_constr(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
+    return ScipySolver(model, options, "trust-constr")
+
+
+METHODS: dict[str, Callable[..., Method]] = {
     "ipopt": _ipopt,
     "ipopt-lbfgs": _ipopt_lbfgs,
+    "sqp": _sqp,
+    "newton": _newton,
+    "ipopt-codegen": _ipopt_codegen,
+    "newton-codegen": _newton_codegen,
+    "scipy-slsqp": _slsqp,
+    "scipy-trust-constr": _trust_constr,
 }
-"""Method name -> ``factory(model) -> Method``."""
+"""Method name -> ``factory(model, options=None) -> Method`` (every one a
+:class:`~magchain.solve.forward.ForwardSolver`)."""
 
-DEFAULT_METHOD = "ipopt"
-"""The method ``magchain solve`` uses."""
+DEFAULT_METHOD = "newton"
+"""The method ``magchain solve`` and :func:`magchain.solve.scene_solve.solver_for` use."""
+
+BASELINES = ("scipy-slsqp", "scipy-trust-constr")
+"""Methods that are references for speed, not for use."""
 
 
-def make_method(name: str, model: SymbolicModel) -> Method:
-    """The method ``name`` built for ``model``.
+def check_method(name: str) -> str:
+    """``name`` if it is a registered method.
 
     Raises
     ------
     InputError
         ``name`` is not in :data:`METHODS` (key ``method``).
     """
-    try:
-        factory = METHODS[name]
-    except (KeyError, TypeError):
-        known = ", ".join(sorted(METHODS))
-        raise InputError("method", f"unknown method {name!r} (known: {known})") from None
-    return factory(model)
+    if not isinstance(name, str) or name not in METHODS:
+        known = ", ".join(METHODS)
+        raise InputError("method", f"unknown method {name!r} (known: {known})")
+    return name
+
+
+def make_method(
+    name: str, model: SymbolicModel, options: SolverOptions | None = None
+) -> ForwardSolver:
+    """The method ``name`` built for ``model`` (with solver ``options``).
+
+    Raises
+    ------
+    InputError
+        ``name`` is not in :data:`METHODS` (key ``method``).
+    """
+    return METHODS[check_method(name)](model, options)

@@ -5,26 +5,36 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..models.base import pack_params
+from ..fidelity import choose, solve_with_fidelity
 from ..models.factory import build_model
 from ..results import Equilibrium, equilibrium_json
 from ..scene import Scene
-from .continuation import ContinuationOptions, solve_path
+from .continuation import ContinuationOptions
 from .forward import ForwardSolver, SolverOptions
+from .methods import DEFAULT_METHOD, check_method, make_method
 
 __all__ = ["SceneResult", "scene_json", "solve_scene", "solver_for"]
 
-_SOLVERS: dict[tuple[Any, str, SolverOptions], ForwardSolver] = {}
+_SOLVERS: dict[tuple[Any, str, SolverOptions, str], ForwardSolver] = {}
 
 
 def solver_for(
-    robot: Any, rung: str = "full", options: SolverOptions | None = None
+    robot: Any,
+    rung: str = "full",
+    options: SolverOptions | None = None,
+    method: str = DEFAULT_METHOD,
 ) -> ForwardSolver:
-    """The forward solver of ``robot`` at model rung ``rung``, built on first use and cached."""
+    """The forward solver of ``robot`` at model rung ``rung``, built on first use and cached.
+
+    ``method`` names a method of :data:`magchain.solve.methods.METHODS` built on
+    :class:`ForwardSolver` (default: Newton steps for continuation, IPOPT for cold solves and
+    as the fallback); an unknown name raises :class:`~magchain.errors.InputError`.
+    """
     opts = options or SolverOptions()
-    key = (robot, rung, opts)
+    key = (robot, rung, opts, method)
     if key not in _SOLVERS:
-        _SOLVERS[key] = ForwardSolver(build_model(robot, rung), opts)
+        check_method(method)
+        _SOLVERS[key] = make_method(method, build_model(robot, rung), opts)
     return _SOLVERS[key]
 
 
@@ -37,8 +47,9 @@ class SceneResult:
     scene : Scene
     steps : tuple of Equilibrium
     model : dict
-        ``{"name": rung, "estimated_error": m}``: the rung solved and its estimated largest
-        position error in m (0 for the full model).
+        ``{"name": rung, "estimated_error": m, ...}``: the rung solved and its estimated largest
+        sphere position error in m against the exact-field, all-pairs reference
+        (:class:`magchain.fidelity.ModelChoice`).
     """
 
     scene: Scene
@@ -52,11 +63,12 @@ class SceneResult:
 
 
 def choose_rung(scene: Scene) -> tuple[str, float | None]:
-    """The model rung for ``scene`` and its estimated error in m (``[model]`` table)."""
-    fidelity = scene.model.fidelity
-    if fidelity in ("full", "auto"):
-        return "full", 0.0
-    return fidelity, None
+    """The model rung for ``scene`` and its estimated error in m (``[model]`` table).
+
+    ``auto`` runs the pilot solve of :mod:`magchain.fidelity`; an explicit rung comes back as its
+    canonical name with no estimate (:func:`solve_scene` estimates every rung it solves).
+    """
+    return choose(scene)
 
 
 def solve_scene(
@@ -65,11 +77,8 @@ def solve_scene(
     continuation: ContinuationOptions | None = None,
 ) -> SceneResult:
     """Solve every step of ``scene`` in order, each from the previous shape."""
-    rung, estimate = choose_rung(scene)
-    solver = solver_for(scene.robot, rung, options)
-    params = [pack_params(scene.base, env) for env in scene.steps]
-    steps = solve_path(solver, params, continuation)
-    return SceneResult(scene, tuple(steps), {"name": rung, "estimated_error": estimate})
+    steps, choice = solve_with_fidelity(scene, options=options, continuation=continuation)
+    return SceneResult(scene, tuple(steps), choice.json())
 
 
 def scene_json(result: SceneResult) -> dict[str, Any]:

@@ -1,0 +1,174 @@
+"""Newton steps on the KKT system for continuation, with IPOPT as the fallback.
+
+A continuation step changes the loads a little, so the new equilibrium is close to the previous
+one and has the same active constraints. On that active set the equilibrium solves the square
+system of the KKT conditions
+
+    ∇f(x) + Aᵀλ = 0,    g_A(x) = lbg_A,
+
+which Newton's method solves in two or three iterations from the previous shape and multipliers,
+each a single evaluation of the Hessian of the Lagrangian and one dense linear solve, with none
+of an interior-point method's barrier and line-search machinery. The step is handed to IPOPT
+(warm-started from the same point, with the saddle escape) when Newton does not converge within
+``newton_max_iter`` iterations, takes a step longer than ``newton_max_step``, ends with an active
+inequality pulling instead of pushing (the active set changed: a contact opens), a violated
+constraint (a contact closes) or a reduced Hessian that is not positive definite. The stability
+test is run on every Newton result, whatever the caller asked, because Newton's method does not
+know minima from saddles.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import lapack
+
+from ..results import Equilibrium
+from .fastcall import DenseCall
+from .forward import ForwardSolver, NlpOutcome, model_functions
+from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
+from .threads import single_threaded
+
+__all__ = ["NEWTON_STATUS", "NewtonSolver"]
+
+NEWTON_STATUS = "Newton_Converged"
+"""``Equilibrium.status`` of a step solved by Newton's method."""
+
+
+class NewtonSolver(ForwardSolver):
+    """Continuation steps by Newton's method on the KKT system; cold solves and fallback by IPOPT.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    options : SolverOptions
+        The ``newton_*`` fields set the iteration; the others configure the IPOPT fallback.
+
+    Notes
+    -----
+    A result that IPOPT produced after Newton gave up carries ``extra["fallback"]``, the reason
+    Newton gave up.
+    """
+
+    method = "newton"
+
+    @single_threaded
+    def solve(
+        self,
+        p: NDArray[np.float64],
+        x0: NDArray[np.float64] | None = None,
+        lam_g0: NDArray[np.float64] | None = None,
+        *,
+        warm: bool = True,
+        stability: bool = True,
+        escape: bool = True,
+    ) -> Equilibrium:
+        """Equilibrium for parameters ``p``: Newton from (``x0``, ``lam_g0``) when both are
+        given and ``warm``; otherwise (and when Newton gives up) IPOPT. Parameters as in
+        :meth:`ForwardSolver.solve`."""
+        if x0 is None or lam_g0 is None or not warm:
+            return super().solve(p, x0, lam_g0, warm=warm, stability=stability, escape=escape)
+        t0 = time.perf_counter()
+        p = np.asarray(p, dtype=float)
+        found, reason = self.newton(p, np.asarray(x0, dtype=float), np.asarray(lam_g0, float))
+        if found is not None:
+            out, verdict, shape = found
+            return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
+        eq = ForwardSolver.solve(self, p, x0, lam_g0, warm=True, stability=stability, escape=escape)
+        return replace(
+            eq, solve_time_s=time.perf_counter() - t0, extra={**eq.extra, "fallback": reason}
+        )
+
+    def _build_functions(self) -> None:
+        super()._build_functions()
+        self._residual = model_functions(self.model)["residual"]
+        self._residual_call = DenseCall(self._residual)
+
+    def newton(
+        self, p: NDArray[np.float64], x: NDArray[np.float64], lam: NDArray[np.float64]
+    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, str]:
+        """Newton's method on the KKT system of the active set at (``x``, ``lam``).
+
+        The iteration is a chord method: the KKT matrix is the one of the start point (reused
+        from the stability test that accepted it, when there was one) and is refreshed only
+        when the residual stops falling fast; each iteration then costs one evaluation of
+        ∇L and g, not of the Hessian. The Hessian is evaluated once at the end, for the
+        stability test of the result and as the next step's KKT matrix.
+
+        Returns
+        -------
+        found : tuple or None
+            (outcome, stability verdict, evaluated shape) of a stable KKT point, or None.
+        reason : str
+            Why Newton gave up (empty when it did not).
+        """
+        o, model = self.options, self.model
+        nx, lbg, n_eq = model.nx, model.lbg, model.n_eq
+        x = x.copy()
+        lam = lam.copy()
+        cached = self._last_kkt
+        if cached is not None and np.array_equal(cached[0], x):
+            _, hess, jac, g = cached
+        else:
+            hess, jac, g, _ = self.kkt(x, p, lam)
+        active = active_set(g, lbg, lam, n_eq)
+        lam[~active] = 0.0
+        idx = np.flatnonzero(active)
+        lu = self._factor(hess, jac[idx])
+        if lu is None:
+            return None, "singular KKT matrix"
+        last = np.inf
+        for it in range(o.newton_max_iter + 1):
+            grad, g = self._residual_call(x, p, lam)
+            r = np.concatenate([grad, g[idx] - lbg[idx]])
+            res = float(np.max(np.abs(r)))
+            if not np.isfinite(res):
+                return None, "non-finite residual"
+            if res <= o.newton_tol:
+                break
+            if it == o.newton_max_iter:
+                return None, "no convergence"
+            if res > 0.1 * last:  # the chord is too old: a true Newton step
+                hess, jac, _, _ = self.kkt(x, p, lam)
+                lu = self._factor(hess, jac[idx])
+                if lu is None:
+                    return None, "singular KKT matrix"
+            last = res
+            step, info = lapack.dgetrs(lu[0], lu[1], -r)
+            if info != 0:
+                return None, "singular KKT matrix"
+            dx = step[:nx]
+            if not np.all(np.isfinite(step)) or float(np.max(np.abs(dx))) > o.newton_max_step:
+                return None, "step too long"
+            x += dx
+            lam[idx] += step[nx:]
+        ineq = idx[idx >= n_eq]
+        if ineq.size and float(np.max(lam[ineq])) > ACTIVE_MULTIPLIER:
+            return None, "active set changed (a contact opens)"
+        if self.violation(g) > o.feasibility_tol:
+            return None, "active set changed (a constraint is violated)"
+        hess, jac, g, _ = self.kkt(x, p, lam)
+        self._last_kkt = (x.copy(), hess, jac, g)
+        verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active)
+        if not verdict.stable:
+            return None, "not a minimum"
+        shape = self.evaluate(x, p)
+        f = shape["energy"]["total"] / model.energy_scale
+        return (NlpOutcome(x, lam, f, True, NEWTON_STATUS, it), verdict, shape), ""
+
+    @staticmethod
+    def _factor(hess: NDArray[np.float64], a: NDArray[np.float64]) -> tuple | None:
+        nx, na = hess.shape[0], a.shape[0]
+        k = np.zeros((nx + na, nx + na), order="F")
+        k[:nx, :nx] = hess
+        k[:nx, nx:] = a.T
+        k[nx:, :nx] = a
+        lu, piv, info = lapack.dgetrf(k, overwrite_a=1)
+        d = np.abs(np.diag(lu))
+        if info != 0 or not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0):
+            return None
+        return lu, piv

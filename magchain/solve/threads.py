@@ -1,0 +1,71 @@
+"""One BLAS thread while solving.
+
+The forward solvers factorize many small dense matrices (tens to a few hundred rows). A threaded
+BLAS (OpenBLAS, as numpy and scipy ship it) splits such factorizations across threads, which on a
+machine whose cores are busy with other work costs far more than it saves: an LU factorization of
+a 150×150 KKT matrix, 0.2 ms on one thread, took 5–50 ms with two threads on the shared 2-core
+machine the benchmarks ran on (a continuation step of the 20-sphere chain: 4 ms against 260 ms).
+
+:func:`single_threaded` limits every BLAS library loaded in the process to one thread while a
+solve runs and restores the previous limits when the last concurrent solve ends (a reference
+count, so that solves in several threads do not undo each other's limit). It uses
+``threadpoolctl`` when it is installed and does nothing otherwise.
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+__all__ = ["blas_limit_available", "single_threaded", "single_threaded_blas"]
+
+try:  # optional: without it solves run with the BLAS's own thread count
+    from threadpoolctl import ThreadpoolController
+except ImportError:  # pragma: no cover - depends on the environment
+    ThreadpoolController = None
+
+_lock = threading.Lock()
+_state: dict[str, Any] = {"depth": 0, "limiter": None, "controller": None}
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def blas_limit_available() -> bool:
+    """Whether BLAS threads can be limited here (``threadpoolctl`` is installed)."""
+    return ThreadpoolController is not None
+
+
+@contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Context in which BLAS libraries use one thread (re-entrant and thread-safe)."""
+    if ThreadpoolController is None:
+        yield
+        return
+    with _lock:
+        if _state["depth"] == 0:
+            if _state["controller"] is None:
+                _state["controller"] = ThreadpoolController()
+            _state["limiter"] = _state["controller"].limit(limits=1, user_api="blas")
+        _state["depth"] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _state["depth"] -= 1
+            if _state["depth"] == 0 and _state["limiter"] is not None:
+                _state["limiter"].restore_original_limits()
+                _state["limiter"] = None
+
+
+def single_threaded(func: F) -> F:
+    """Decorator: run ``func`` inside :func:`single_threaded_blas`."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with single_threaded_blas():
+            return func(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]

@@ -1,0 +1,235 @@
+"""Benchmark of the forward methods: build, cold solve, continuation step, accuracy, chain length.
+
+    .venv/bin/python scripts/bench_forward.py            # full: about 5 minutes on 2 idle cores
+    .venv/bin/python scripts/bench_forward.py --quick    # about 1 minute
+
+Writes ``bench/forward.csv`` (one row per method and load path), ``bench/forward.md`` (the tables
+of the README's speed section) and ``figures/forward_scaling.png`` (time against chain length
+per method, log-log). Everything of one table comes from the same run, so its ratios are
+meaningful even on a busy machine; the absolute times are not (the script prints the load
+average it started with).
+
+The compiled methods (``*-codegen``) compile C code on their first use on a machine (tens of
+seconds, then cached, see :mod:`magchain.solve.codegen`); their build time is that of the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from magchain.models.factory import build_model
+from magchain.outputs import save_figure, write_text
+from magchain.solve.forward import model_functions
+from magchain.solve.methods import METHODS
+from magchain.solve.speed import SpeedRow, measure, reference_path, uniform_path, validation_path
+
+ROOT = Path(__file__).resolve().parents[1]
+SLOW = {"scipy-slsqp", "scipy-trust-constr", "ipopt-lbfgs"}
+
+
+@dataclass(frozen=True)
+class Case:
+    """What to measure for one method on one path."""
+
+    method: str
+    cold: tuple[float, ...]
+    warm: tuple[float, ...]
+    repeats: int = 3
+
+
+def _steps(last: int) -> tuple[float, ...]:
+    return tuple(float(a) for a in range(last + 1))
+
+
+def plan(quick: bool) -> list[tuple[str, int, list[Case]]]:
+    """(family, spheres, cases) to run."""
+    cold4 = (0.0, 30.0, 60.0, 90.0)
+    if quick:
+        v10 = [
+            Case("newton", cold4, _steps(90)),
+            Case("ipopt", cold4, _steps(90)),
+            Case("sqp", cold4, _steps(30)),
+            Case("ipopt-lbfgs", cold4, ()),
+            Case("scipy-slsqp", cold4, ()),
+        ]
+        return [("validation", 10, v10), ("uniform", 20, [Case("newton", (30.0,), _steps(10))])]
+    v10 = [Case(m, cold4, _steps(90)) for m in METHODS if m not in SLOW]
+    v10 += [
+        Case("ipopt-lbfgs", cold4, _steps(10)),
+        Case("scipy-slsqp", cold4, _steps(10)),
+        Case("scipy-trust-constr", (30.0,), ()),
+    ]
+    runs = [("validation", 10, v10)]
+    for n, last in ((5, 30), (10, 30), (20, 30), (50, 10)):
+        cases = [Case(m, (30.0,), _steps(last)) for m in ("newton", "ipopt")]
+        if n <= 20:  # sqp: one cold solve of 50 spheres ran for minutes (dense QPs)
+            cases.append(Case("sqp", (30.0,), _steps(last)))
+            cases.append(Case("scipy-slsqp", (30.0,), ()))
+            cases.append(Case("ipopt-lbfgs", (30.0,), ()))
+        runs.append(("uniform", n, cases))
+    return runs
+
+
+def run(quick: bool, only: set[str] | None) -> tuple[list[SpeedRow], dict[tuple[str, int], float]]:
+    rows: list[SpeedRow] = []
+    model_build: dict[tuple[str, int], float] = {}
+    for family, n, cases in plan(quick):
+        cases = [c for c in cases if only is None or c.method in only]
+        if not cases:
+            continue
+        path = validation_path(n) if family == "validation" else uniform_path(n)
+        t0 = time.perf_counter()
+        model = build_model(path.robot)
+        model_functions(model)  # the Hessian and KKT functions every method shares
+        model_build[(family, n)] = time.perf_counter() - t0
+        last = max(max(c.warm, default=0.0) for c in cases)
+        angles = sorted({*_steps(int(last)), *(a for c in cases for a in c.cold)})
+        ref = dict(zip(angles, reference_path(model, path, angles), strict=True))
+        for c in cases:
+            t = time.perf_counter()
+            repeats = 1 if c.method in SLOW or n > 20 else c.repeats
+            row = measure(c.method, model, path, ref, c.cold, c.warm, repeats=repeats)
+            rows.append(row)
+            print(
+                f"{family:10s} n={n:3d} {c.method:19s} build {row.build_s:6.2f} s  "
+                f"cold {row.cold_ms:9.2f} ms  warm {row.warm_ms:8.3f} ms  "
+                f"err {row.error_m:.1e} m  ({time.perf_counter() - t:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
+    return rows, model_build
+
+
+def _fmt(v: float, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return f"{v:.{digits}g}"
+
+
+def markdown(rows: list[SpeedRow], model_build: dict, header: str) -> str:
+    out = io.StringIO()
+    out.write(header)
+    val = [r for r in rows if r.family == "validation"]
+    if val:
+        by = {r.method: r for r in val}
+        slsqp = by.get("scipy-slsqp")
+        ipopt = by.get("ipopt")
+        out.write(
+            "\n### Validation chain (10 spheres, magnet on the gimbal path, ψ 0 → 90°)\n\n"
+            "Model graph and its Hessian, built once and shared by every method:"
+            f" {model_build.get(('validation', 10), float('nan')):.2f} s; build: what each"
+            " method adds (its solver instances, compiling for the codegen methods)."
+            " Cold: median of solves from the straight chain (ψ = 0, 30, 60, 90° unless"
+            " fewer are listed); warm: median continuation step of 1° in ψ; both include the"
+            " stability test (trust-constr: ψ = 30° only). Error: largest sphere position"
+            " error against IPOPT at tol = 1e-12, over every solve timed.\n\n"
+            "| method | build (s) | cold (ms) | cold iters | warm step (ms) | steps |"
+            " error (m) | cold speed-up vs SLSQP | warm speed-up vs IPOPT | converged, stable |\n"
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n"
+        )
+        for r in val:
+            vs_slsqp = slsqp.cold_ms / r.cold_ms if slsqp else float("nan")
+            vs_ipopt = ipopt.warm_ms / r.warm_ms if ipopt else float("nan")
+            out.write(
+                f"| {r.method} | {_fmt(r.build_s)} | {_fmt(r.cold_ms)} |"
+                f" {_fmt(r.cold_iterations)} ({r.cold_solves}) | {_fmt(r.warm_ms)} |"
+                f" {r.warm_steps} | {_fmt(r.error_m, 2)} | {_fmt(vs_slsqp)}× |"
+                f" {_fmt(vs_ipopt)}× | {'yes' if r.success and r.stable else 'NO'} |\n"
+            )
+    uni = [r for r in rows if r.family == "uniform"]
+    if uni:
+        out.write(
+            "\n### Chain length (uniform 10 mT field turned from the axis, gravity)\n\n"
+            "Cold at ψ = 30°; warm: median step of 1° (continuation bisects a step that moves"
+            " a sphere more than 0.25 d, so long chains need several solves per step).\n\n"
+            "| spheres | method | model + Hessian (s) | build (s) | cold (ms) | warm step (ms) |"
+            " solves / step | error (m) |\n|---:|---|---:|---:|---:|---:|---:|---:|\n"
+        )
+        for r in sorted(uni, key=lambda r: (r.spheres, r.method)):
+            out.write(
+                f"| {r.spheres} | {r.method} | {_fmt(model_build[('uniform', r.spheres)])} |"
+                f" {_fmt(r.build_s)} | {_fmt(r.cold_ms)} | {_fmt(r.warm_ms)} |"
+                f" {_fmt(r.warm_solves)} | {_fmt(r.error_m, 2)} |\n"
+            )
+    return out.getvalue()
+
+
+def figure(rows: list[SpeedRow], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    uni = [r for r in rows if r.family == "uniform"]
+    methods = sorted({r.method for r in uni})
+    colours = {m: f"C{i}" for i, m in enumerate(methods)}
+    sizes = sorted({r.spheres for r in uni})
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for method in methods:
+        rs = sorted((r for r in uni if r.method == method), key=lambda r: r.spheres)
+        axes[0].plot(
+            [r.spheres for r in rs], [r.cold_ms for r in rs], "o-", c=colours[method], label=method
+        )
+        warm = [(r.spheres, r.warm_ms) for r in rs if math.isfinite(r.warm_ms)]
+        if warm:
+            axes[1].plot(*zip(*warm, strict=True), "o-", c=colours[method], label=method)
+    titles = ("cold solve from the straight chain", "continuation step of 1° (with bisections)")
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.minorticks_off()
+        ax.set_xlabel("spheres")
+        ax.set_ylabel("wall time (ms)")
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Forward methods against chain length (uniform 10 mT field, gravity)", fontsize=10)
+    save_figure(fig, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a subset, about 1 minute")
+    ap.add_argument("--out-dir", type=Path, default=ROOT / "bench", help="CSV and Markdown")
+    ap.add_argument("--figure", type=Path, default=ROOT / "figures" / "forward_scaling.png")
+    ap.add_argument("--methods", nargs="*", help="only these methods")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    t0 = time.perf_counter()
+    rows, model_build = run(args.quick, set(args.methods) if args.methods else None)
+    wall = time.perf_counter() - t0
+    header = (
+        f"Measured by `scripts/bench_forward.py{' --quick' if args.quick else ''}` in"
+        f" {wall:.0f} s on {os.cpu_count()} cores (1-minute load average {load:.1f} at the"
+        " start; wall times).\n"
+    )
+    suffix = "_quick" if args.quick else ""
+    buf = io.StringIO()
+    fields = list(asdict(rows[0]).keys()) if rows else []
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        row = asdict(r)
+        writer.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in row.items()})
+    write_text(args.out_dir / f"forward{suffix}.csv", buf.getvalue())
+    write_text(args.out_dir / f"forward{suffix}.md", markdown(rows, model_build, header))
+    if any(r.family == "uniform" for r in rows):
+        fig_path = args.figure
+        if args.quick:
+            fig_path = fig_path.with_name(fig_path.stem + "_quick" + fig_path.suffix)
+        figure(rows, fig_path)
+    print(markdown(rows, model_build, header))
+    return 0 if all(r.success for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
