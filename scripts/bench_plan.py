@@ -1,0 +1,204 @@
+"""Benchmark of the inverse planner: both methods on the validation chain with the N52 magnet.
+
+    .venv/bin/python scripts/bench_plan.py               # about 3 minutes on 2 idle cores
+    .venv/bin/python scripts/bench_plan.py --targets 20 --trajectory 10   # a quick look
+
+Scene: ``problems/plan_validation.toml`` (ten 3.175 mm spheres, 0.5 mm Ecoflex skin, gravity,
+the 76.2 × 38.1 mm N52 magnet; magnet centre below z = 0 in a box, spheres at least one magnet
+diameter from it). Reachable targets: the tips the chain reaches when the magnet moves from the
+scene's starting pose straight to random poses in the box (0.15–0.35 m from the base, random
+dipole direction), each realized by continuation. Trajectory: the tips produced by the magnet
+going once round a circle of 6 cm radius in the y-z plane (centre at (0.25, 0, −0.12) m, dipole
+along +x), realized by continuation, planned point by point.
+
+For each method: the share of targets reached (realized tip within 0.1 mm, stable, on the branch
+the plan assumed), median and worst wall time of a cold plan (from the starting equilibrium, which
+is solved once and timed separately) and of a trajectory point. Method "kkt" is timed as shipped
+(its failures repaired by outer iterations) and reported raw (reached without repair).
+
+Writes ``bench/plan.json`` (every number) and ``bench/plan.md`` (the README table). Times depend
+on the machine's load: the script prints the load average it started with.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from magchain.outputs import write_json, write_text
+from magchain.scene_io import load_scene
+from magchain.solve.inverse import PlanConstraints, Planner, PlanOptions, Pose
+from magchain.solve.scene_solve import solver_for
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = ROOT / "problems" / "plan_validation.toml"
+
+
+def random_targets(planner: Planner, start, n: int, seed: int) -> list[np.ndarray]:
+    """Tips realized by moving the magnet from ``start`` to random poses in the box."""
+    rng = np.random.default_rng(seed)
+    c = planner.constraints
+    out: list[np.ndarray] = []
+    while len(out) < n:
+        centre = rng.uniform(c.lower, c.upper)
+        if not 0.15 < np.linalg.norm(centre) < 0.35:
+            continue
+        u = rng.normal(size=3)
+        st, snap, _ = planner.walk(start, Pose(centre, u / np.linalg.norm(u)))
+        if not snap and st.eq.stable:
+            out.append(st.eq.tip)
+    return out
+
+
+def circle_targets(planner: Planner, start, n: int) -> list[np.ndarray]:
+    """Tips realized by the magnet going round a circle in the y-z plane (continuation)."""
+    out = []
+    st = start
+    for a in np.linspace(0.0, 2.0 * np.pi, n, endpoint=False):
+        centre = np.array([0.25, 0.06 * np.sin(a), -0.12 + 0.06 * np.cos(a)])
+        st, _, _ = planner.walk(st, Pose(centre, np.array([1.0, 0.0, 0.0])))
+        out.append(st.eq.tip)
+    return out
+
+
+def summary(results, times) -> dict:
+    reached = [r.reached for r in results]
+    raw = [r.reached and not r.repaired for r in results]
+    t = 1e3 * np.asarray(times)
+    its = [r.iterations for r in results]
+    solves = [r.forward_solves for r in results]
+    return {
+        "count": len(results),
+        "reached": int(sum(reached)),
+        "reached_without_repair": int(sum(raw)),
+        "median_ms": float(np.median(t)),
+        "worst_ms": float(np.max(t)),
+        "mean_ms": float(np.mean(t)),
+        "median_iterations": float(np.median(its)),
+        "median_forward_solves": float(np.median(solves)),
+        "worst_tip_error_reached_m": float(
+            max((r.tip_error for r in results if r.reached), default=float("nan"))
+        ),
+        "first_attempt_failures": dict(
+            Counter(r.message.split(";")[0] for r in results if r.repaired or not r.reached)
+        ),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--targets", type=int, default=60, help="reachable targets (cold plans)")
+    ap.add_argument("--trajectory", type=int, default=40, help="points of the trajectory")
+    ap.add_argument("--seed", type=int, default=2024)
+    ap.add_argument("--out", default=str(ROOT / "bench" / "plan"), help="output stem")
+    args = ap.parse_args()
+    load = os.getloadavg()[0]
+    print(f"load average at start: {load:.2f} on {os.cpu_count()} cores")
+
+    scene = load_scene(SCENE)
+    env = scene.steps[0]
+    cons = PlanConstraints.from_settings(scene.plan, env.magnet)
+    t0 = time.perf_counter()
+    solver = solver_for(scene.robot)
+    build_forward = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    planners = {
+        "outer": Planner(solver, scene.base, env, cons, PlanOptions(method="outer")),
+        "kkt": Planner(solver, scene.base, env, cons, PlanOptions(method="kkt")),
+    }
+    build_sens = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    start = planners["outer"].start_state()
+    start_s = time.perf_counter() - t0
+    # build the KKT NLP once outside the timings (it is cached per model and active set)
+    t0 = time.perf_counter()
+    planners["kkt"].plan(start.eq.tip, start)
+    build_kkt = time.perf_counter() - t0
+
+    targets = random_targets(planners["outer"], start, args.targets, args.seed)
+    path = circle_targets(planners["outer"], start, args.trajectory)
+    out: dict = {
+        "scene": str(SCENE.relative_to(ROOT)),
+        "machine": {
+            "load_average": load,
+            "cores": os.cpu_count(),
+            "python": platform.python_version(),
+        },
+        "build_s": {
+            "forward_solver": build_forward,
+            "sensitivities": build_sens,
+            "kkt_nlp": build_kkt,
+        },
+        "start_equilibrium_s": start_s,
+        "methods": {},
+    }
+    for name, planner in planners.items():
+        results, times = [], []
+        for tgt in targets:
+            t0 = time.perf_counter()
+            res = planner.plan(tgt, start)
+            times.append(time.perf_counter() - t0)
+            results.append(res)
+        cold = summary(results, times)
+        results, times = [], []
+        st = start
+        for tgt in path:
+            t0 = time.perf_counter()
+            res = planner.plan(tgt, st)
+            times.append(time.perf_counter() - t0)
+            results.append(res)
+            st = res.state
+        traj = summary(results, times)
+        out["methods"][name] = {"cold": cold, "trajectory": traj}
+        print(f"{name}: cold {cold}\n{name}: trajectory {traj}")
+
+    write_json(f"{args.out}.json", out)
+    write_text(f"{args.out}.md", table(out))
+    print(table(out))
+
+
+def table(out: dict) -> str:
+    m = out["machine"]
+    lines = [
+        f"Validation chain + N52 magnet (`{out['scene']}`); load average {m['load_average']:.1f} "
+        f"on {m['cores']} cores at the start of the run.",
+        "",
+        "| method | targets reached (cold) | without repair | cold plan median / worst (ms) "
+        "| trajectory points reached | trajectory point median / worst (ms) "
+        "| median iterations (cold) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, r in out["methods"].items():
+        c, t = r["cold"], r["trajectory"]
+        lines.append(
+            f"| {name} | {c['reached']}/{c['count']} | {c['reached_without_repair']}/{c['count']} "
+            f"| {c['median_ms']:.0f} / {c['worst_ms']:.0f} "
+            f"| {t['reached']}/{t['count']} | {t['median_ms']:.1f} / {t['worst_ms']:.0f} "
+            f"| {c['median_iterations']:.0f} |"
+        )
+    for name, r in out["methods"].items():
+        fails = r["cold"]["first_attempt_failures"]
+        if fails:
+            what = "; ".join(f"{v} × {k}" for k, v in sorted(fails.items(), key=lambda kv: -kv[1]))
+            lines += ["", f"Cold plans of {name} not reached at the first attempt: {what}."]
+    b = out["build_s"]
+    lines += [
+        "",
+        f"Built once: forward solver {b['forward_solver']:.2f} s, sensitivity functions "
+        f"{b['sensitivities']:.2f} s, KKT NLP (and its first plan) {b['kkt_nlp']:.2f} s; the "
+        f"starting equilibrium (cold, from straight) {1e3 * out['start_equilibrium_s']:.0f} ms. "
+        "Iterations: outer steps (method outer), IPOPT iterations of the NLP plus outer steps "
+        "of a repair (method kkt).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
