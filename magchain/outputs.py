@@ -35,8 +35,12 @@ def write_json(path: str | Path | None, obj: Any) -> None:
     write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
-def save_figure(fig: Any, path: str | Path, dpi: int = 150) -> None:
-    """Save a Matplotlib figure atomically (the format follows the suffix of ``path``)."""
+def save_figure(fig: Any, path: str | Path, dpi: int = 150, close: bool = True) -> None:
+    """Save a Matplotlib figure atomically (the format follows the suffix of ``path``).
+
+    With ``close`` (default) the figure is closed afterwards, so repeated calls in one process do
+    not pile figures up.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
@@ -47,3 +51,8 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 150) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    finally:
+        if close:
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)

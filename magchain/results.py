@@ -72,8 +72,16 @@ class Equilibrium:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def _number(v: float) -> float | None:
+    """A float for JSON; a non-finite value (a failed solve's) becomes null."""
+    return float(v) if np.isfinite(v) else None
+
+
 def _floats(a: NDArray[np.float64]) -> list:
-    return np.asarray(a, dtype=float).tolist()
+    arr = np.asarray(a, dtype=float)
+    if np.all(np.isfinite(arr)):
+        return arr.tolist()
+    return np.where(np.isfinite(arr), arr, None).tolist()
 
 
 def equilibrium_json(eq: Equilibrium) -> dict[str, Any]:
@@ -85,7 +93,7 @@ def equilibrium_json(eq: Equilibrium) -> dict[str, Any]:
         "positions": _floats(eq.positions),
         "dipoles": _floats(eq.dipoles),
         "tip": _floats(eq.tip),
-        "energy": {k: float(v) for k, v in eq.energy.items()},
+        "energy": {k: _number(v) for k, v in eq.energy.items()},
         "iterations": int(eq.iterations),
         "solve_time_s": float(eq.solve_time_s),
         "min_eigenvalue": None if not np.isfinite(eq.min_eigenvalue) else eq.min_eigenvalue,

@@ -8,11 +8,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from scipy.constants import mu_0
+
 from .errors import InputError
-from .physics.dipole import sphere_moment
+from .physics.dipole import cylinder_moment, sphere_moment
 from .validate import integer, non_negative, positive
 
-__all__ = ["BallChain", "tube_second_moment"]
+__all__ = [
+    "BallChain",
+    "ParticleRod",
+    "TipMagnetRod",
+    "rod_second_moment",
+    "tube_second_moment",
+]
 
 
 def tube_second_moment(inner_diameter: float, outer_diameter: float) -> float:
@@ -88,3 +96,167 @@ class BallChain:
     def length(self) -> float:
         """Centre-to-distal-pole length of the straight chain, (n − 1)·d + d/2, in m."""
         return (self.spheres - 0.5) * self.sphere_diameter
+
+
+def rod_second_moment(diameter: float) -> float:
+    """Second moment of area of a solid round rod, I = πD⁴/64, in m⁴ (diameter in m)."""
+    return math.pi * diameter**4 / 64.0
+
+
+@dataclass(frozen=True)
+class TipMagnetRod:
+    """A silicone rod clamped at its base with a rigid cylinder magnet at its free end.
+
+    The magnet is part of the robot's length: the flexible rod spans ``length − magnet_length``
+    from the base, then the magnet (rigid, dipole along its own axis) ends at the tip.
+
+    Attributes
+    ----------
+    length : float
+        Base-to-tip length of the straight robot in m, magnet included (> ``magnet_length``).
+    outer_diameter : float
+        Rod diameter in m (the magnet is encased in it: ``magnet_diameter <= outer_diameter``).
+    youngs_modulus : float
+        Young's modulus E of the rod in Pa (> 0).
+    magnet_diameter, magnet_length : float
+        Size of the cylinder magnet in m.
+    magnet_moment : float
+        Magnitude of the magnet's dipole moment in A m²; :meth:`from_remanence` computes it
+        as Br·(πD²L/4)/μ0.
+    mass_per_length : float
+        Linear density of the rod in kg/m (default 0).
+    magnet_mass : float
+        Mass of the magnet in kg (default 0).
+    """
+
+    length: float
+    outer_diameter: float
+    youngs_modulus: float
+    magnet_diameter: float
+    magnet_length: float
+    magnet_moment: float
+    mass_per_length: float = 0.0
+    magnet_mass: float = 0.0
+
+    design = "tip_magnet_rod"
+    magnet_nodes = 1
+    """Rod nodes on the rigid magnet besides the one where it is attached (its distal end)."""
+
+    def __post_init__(self) -> None:
+        for key in (
+            "length",
+            "outer_diameter",
+            "youngs_modulus",
+            "magnet_diameter",
+            "magnet_length",
+            "magnet_moment",
+        ):
+            object.__setattr__(self, key, positive(key, getattr(self, key)))
+        for key in ("mass_per_length", "magnet_mass"):
+            object.__setattr__(self, key, non_negative(key, getattr(self, key)))
+        if self.length <= self.magnet_length:
+            raise InputError(
+                "length",
+                f"must be > magnet_length ({self.magnet_length!r} m) so that the rod has a "
+                f"flexible part; instead received {self.length!r}",
+            )
+        if self.magnet_diameter > self.outer_diameter:
+            raise InputError(
+                "magnet_diameter",
+                f"must be <= outer_diameter ({self.outer_diameter!r} m): the magnet is encased "
+                f"in the rod; instead received {self.magnet_diameter!r}",
+            )
+
+    @classmethod
+    def from_remanence(
+        cls,
+        length: float,
+        outer_diameter: float,
+        youngs_modulus: float,
+        magnet_diameter: float,
+        magnet_length: float,
+        magnet_remanence: float,
+        **kwargs: float,
+    ) -> TipMagnetRod:
+        """A rod whose magnet moment is Br·(πD²L/4)/μ0 (remanence in T, sizes in m)."""
+        dm = positive("magnet_diameter", magnet_diameter)
+        lm = positive("magnet_length", magnet_length)
+        br = positive("magnet_remanence", magnet_remanence)
+        return cls(
+            length,
+            outer_diameter,
+            youngs_modulus,
+            dm,
+            lm,
+            cylinder_moment(dm, lm, br),
+            **kwargs,
+        )
+
+    @property
+    def rod_length(self) -> float:
+        """Length of the flexible part in m, ``length − magnet_length``."""
+        return self.length - self.magnet_length
+
+    @property
+    def bending_stiffness(self) -> float:
+        """E·I of the rod in N m², with I of a solid rod of ``outer_diameter``."""
+        return self.youngs_modulus * rod_second_moment(self.outer_diameter)
+
+
+@dataclass(frozen=True)
+class ParticleRod:
+    """A silicone rod loaded with hard-magnetic particles, magnetized along its centerline.
+
+    Attributes
+    ----------
+    length : float
+        Base-to-tip length of the straight rod in m.
+    outer_diameter : float
+        Rod diameter in m.
+    youngs_modulus : float
+        Young's modulus E of the composite in Pa (> 0).
+    moment_per_length : float
+        Magnetic moment per unit length along the local tangent in A m (A m² per m);
+        :meth:`from_remanence` computes it as Br·(πD²/4)/μ0.
+    mass_per_length : float
+        Linear density in kg/m (default 0).
+    """
+
+    length: float
+    outer_diameter: float
+    youngs_modulus: float
+    moment_per_length: float
+    mass_per_length: float = 0.0
+
+    design = "particle_rod"
+
+    def __post_init__(self) -> None:
+        for key in ("length", "outer_diameter", "youngs_modulus", "moment_per_length"):
+            object.__setattr__(self, key, positive(key, getattr(self, key)))
+        object.__setattr__(
+            self, "mass_per_length", non_negative("mass_per_length", self.mass_per_length)
+        )
+
+    @classmethod
+    def from_remanence(
+        cls,
+        length: float,
+        outer_diameter: float,
+        youngs_modulus: float,
+        remanence: float,
+        **kwargs: float,
+    ) -> ParticleRod:
+        """A rod whose moment per length is Br·(πD²/4)/μ0 (remanence in T, diameter in m)."""
+        d = positive("outer_diameter", outer_diameter)
+        br = positive("remanence", remanence)
+        return cls(length, d, youngs_modulus, br * math.pi * d**2 / 4.0 / mu_0, **kwargs)
+
+    @property
+    def rod_length(self) -> float:
+        """Length of the flexible part in m (the whole rod)."""
+        return self.length
+
+    @property
+    def bending_stiffness(self) -> float:
+        """E·I of the rod in N m², with I of a solid rod of ``outer_diameter``."""
+        return self.youngs_modulus * rod_second_moment(self.outer_diameter)

@@ -16,6 +16,7 @@ from .physics.dipole import cylinder_moment
 from .validate import non_negative, positive, unit_vector, vector3
 
 __all__ = [
+    "PLAN_METHODS",
     "Base",
     "Environment",
     "Gravity",
@@ -159,6 +160,10 @@ class Environment:
         return np.zeros(3) if self.field is None else self.field.vector
 
 
+PLAN_METHODS = ("outer", "kkt")
+"""Inverse-planning methods (:mod:`magchain.solve.inverse`)."""
+
+
 @dataclass(frozen=True)
 class PlanSettings:
     """Limits of the inverse problem (``[plan]`` table); lengths in m.
@@ -173,6 +178,11 @@ class PlanSettings:
         Optional box for the magnet centre.
     tolerance : float
         Tip error that counts as reached (default 0.1 mm).
+    method : str or None
+        Planning method, one of ``PLAN_METHODS``; None: the planner's default.
+    regularization : float or None
+        Weight of the pull toward the starting pose (see :mod:`magchain.solve.inverse`);
+        None: the planner's default.
     """
 
     target: tuple[float, float, float] | None = None
@@ -180,6 +190,8 @@ class PlanSettings:
     position_lower: tuple[float, float, float] | None = None
     position_upper: tuple[float, float, float] | None = None
     tolerance: float = 1e-4
+    method: str | None = None
+    regularization: float | None = None
 
     def __post_init__(self) -> None:
         if self.target is not None:
@@ -193,6 +205,13 @@ class PlanSettings:
         lo, hi = self.position_lower, self.position_upper
         if lo is not None and hi is not None and any(a > b for a, b in zip(lo, hi, strict=True)):
             raise InputError("position_lower", "must be <= position_upper in every component")
+        if self.method is not None and self.method not in PLAN_METHODS:
+            raise InputError(
+                "method",
+                f"must be one of {', '.join(PLAN_METHODS)}; instead received {self.method!r}",
+            )
+        if self.regularization is not None:
+            _set(self, "regularization", non_negative("regularization", self.regularization))
 
 
 FIDELITIES = ("auto", "full")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError, SceneError
-from .robots import BallChain
+from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
     Base,
     Environment,
@@ -58,7 +58,7 @@ def _check_keys(
             )
     for k in required:
         if k not in table:
-            raise InputError(f"{prefix}.{k}", "missing")
+            raise InputError(f"{prefix}.{k}" if prefix else k, "missing")
 
 
 def _within(prefix: str, fn: Callable[[], Any]) -> Any:
@@ -104,7 +104,45 @@ def _ball_chain(t: Mapping[str, Any]) -> BallChain:
     raise InputError("sphere_remanence", "missing (or give sphere_moment)")
 
 
-ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {"ball_chain": _ball_chain}
+def _one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
+    """Which of two alternative keys ``t`` has (exactly one is required)."""
+    if given in t and derived in t:
+        raise InputError(derived, f"give {given} or {derived}, not both")
+    if given not in t and derived not in t:
+        raise InputError(given, f"missing (or give {derived})")
+    return given if given in t else derived
+
+
+def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
+    base = ("length", "outer_diameter", "youngs_modulus", "magnet_diameter", "magnet_length")
+    _check_keys(
+        t,
+        {"design", *base, "magnet_remanence", "magnet_moment", "mass_per_length", "magnet_mass"},
+        "",
+        base,
+    )
+    extra = {k: t[k] for k in ("mass_per_length", "magnet_mass") if k in t}
+    args = [t[k] for k in base]
+    if _one_of(t, "magnet_remanence", "magnet_moment") == "magnet_remanence":
+        return TipMagnetRod.from_remanence(*args, t["magnet_remanence"], **extra)
+    return TipMagnetRod(*args, t["magnet_moment"], **extra)
+
+
+def _particle_rod(t: Mapping[str, Any]) -> ParticleRod:
+    base = ("length", "outer_diameter", "youngs_modulus")
+    _check_keys(t, {"design", *base, "remanence", "moment_per_length", "mass_per_length"}, "", base)
+    extra = {k: t[k] for k in ("mass_per_length",) if k in t}
+    args = [t[k] for k in base]
+    if _one_of(t, "remanence", "moment_per_length") == "remanence":
+        return ParticleRod.from_remanence(*args, t["remanence"], **extra)
+    return ParticleRod(*args, t["moment_per_length"], **extra)
+
+
+ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
+    "ball_chain": _ball_chain,
+    "tip_magnet_rod": _tip_magnet_rod,
+    "particle_rod": _particle_rod,
+}
 """Design name -> parser of its ``[robot]`` table (raises InputError with the key)."""
 
 
@@ -177,7 +215,19 @@ def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Enviro
 
 
 def _plan(t: Mapping[str, Any]) -> PlanSettings:
-    _check_keys(t, {"target", "min_distance", "position_lower", "position_upper", "tolerance"}, "")
+    _check_keys(
+        t,
+        {
+            "target",
+            "min_distance",
+            "position_lower",
+            "position_upper",
+            "tolerance",
+            "method",
+            "regularization",
+        },
+        "",
+    )
     return PlanSettings(**dict(t))
 
 
@@ -191,16 +241,16 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
     _check_keys(data, _TOP, "", ("robot",))
     name = _string(data, "name", default_name)
     description = _string(data, "description", "")
-    robot = _within("robot", lambda: _robot(_table(data["robot"], "robot")))
+    robot = _within("robot", lambda: _robot(_table(data["robot"], "")))
     base = _within("base", lambda: _base(data))
     first = Environment(
-        field=_within("field", lambda: _field(_table(data["field"], "field"), None))
+        field=_within("field", lambda: _field(_table(data["field"], ""), None))
         if "field" in data
         else None,
-        magnet=_within("magnet", lambda: _magnet(_table(data["magnet"], "magnet")))
+        magnet=_within("magnet", lambda: _magnet(_table(data["magnet"], "")))
         if "magnet" in data
         else None,
-        gravity=_within("gravity", lambda: _gravity(_table(data["gravity"], "gravity")))
+        gravity=_within("gravity", lambda: _gravity(_table(data["gravity"], "")))
         if "gravity" in data
         else None,
     )
@@ -215,12 +265,12 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         )
         steps.append(prev)
     plan = (
-        _within("plan", lambda: _plan(_table(data["plan"], "plan")))
+        _within("plan", lambda: _plan(_table(data["plan"], "")))
         if "plan" in data
         else PlanSettings()
     )
     model = (
-        _within("model", lambda: _model(_table(data["model"], "model")))
+        _within("model", lambda: _model(_table(data["model"], "")))
         if "model" in data
         else ModelSettings()
     )
@@ -238,7 +288,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
 def _base(data: Mapping[str, Any]) -> Base:
     if "base" not in data:
         return Base()
-    t = _table(data["base"], "base")
+    t = _table(data["base"], "")
     _check_keys(t, {"position", "direction"}, "")
     return Base(**dict(t))
 

@@ -32,8 +32,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--problems", default=str(ROOT / "problems"))
     args = ap.parse_args(argv)
     try:
-        scenes = [load_scene(Path(args.problems) / f) for f in
-                  ("validation_down.toml", "validation_up.toml")]
+        scenes = [
+            load_scene(Path(args.problems) / f)
+            for f in ("validation_down.toml", "validation_up.toml")
+        ]
     except InputError as err:
         print(f"validation_figure: {err}", file=sys.stderr)
         return 2
@@ -49,8 +51,15 @@ def main(argv: list[str] | None = None) -> int:
         for env, eq, c in zip(scene.steps, result.steps, shades, strict=True):
             tag = "" if eq.stable else " (unstable)"
             tag += " (snap)" if eq.snap else ""
-            draw_robot(ax, eq, scene.robot, "side", color=c, arrows=False,
-                       label=f"{scene.name}: {env.label}{tag}")
+            draw_robot(
+                ax,
+                eq,
+                scene.robot,
+                "side",
+                color=c,
+                arrows=False,
+                label=f"{scene.name}: {env.label}{tag}",
+            )
     ax.autoscale_view()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))

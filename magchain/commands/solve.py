@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
+from ..errors import InputError, SceneError
 from ..outputs import save_figure, write_json
 from ..scene_io import load_scene
 from ..solve.scene_solve import scene_json, solve_scene
@@ -23,8 +25,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
     scene = load_scene(args.scene)
-    result = solve_scene(scene)
+    try:
+        result = solve_scene(scene)
+    except SceneError:
+        raise
+    except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
+        raise SceneError(args.scene, err.key, err.message) from None
     write_json(args.out, scene_json(result))
+    for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
+        print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
     if args.plot:
         from ..plotting import solve_figure
 

@@ -8,22 +8,27 @@ from typing import Any
 from ..errors import InputError
 from .ball_chain import build_ball_chain
 from .base import SymbolicModel
+from .rods import build_rod, rod_rung
 
 __all__ = ["MODEL_BUILDERS", "build_model"]
 
 
 def _ball_chain(robot: Any, rung: str) -> SymbolicModel:
-    if rung == "full":
-        return build_ball_chain(robot)
-    if rung.startswith("k") and rung[1:].isdigit() and int(rung[1:]) >= 1:
-        return build_ball_chain(robot, neighbours=int(rung[1:]))
-    raise InputError(
-        "model.fidelity",
-        f"unknown rung {rung!r} for a ball chain (known: full, kN for N nearest neighbours)",
-    )
+    # the rung grammar (planar, kN, exact|dipole|uniform|gradient, noskin, nogravity) is
+    # documented and parsed in magchain.models.ball_chain; bad names raise InputError
+    return build_ball_chain(robot, rung=rung)
 
 
-MODEL_BUILDERS: dict[str, Callable[[Any, str], SymbolicModel]] = {"ball_chain": _ball_chain}
+def _rod(robot: Any, rung: str) -> SymbolicModel:
+    segments, grading = rod_rung(robot, rung)
+    return build_rod(robot, segments, grading)
+
+
+MODEL_BUILDERS: dict[str, Callable[[Any, str], SymbolicModel]] = {
+    "ball_chain": _ball_chain,
+    "tip_magnet_rod": _rod,
+    "particle_rod": _rod,
+}
 """Design name -> ``builder(robot, rung)``."""
 
 

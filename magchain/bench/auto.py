@@ -1,0 +1,148 @@
+"""``fidelity = "auto"`` against ``fidelity = "full"``: time, choice, estimated and actual error.
+
+For each scene: :func:`magchain.solve.scene_solve.solve_scene` with ``auto`` and with ``full``,
+each run twice — the first run builds the solvers (``*_first_s``), the second reuses them
+(``*_s``, what a script solving many scenes of one robot pays) — and the reference (the exact
+field, all pairs, IPOPT at a tight tolerance, the same continuation). ``speedup`` is
+``full_s / auto_s``; ``auto_error_m`` and ``full_error_m`` are the largest sphere position errors
+of all steps against the reference.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from ..fidelity import _params, _run, magnet_shape
+from ..scene import Base, ModelSettings, Scene
+from ..solve.forward import SolverOptions
+from ..solve.ladder import rung_solver
+from ..solve.scene_solve import solve_scene
+from .suite import design_chain, field_env, validation_env, validation_robot
+
+__all__ = ["AutoRow", "auto_csv", "auto_markdown", "auto_scenes", "run_auto"]
+
+
+@dataclass(frozen=True)
+class AutoRow:
+    """One scene: auto's choice and estimate, times and errors of auto and full."""
+
+    scene: str
+    spheres: int
+    tolerance: float
+    auto_rung: str
+    estimated_error: float
+    auto_error_m: float
+    full_error_m: float
+    auto_first_s: float
+    full_first_s: float
+    auto_s: float
+    full_s: float
+    speedup: float
+
+
+def _validation_scene(name: str, psis: Sequence[float], direction: float) -> Scene:
+    envs = tuple(replace(validation_env(p, direction), label=f"psi = {p:g} deg") for p in psis)
+    return Scene(validation_robot(), Base(), envs, name=name)
+
+
+def auto_scenes(quick: bool = False) -> list[Scene]:
+    """The scenes compared: the validation experiment (both magnet directions) and design
+    chains turned in a uniform field (no magnet: the symbolic rungs are exact there)."""
+    down = _validation_scene("validation-down", (0, 30, 60, 75, 90), 1.0)
+    up = _validation_scene("validation-up", (90, 75, 60, 30), -1.0)
+    chains = []
+    for n in (10, 20) if quick else (10, 20, 30):
+        envs = tuple(field_env(a) for a in (30.0, 60.0, 90.0))
+        chains.append(Scene(design_chain(n), Base(), envs, name=f"chain-{n}-turn"))
+    return ([down] if quick else [down, up]) + chains
+
+
+def _max_error(a, b) -> float:
+    return max(
+        float(np.max(np.linalg.norm(x.positions - y.positions, axis=1)))
+        for x, y in zip(a, b, strict=True)
+    )
+
+
+def _timed(scene: Scene) -> tuple[float, float, object]:
+    t0 = time.perf_counter()
+    solve_scene(scene)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = solve_scene(scene)
+    return first, time.perf_counter() - t0, res
+
+
+def run_auto(
+    scenes: Sequence[Scene], tolerance: float = 1e-5, progress: Callable[[str], None] | None = None
+) -> list[AutoRow]:
+    """One :class:`AutoRow` per scene (module doc)."""
+    rows = []
+    for scene in scenes:
+        shape = magnet_shape(scene)
+        ref_rung = "exact" if shape is not None else "full"
+        ref_solver = rung_solver(
+            scene.robot, ref_rung, "ipopt", shape, SolverOptions(tol=1e-12), resample_tol=1e-11
+        )
+        ref = _run(ref_solver, _params(scene), None)
+        a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tolerance)))
+        f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tolerance)))
+        est = auto.model["estimated_error"]
+        rows.append(
+            AutoRow(
+                scene=scene.name,
+                spheres=scene.robot.spheres,
+                tolerance=tolerance,
+                auto_rung=auto.model["name"],
+                estimated_error=math.nan if est is None else float(est),
+                auto_error_m=_max_error(auto.steps, ref),
+                full_error_m=_max_error(full.steps, ref),
+                auto_first_s=a_first,
+                full_first_s=f_first,
+                auto_s=a_time,
+                full_s=f_time,
+                speedup=f_time / a_time,
+            )
+        )
+        if progress is not None:
+            r = rows[-1]
+            progress(
+                f"{r.scene:18s} auto -> {r.auto_rung:16s} {r.auto_s:7.3f} s (error "
+                f"{r.auto_error_m:.2g} m)  full {r.full_s:7.3f} s (error {r.full_error_m:.2g} m)"
+            )
+    return rows
+
+
+def auto_csv(rows: Sequence[AutoRow]) -> str:
+    """The rows as CSV."""
+    buf = io.StringIO()
+    fields = list(AutoRow.__dataclass_fields__)
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in asdict(r).items()})
+    return buf.getvalue()
+
+
+def auto_markdown(rows: Sequence[AutoRow]) -> str:
+    """The rows as a Markdown table."""
+    lines = [
+        "| scene | spheres | auto picks | estimated | auto error | full error | auto | full "
+        "| full / auto |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.scene} | {r.spheres} | `{r.auto_rung}` | {r.estimated_error:.2g} m | "
+            f"{r.auto_error_m:.2g} m | {r.full_error_m:.2g} m | {r.auto_s:.3g} s "
+            f"({r.auto_first_s:.3g} s first) | {r.full_s:.3g} s ({r.full_first_s:.3g} s first) "
+            f"| {r.speedup:.2f} |"
+        )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,565 @@
+"""Which model a scene needs: the error estimate of every rung, and ``fidelity = "auto"``.
+
+The reference is the most faithful model magchain has: the exact cylinder field of the magnet,
+all sphere pairs, skin and gravity (rung ``exact``). Every other rung of the ladder
+(:mod:`magchain.models.ball_chain`) leaves something out; its *estimated error* is the largest
+sphere position error, in m, it makes against the reference.
+
+How the estimate is made
+------------------------
+At an equilibrium x* of a rung R the reference is not in equilibrium: its energy has the extra
+gradient r = ∇(U_ref − U_R)(x*) — the neglected pairs, the difference between the exact field and
+R's field model (force and torque on every sphere), the skin and gravity if R drops them. One
+Newton step of the reference from x*, restricted to the active constraints (and modulo the axial
+symmetry when the loads have it),
+
+    δx = −Z (Zᵀ H Z)⁻¹ Zᵀ r,      Z a basis of the null space of the active constraints' Jacobian,
+
+is the first-order distance from x* to the reference's equilibrium on the same branch, and its
+largest sphere displacement d·|δXᵢ| is the estimate. H is R's Hessian of the Lagrangian at x*
+(the one the stability test uses). The estimate is exact to first order in the neglected energy;
+near a fold, where Zᵀ H Z is nearly singular, it grows without bound, as the true error does. Where
+Zᵀ H Z is not positive definite (an unstable point) or a kN rung's solution lets two spheres
+farther apart than its contact window overlap, the estimate is infinite. A planar rung on a
+planar scene adds nothing (its solution is an exact 3-D equilibrium; stability is tested in 3-D).
+
+Because δx is linear in r, one solution gives the estimate of every rung at once: the residual of
+each neglected piece (pairs s places apart for each s, each field model, skin, gravity) is solved
+for once, and a rung's δx is the sum of its pieces.
+
+``fidelity = "auto"``
+---------------------
+1. *Pilot*: solve the scene's first step, cold, with the exact field and all pairs (``exact``, or
+   ``planar-exact`` on a planar scene; ``k8`` pairs beyond 30 spheres, whose build would
+   otherwise dominate).
+2. Estimate every candidate rung from the pilot's equilibrium and take the cheapest whose estimate
+   times :data:`SAFETY` is within the tolerance (``[model] tolerance``, default 10 µm). Cost is a
+   count of the symbolic terms (:func:`rung_cost`): interacting pairs and contact constraints
+   (×2/3 in the plane), skin and field terms, ×1.8 for the exact field's re-sampling.
+3. Solve the scene with it by continuation (the pilot's first step is reused when the pilot is
+   chosen), and estimate its error again at every step's own equilibrium. If a step exceeds the
+   tolerance (the loads changed along the way), the pilot estimates are scaled by how far off
+   they were and the next rung that meets the scaled tolerance is tried; after
+   :data:`MAX_TRIES` rungs the scene is solved with the pilot's rung at all pairs, whose estimate
+   is the re-sampling tolerance.
+
+The result records ``{"name", "estimated_error", "requested", "tolerance", "dipole_error",
+"warnings"}``; explicit rungs get the same estimate (``full`` is the paper's dipole model, so its
+estimate is the dipole model's error for the scene).
+
+The dipole model's range (PHYSICS.md item 7)
+--------------------------------------------
+Every solve with a magnet reports ``dipole_error``, the largest relative error of the point-dipole
+field at the solved sphere positions (:func:`magchain.physics.cylinder.dipole_error`). A rung
+that uses the dipole field *warns* (``warnings`` in the JSON, one line on standard error from
+``magchain solve``) when a sphere comes closer than one magnet diameter to its centre or the
+dipole error exceeds 2 %; it does not refuse, because ``auto`` and the ``exact`` rung are there to
+solve such scenes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from .models.ball_chain import (
+    ChainRung,
+    chain_state,
+    energy_gradients,
+    external_gradient,
+    symmetry_plane,
+)
+from .models.base import N_PARAMS, PARAM_SLICES, pack_params
+from .physics.cylinder import (
+    DIPOLE_ERROR_LIMIT,
+    NEAR_FACTOR,
+    cylinder_remanence,
+    dipole_error,
+    dipole_field_and_gradient,
+)
+from .results import Equilibrium
+from .scene import Scene
+from .solve.continuation import ContinuationOptions, continue_to, interpolate_params
+from .solve.forward import SolverOptions
+from .solve.ladder import (
+    RESAMPLE_TOL,
+    MagnetShape,
+    RungSolver,
+    SpatialKKT,
+    axial_generator,
+    exact_sampler,
+    rung_solver,
+)
+from .solve.methods import DEFAULT_METHOD
+from .solve.stability import active_set
+
+__all__ = [
+    "SAFETY",
+    "ModelChoice",
+    "RungEstimate",
+    "candidate_rungs",
+    "choose",
+    "estimate_rungs",
+    "magnet_shape",
+    "pilot_rung",
+    "planar_scene",
+    "rung_cost",
+    "solve_with_fidelity",
+]
+
+SAFETY = 2.0
+"""A rung is chosen only if its estimate times this is within the tolerance."""
+PILOT_ALL_PAIRS_MAX = 30
+"""Largest chain whose pilot solve uses all pairs (longer: ``k8``)."""
+NEIGHBOUR_LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
+"""The kN rungs ``auto`` considers (those with N < n − 1)."""
+MAX_TRIES = 3
+"""Rungs ``auto`` solves a scene with before it falls back to the pilot's rung at all pairs."""
+CONTACT_SLACK = 1e-6
+"""A pair closer than (1 + this) diameters is in contact."""
+
+
+# -- results ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RungEstimate:
+    """A rung's estimated largest sphere position error (m) and its relative cost."""
+
+    rung: str
+    error_m: float
+    cost: float
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """The rung a scene was solved with, and what is known of its error.
+
+    Attributes
+    ----------
+    name : str
+        The rung solved.
+    requested : str
+        ``[model] fidelity`` as given (``"auto"`` or a rung name).
+    tolerance : float
+        ``[model] tolerance`` in m.
+    estimated_error : float or None
+        Largest estimated sphere position error over the steps, m (None: no estimate for this
+        design).
+    dipole_error : float or None
+        Largest relative error of the dipole field at the solved sphere positions (None: no
+        magnet).
+    warnings : tuple of str
+        What the user should know (the dipole model used out of its range).
+    candidates : tuple of RungEstimate
+        ``auto`` only: every rung considered, estimated from the pilot solve.
+    """
+
+    name: str
+    requested: str
+    tolerance: float
+    estimated_error: float | None
+    dipole_error: float | None = None
+    warnings: tuple[str, ...] = ()
+    candidates: tuple[RungEstimate, ...] = field(default=(), repr=False)
+
+    def json(self) -> dict[str, Any]:
+        """The ``"model"`` object of the solve JSON."""
+
+        def num(v: float | None) -> float | None:
+            return None if v is None or not math.isfinite(v) else float(v)
+
+        return {
+            "name": self.name,
+            "estimated_error": num(self.estimated_error),
+            "requested": self.requested,
+            "tolerance": float(self.tolerance),
+            "dipole_error": num(self.dipole_error),
+            "warnings": list(self.warnings),
+        }
+
+
+# -- the scene's geometry ---------------------------------------------------------------------
+def magnet_shape(scene: Scene) -> MagnetShape:
+    """(diameter, length) in m of the scene's magnet, or None without one."""
+    for env in scene.steps:
+        if env.magnet is not None:
+            return (env.magnet.diameter, env.magnet.length)
+    return None
+
+
+def _params(scene: Scene) -> list[NDArray[np.float64]]:
+    return [pack_params(scene.base, env) for env in scene.steps]
+
+
+def planar_scene(scene: Scene, gravity: bool = True) -> bool:
+    """Whether every step and the continuation between steps keep the loads in one plane
+    through the base axis (:func:`magchain.models.ball_chain.symmetry_plane`)."""
+    params = _params(scene)
+    probes = list(params)
+    for a, b in itertools.pairwise(params):
+        probes += [interpolate_params(a, b, s) for s in (0.25, 0.5, 0.75)]
+    normal = None
+    for p in probes:
+        e2 = symmetry_plane(p, gravity)
+        if e2 is None:
+            return False
+        nrm = np.cross(p[PARAM_SLICES["base_dir"]], e2)
+        if normal is None:
+            normal = nrm
+        elif np.linalg.norm(np.cross(normal, nrm)) > 1e-9:
+            return False
+    return True
+
+
+def _has_gravity(scene: Scene) -> bool:
+    return scene.robot.sphere_mass > 0.0 and any(
+        env.gravity is not None and np.any(env.gravity_vector) for env in scene.steps
+    )
+
+
+def rung_cost(robot: Any, rung: ChainRung) -> float:
+    """Relative cost of a rung: its symbolic terms, in units of one sphere pair.
+
+    Pairs and contact constraints count 1 each, a skin bend 2, the dipole field 1 and the
+    gradient field 0.3 per sphere, gravity 0.1; the planar rung has 2/3 of the variables
+    (×2/3) and the exact field re-samples (×1.8).
+    """
+    n = robot.spheres
+    nb = n - 1 if rung.neighbours is None else min(rung.neighbours, n - 1)
+    win = n - 1 if rung.contact_window is None else min(rung.contact_window, n - 1)
+    pairs = sum(n - s for s in range(1, nb + 1))
+    contacts = sum(n - s for s in range(2, win + 1))
+    per_sphere = {"dipole": 1.0, "exact": 1.0, "gradient": 0.3, "uniform": 0.1}[rung.field]
+    terms = pairs + contacts + (n - 1) * per_sphere
+    if rung.skin and robot.skin_bending_stiffness > 0.0:
+        terms += 2.0 * (n - 1)
+    if rung.gravity and robot.sphere_mass > 0.0:
+        terms += 0.1 * (n - 1)
+    if rung.planar:
+        terms *= 2.0 / 3.0
+    if rung.field == "exact":
+        terms *= 1.8
+    return float(terms)
+
+
+def candidate_rungs(scene: Scene) -> list[ChainRung]:
+    """The rungs ``auto`` chooses from for a ball chain scene, cheapest first."""
+    robot = scene.robot
+    n = robot.spheres
+    fields = ["dipole", "exact", "uniform", "gradient"] if magnet_shape(scene) else ["dipole"]
+    neighbours: list[int | None] = [k for k in NEIGHBOUR_LADDER if k < n - 1] + [None]
+    skins = [True, False] if robot.skin_bending_stiffness > 0.0 else [True]
+    gravities = [True, False] if _has_gravity(scene) else [True]
+    planar = {g: planar_scene(scene, g) for g in gravities}
+    out = []
+    for nb in neighbours:
+        for f in fields:
+            for sk in skins:
+                for gr in gravities:
+                    out.append(ChainRung(False, nb, f, sk, gr))
+                    if planar[gr]:
+                        out.append(ChainRung(True, nb, f, sk, gr))
+    out.sort(key=lambda r: (rung_cost(robot, r), r.name))
+    return out
+
+
+def pilot_rung(scene: Scene) -> ChainRung:
+    """The rung of ``auto``'s pilot solve (module doc)."""
+    n = scene.robot.spheres
+    nb = None if n <= PILOT_ALL_PAIRS_MAX else 8
+    f = "exact" if magnet_shape(scene) else "dipole"
+    return ChainRung(planar_scene(scene), nb, f)
+
+
+# -- the estimate -----------------------------------------------------------------------------
+def _kkt_at(solver: Any, eq: Equilibrium, p18: NDArray[np.float64]):
+    """(model, p, hess, jac, g) of the 3-D model at the equilibrium ``eq`` of ``solver``."""
+    if isinstance(solver, RungSolver):
+        model = solver.model
+        pm = solver.params(model, p18, eq.x)
+        kkt = solver.kkt3 if solver.kkt3 is not None else _kkt_function(solver.inner)
+    else:
+        model, pm, kkt = solver.model, p18, _kkt_function(solver)
+    hess, jac, g, _ = kkt(eq.x, pm, eq.lam_g)
+    return model, pm, np.asarray(hess), np.asarray(jac), np.asarray(g).ravel()
+
+
+_KKT: dict[int, Any] = {}
+
+
+def _kkt_function(method: Any):
+    if hasattr(method, "kkt"):
+        return method.kkt
+    key = id(method.model)
+    if key not in _KKT:
+        _KKT[key] = SpatialKKT(method.model)
+    return _KKT[key]
+
+
+def _field_residuals(
+    robot: Any, x3: NDArray[np.float64], p18: NDArray[np.float64], shape: MagnetShape
+) -> dict[str, NDArray[np.float64]]:
+    """∇(U_ext,exact − U_ext,f) at x3 for each field model f (zero without a magnet)."""
+    nx = x3.size
+    zero = {f: np.zeros(nx) for f in ("dipole", "exact", "uniform", "gradient")}
+    mom = p18[PARAM_SLICES["mag_mom"]]
+    if shape is None or not np.any(mom):
+        return zero
+    exact = exact_sampler(shape)
+    pos = chain_state(robot, x3, p18).positions
+    b_ex, g_ex = exact(pos, p18)
+    base = p18[PARAM_SLICES["base_pos"]]
+    b0, g0 = exact(base[None, :], p18)
+    b_dp, g_dp = dipole_field_and_gradient(pos, p18[PARAM_SLICES["mag_pos"]], mom)
+    models = {
+        "dipole": (b_dp, g_dp),
+        "uniform": (np.broadcast_to(b0, pos.shape), np.zeros_like(g_ex)),
+        "gradient": (b0 + (pos - base) @ g0[0].T, np.broadcast_to(g0, g_ex.shape)),
+    }
+    out = dict(zero)
+    for f, (b, g) in models.items():
+        out[f] = external_gradient(robot, x3, p18, b_ex - b, g_ex - g)
+    return out
+
+
+def estimate_rungs(
+    robot: Any,
+    solver: Any,
+    eq: Equilibrium,
+    p: NDArray[np.float64],
+    rungs: Sequence[ChainRung],
+    shape: MagnetShape = None,
+) -> dict[str, float]:
+    """Estimated largest sphere position error (m) against the reference of each of ``rungs``,
+    by the linear response at the equilibrium ``eq`` of ``solver`` (module doc).
+
+    Parameters
+    ----------
+    robot : BallChain
+    solver : Method
+        The solver that found ``eq`` (its Hessian of the Lagrangian is used).
+    eq : Equilibrium
+        A converged equilibrium (``x``, ``lam_g`` in the 3-D layout).
+    p : ndarray, shape (18,)
+        Its parameters.
+    rungs : sequence of ChainRung
+    shape : (diameter, length) or None
+        The magnet's size in m.
+    """
+    n, d = robot.spheres, robot.sphere_diameter
+    inf = {r.name: math.inf for r in rungs}
+    if not eq.success:
+        return inf
+    p18 = np.asarray(p, dtype=float)[:N_PARAMS]
+    model, pm, hess, jac, g = _kkt_at(solver, eq, p18)
+    x3 = np.asarray(eq.x, dtype=float)
+    act = active_set(g, model.lbg, np.asarray(eq.lam_g, float), model.n_eq)
+    a = jac[act]
+    sym = axial_generator(model, x3, pm)
+    if sym is not None and np.linalg.norm(sym) > 1e-9:
+        a = np.vstack([a, sym / np.linalg.norm(sym)])
+    z = scipy.linalg.null_space(a) if a.shape[0] else np.eye(x3.size)
+    if z.shape[1] == 0:
+        return {r.name: 0.0 for r in rungs}
+    hz = z.T @ (0.5 * (hess + hess.T)) @ z
+    try:
+        chol = scipy.linalg.cho_factor(hz)
+    except scipy.linalg.LinAlgError:
+        return inf
+
+    grads = energy_gradients(robot, x3, p18)
+    fields = _field_residuals(robot, x3, p18, shape)
+    cols = [grads["pairs"].T, fields["dipole"][:, None], fields["uniform"][:, None]]
+    cols += [fields["gradient"][:, None], grads["skin"][:, None], grads["gravity"][:, None]]
+    resid = np.hstack(cols)
+    delta = -z @ scipy.linalg.cho_solve(chol, z.T @ resid)
+    pair_delta = delta[:, : n - 1]
+    tails = np.cumsum(pair_delta[:, ::-1], axis=1)[:, ::-1]  # tails[:, s-1] = sum over s' >= s
+    named = {
+        "dipole": delta[:, n - 1],
+        "uniform": delta[:, n],
+        "gradient": delta[:, n + 1],
+        "skin": delta[:, n + 2],
+        "gravity": delta[:, n + 3],
+    }
+    centres = chain_state(robot, x3, p18).centres
+    dist = np.linalg.norm(centres[:, None, :] - centres[None, :, :], axis=-1)
+    sep = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :])
+    touching = sep[(dist < 1.0 + CONTACT_SLACK) & (sep >= 2)]
+    farthest_contact = int(touching.max()) if touching.size else 0
+
+    out: dict[str, float] = {}
+    for r in rungs:
+        if r.contact_window is not None and farthest_contact > r.contact_window:
+            out[r.name] = math.inf
+            continue
+        dx = np.zeros(x3.size)
+        if r.neighbours is not None and r.neighbours < n - 1:
+            dx += tails[:, r.neighbours]
+        if r.field != "exact":
+            dx += named[r.field]
+        if not r.skin:
+            dx += named["skin"]
+        if not r.gravity:
+            dx += named["gravity"]
+        moves = d * np.linalg.norm(dx[: 3 * (n - 1)].reshape(n - 1, 3), axis=1)
+        out[r.name] = float(moves.max())
+    return out
+
+
+# -- warnings about the dipole model ----------------------------------------------------------
+def _dipole_check(
+    scene: Scene, steps: Sequence[Equilibrium], rung: str
+) -> tuple[float | None, tuple[str, ...]]:
+    uses_dipole = scene.robot.design != "ball_chain" or ChainRung.parse(rung).field == "dipole"
+    worst: float | None = None
+    notes: list[str] = []
+    for i, (env, eq) in enumerate(zip(scene.steps, steps, strict=True)):
+        mag = env.magnet
+        if mag is None or not eq.success:  # a failed solve's shape may sit on the magnet
+            continue
+        pos = np.asarray(eq.positions, dtype=float)
+        br = mag.remanence or cylinder_remanence(mag.diameter, mag.length, mag.moment)
+        err = dipole_error(pos, mag.diameter, mag.length, br, mag.position, mag.direction)
+        worst = max(worst or 0.0, float(err.max()))
+        near = float(np.min(np.linalg.norm(pos - np.asarray(mag.position), axis=1)))
+        if not uses_dipole:
+            continue
+        label = f"step {i + 1}" + (f" ({env.label})" if env.label else "")
+        if near < NEAR_FACTOR * mag.diameter:
+            notes.append(
+                f"{label}: a sphere is {near / mag.diameter:.2f} magnet diameters from the magnet "
+                f"centre, closer than the dipole model's range; its field error there is "
+                f'{100 * err.max():.0f} % (use fidelity = "auto" or "exact")'
+            )
+        elif err.max() > DIPOLE_ERROR_LIMIT:
+            notes.append(
+                f"{label}: the dipole model of the magnet is off by {100 * err.max():.1f} % at "
+                f'the chain (> {100 * DIPOLE_ERROR_LIMIT:.0f} %; use fidelity = "auto" or '
+                '"exact")'
+            )
+    return worst, tuple(notes)
+
+
+# -- solving a scene at its fidelity ----------------------------------------------------------
+def _run(
+    solver: Any,
+    params: Sequence[NDArray[np.float64]],
+    continuation: ContinuationOptions | None,
+    first: Equilibrium | None = None,
+) -> list[Equilibrium]:
+    steps = [solver.solve(params[0]) if first is None else first]
+    for a, b in itertools.pairwise(params):
+        steps.append(continue_to(solver, a, steps[-1], b, continuation))
+    return steps
+
+
+def _self_estimate(
+    robot: Any,
+    solver: Any,
+    steps: Sequence[Equilibrium],
+    params: Sequence[NDArray[np.float64]],
+    rung: ChainRung,
+    shape: MagnetShape,
+) -> float:
+    reference_like = rung.neighbours is None and rung.skin and rung.gravity
+    if reference_like and (rung.field == "exact" or shape is None):
+        return RESAMPLE_TOL if rung.field == "exact" and shape is not None else 0.0
+    worst = 0.0
+    for eq, p in zip(steps, params, strict=True):
+        worst = max(worst, estimate_rungs(robot, solver, eq, p, [rung], shape)[rung.name])
+    return worst + (RESAMPLE_TOL if rung.field == "exact" else 0.0)
+
+
+def _pilot_choice(
+    scene: Scene, method: str, options: SolverOptions | None
+) -> tuple[ChainRung, Any, Equilibrium, tuple[RungEstimate, ...]]:
+    """The pilot rung, its solver and first-step equilibrium, and every candidate's estimate
+    from it, cheapest first."""
+    robot, shape = scene.robot, magnet_shape(scene)
+    pilot = pilot_rung(scene)
+    psolver = rung_solver(robot, pilot.name, method, shape, options)
+    p0 = _params(scene)[0]
+    first = psolver.solve(p0)
+    cands = candidate_rungs(scene)
+    est = estimate_rungs(robot, psolver, first, p0, cands, shape)
+    ranked = tuple(RungEstimate(r.name, est[r.name], rung_cost(robot, r)) for r in cands)
+    return pilot, psolver, first, ranked
+
+
+def choose(
+    scene: Scene, method: str = DEFAULT_METHOD, options: SolverOptions | None = None
+) -> tuple[str, float | None]:
+    """The rung ``auto`` picks for ``scene`` from its pilot solve, and that rung's estimate there
+    (m); an explicit ``[model] fidelity`` is returned as its canonical name with no estimate."""
+    requested = scene.model.fidelity
+    if requested != "auto":
+        if scene.robot.design != "ball_chain":
+            return requested, None
+        return ChainRung.parse(requested).name, None
+    if scene.robot.design != "ball_chain":
+        return "full", None
+    pilot, _, _, ranked = _pilot_choice(scene, method, options)
+    tol = scene.model.tolerance
+    pick = next((r for r in ranked if SAFETY * r.error_m <= tol), None)
+    if pick is None:
+        return ChainRung(pilot.planar, None, pilot.field).name, None
+    return pick.rung, pick.error_m
+
+
+def solve_with_fidelity(
+    scene: Scene,
+    method: str = DEFAULT_METHOD,
+    options: SolverOptions | None = None,
+    continuation: ContinuationOptions | None = None,
+) -> tuple[list[Equilibrium], ModelChoice]:
+    """Solve every step of ``scene`` at its ``[model]`` fidelity (module doc).
+
+    Returns the equilibria, one per step, and the :class:`ModelChoice`.
+    """
+    robot = scene.robot
+    params = _params(scene)
+    shape = magnet_shape(scene)
+    requested, tol = scene.model.fidelity, scene.model.tolerance
+
+    if robot.design != "ball_chain":
+        rung = "full" if requested == "auto" else requested
+        solver = rung_solver(robot, rung, method, shape, options)
+        steps = _run(solver, params, continuation)
+        dip, notes = _dipole_check(scene, steps, rung)
+        return steps, ModelChoice(rung, requested, tol, None, dip, notes)
+
+    if requested != "auto":
+        spec = ChainRung.parse(requested)
+        solver = rung_solver(robot, spec.name, method, shape, options)
+        steps = _run(solver, params, continuation)
+        est = _self_estimate(robot, solver, steps, params, spec, shape)
+        dip, notes = _dipole_check(scene, steps, spec.name)
+        return steps, ModelChoice(spec.name, requested, tol, est, dip, notes)
+
+    pilot, _, first, ranked = _pilot_choice(scene, method, options)
+    safe = ChainRung(pilot.planar, None, pilot.field)
+    budget = tol  # what a rung's pilot estimate may be, corrected after each miss
+    for _ in range(MAX_TRIES):
+        pick = next((r for r in ranked if SAFETY * r.error_m <= budget), None)
+        chosen = safe if pick is None else ChainRung.parse(pick.rung)
+        solver = rung_solver(robot, chosen.name, method, shape, options)
+        steps = _run(solver, params, continuation, first if chosen == pilot else None)
+        err = _self_estimate(robot, solver, steps, params, chosen, shape)
+        if SAFETY * err <= tol or chosen == safe or pick is None:
+            break
+        # the loads along the scene made it worse than at the first step: ask for less
+        budget = min(budget, pick.error_m * tol / err) * 0.999
+    else:
+        chosen = safe
+        solver = rung_solver(robot, chosen.name, method, shape, options)
+        steps = _run(solver, params, continuation, first if chosen == pilot else None)
+        err = _self_estimate(robot, solver, steps, params, chosen, shape)
+    dip, notes = _dipole_check(scene, steps, chosen.name)
+    return steps, ModelChoice(chosen.name, requested, tol, err, dip, notes, ranked)

@@ -1,0 +1,156 @@
+"""The exact field of an axially magnetized cylinder magnet, and how far the point dipole is off.
+
+The field is magpylib's closed form (Derby 2010, ``magpylib.core.magnet_cylinder_axial_Bfield``,
+the kernel behind ``magpylib.magnet.Cylinder`` with its polarization J = Br along the axis),
+evaluated in the magnet's cylindrical frame and rotated back, vectorized over observers. Its
+gradient is a central difference of the closed form (step :data:`GRADIENT_STEP` radii; the
+truncation and round-off errors are both below 1e-9 of the gradient a few radii away).
+
+The paper (Sec. II, after Petruska 2013) models the magnet as a point dipole "with an error less
+than 2 % when every sphere is farther than D from its centre". :func:`dipole_error` measures that
+error. For a flat magnet it is much larger than 2 % at one diameter: for the validation magnet
+(D = 76.2 mm, L = 38.1 mm, L/D = 0.5) the largest relative error over directions is 30 % at 1 D,
+12 % at 1.5 D, 6.6 % at 2 D and 2.8 % at 3 D; even the best aspect ratio (L/D = √3/2, no octupole)
+has 11 % at 1 D and 2.4 % at 1.5 D. :data:`NEAR_FACTOR` and :data:`DIPOLE_ERROR_LIMIT` are the
+thresholds at which magchain warns that a solve used the dipole model where it is off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from magpylib.core import magnet_cylinder_axial_Bfield
+from numpy.typing import ArrayLike, NDArray
+from scipy.constants import mu_0
+
+from .dipole import KM, dipole_field
+
+__all__ = [
+    "DIPOLE_ERROR_LIMIT",
+    "GRADIENT_STEP",
+    "NEAR_FACTOR",
+    "cylinder_field",
+    "cylinder_field_and_gradient",
+    "cylinder_remanence",
+    "dipole_error",
+    "dipole_field_and_gradient",
+]
+
+GRADIENT_STEP = 1e-5
+"""Central-difference step of :func:`cylinder_field_and_gradient`, in magnet radii."""
+NEAR_FACTOR = 1.0
+"""A sphere closer than this many magnet diameters to the magnet centre triggers a warning."""
+DIPOLE_ERROR_LIMIT = 0.02
+"""Relative error of the dipole model (paper: 2 %) above which a solve warns."""
+
+
+def cylinder_remanence(diameter: float, length: float, moment: float) -> float:
+    """The remanence Br = μ0·|m|/V in T of a cylinder (m, m) with moment ``moment`` (A m²)."""
+    return mu_0 * moment / (math.pi * diameter**2 * length / 4.0)
+
+
+def cylinder_field(
+    points: ArrayLike,
+    diameter: float,
+    length: float,
+    remanence: float,
+    position: ArrayLike,
+    direction: ArrayLike,
+) -> NDArray[np.float64]:
+    """Flux density of a uniformly, axially magnetized cylinder.
+
+    Parameters
+    ----------
+    points : array-like, shape (k, 3)
+        Observer positions in m (inside the magnet the field is the interior B).
+    diameter, length : float
+        Cylinder size in m.
+    remanence : float
+        Br in T (magpylib's polarization J along the axis).
+    position : array-like, shape (3,)
+        Centre of the cylinder in m.
+    direction : array-like, shape (3,)
+        Unit vector along the axis, the sense of the magnetization.
+
+    Returns
+    -------
+    ndarray, shape (k, 3)
+        B in T.
+    """
+    q = np.atleast_2d(np.asarray(points, dtype=float)) - np.asarray(position, dtype=float)
+    a = np.asarray(direction, dtype=float)
+    a = a / np.linalg.norm(a)
+    radius = 0.5 * diameter
+    z = q @ a
+    radial = q - z[:, None] * a
+    r = np.linalg.norm(radial, axis=1)
+    z0 = np.full(z.shape, 0.5 * length / radius)
+    b_r, _, b_z = magnet_cylinder_axial_Bfield(z0, r / radius, z / radius)
+    safe = np.where(r > 0.0, r, 1.0)
+    rhat = np.where(r[:, None] > 0.0, radial / safe[:, None], 0.0)
+    return remanence * (b_r[:, None] * rhat + b_z[:, None] * a)
+
+
+def cylinder_field_and_gradient(
+    points: ArrayLike,
+    diameter: float,
+    length: float,
+    remanence: float,
+    position: ArrayLike,
+    direction: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`cylinder_field` and its gradient G[k, a, b] = ∂B_a/∂x_b (T/m), shape (k, 3, 3).
+
+    The gradient is the central difference of the closed form with a step of
+    :data:`GRADIENT_STEP` magnet radii; observers must not sit on the magnet's surface.
+    """
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    h = GRADIENT_STEP * 0.5 * diameter
+    shifted = [pts] + [pts + s * h * e for e in np.eye(3) for s in (1.0, -1.0)]
+    b = cylinder_field(np.vstack(shifted), diameter, length, remanence, position, direction)
+    b = b.reshape(7, pts.shape[0], 3)
+    grad = np.stack([(b[1 + 2 * j] - b[2 + 2 * j]) / (2.0 * h) for j in range(3)], axis=-1)
+    return b[0], grad
+
+
+def dipole_field_and_gradient(
+    points: ArrayLike, position: ArrayLike, moment: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Point-dipole field (T) and its analytic gradient (T/m, shape (k, 3, 3)) at ``points``.
+
+    ∂B_a/∂x_b = (μ0/4π)·3/r⁵·(m_a r_b + m_b r_a + (m·r) δ_ab − 5 (m·r) r_a r_b / r²).
+    """
+    r = np.atleast_2d(np.asarray(points, dtype=float)) - np.asarray(position, dtype=float)
+    m = np.asarray(moment, dtype=float)
+    b = dipole_field(r, m)
+    r2 = np.sum(r * r, axis=1)
+    mr = r @ m
+    c = 3.0 * KM / r2**2.5
+    grad = c[:, None, None] * (
+        m[None, :, None] * r[:, None, :]
+        + r[:, :, None] * m[None, None, :]
+        + mr[:, None, None] * np.eye(3)[None]
+        - 5.0 * (mr / r2)[:, None, None] * r[:, :, None] * r[:, None, :]
+    )
+    return b, grad
+
+
+def dipole_error(
+    points: ArrayLike,
+    diameter: float,
+    length: float,
+    remanence: float,
+    position: ArrayLike,
+    direction: ArrayLike,
+) -> NDArray[np.float64]:
+    """Relative error |B_dipole − B_exact|/|B_exact| of the point-dipole model at ``points``.
+
+    The dipole has the cylinder's moment Br·(πD²L/4)/μ0 at its centre. Returns shape (k,).
+    """
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    exact = cylinder_field(pts, diameter, length, remanence, position, direction)
+    a = np.asarray(direction, dtype=float)
+    moment = remanence * math.pi * diameter**2 * length / 4.0 / mu_0 * a / np.linalg.norm(a)
+    approx = dipole_field(pts - np.asarray(position, dtype=float), moment)
+    return np.linalg.norm(approx - exact, axis=1) / np.linalg.norm(exact, axis=1)

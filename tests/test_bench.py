@@ -1,0 +1,189 @@
+"""``magchain bench`` on a tiny suite: the CSV's columns and values, the Pareto front, the charts,
+the hard-scene verdicts, bad input."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+import magchain.bench.failures as failures
+import magchain.bench.suite as suite
+from magchain.bench.charts import pareto_front, time_vs_error_figure, time_vs_length_figure
+from magchain.bench.failures import HardCase, failures_markdown, run_failures
+from magchain.bench.runner import COLUMNS, BenchRow, rows_csv, run_case, shape_error
+from magchain.bench.suite import chain_case
+from magchain.cli import main
+from magchain.models.base import pack_params
+from magchain.scene import Base, Environment, UniformField
+
+ISSUE_COLUMNS = ("scene", "model", "method", "time_s", "error_m", "success", "stable_ok")
+
+
+def _tiny_cases(quick: bool = True):
+    return [chain_case(4, ("full", "k1")), chain_case(6, ("full",))]
+
+
+def _row(**kw) -> BenchRow:
+    base = dict(
+        scene="s",
+        model="m",
+        method="x",
+        time_s=1.0,
+        error_m=1e-6,
+        success=True,
+        stable_ok=True,
+        warm_s=0.1,
+        build_s=0.1,
+        size=4,
+        iterations=3,
+        stable=True,
+        estimated_error=math.nan,
+    )
+    base.update(kw)
+    return BenchRow(**base)
+
+
+def test_run_case_rows_measure_error_against_the_reference():
+    rows = run_case(chain_case(4, ("full", "k1")), ["ipopt", "newton"], repeats=1)
+    assert [(r.model, r.method) for r in rows] == [
+        ("full", "ipopt"),
+        ("full", "newton"),
+        ("k1", "ipopt"),
+        ("k1", "newton"),
+    ]
+    by = {(r.model, r.method): r for r in rows}
+    for r in rows:
+        assert r.success and r.stable_ok and r.time_s > 0.0 and r.warm_s > 0.0
+    # the reference rung reproduces the reference; k1 drops pairs and is off by much more
+    assert by[("full", "ipopt")].error_m < 1e-8
+    assert by[("k1", "ipopt")].error_m > 1e3 * by[("full", "ipopt")].error_m
+    # two methods on one model find the same shape
+    assert abs(by[("k1", "ipopt")].error_m - by[("k1", "newton")].error_m) < 1e-8
+    # the model ladder's estimate of k1's error is close to the measured one
+    k1 = by[("k1", "ipopt")]
+    assert 0.7 * k1.error_m < k1.estimated_error < 1.5 * k1.error_m
+
+
+def test_rows_csv_has_the_issue_columns_first():
+    text = rows_csv([_row(), _row(error_m=math.nan, estimated_error=math.inf)])
+    lines = list(csv.reader(text.splitlines()))
+    assert tuple(lines[0][:7]) == ISSUE_COLUMNS
+    assert tuple(lines[0]) == COLUMNS
+    assert lines[2][COLUMNS.index("error_m")] == ""
+    assert lines[2][COLUMNS.index("estimated_error")] == "inf"
+
+
+def test_pareto_front_keeps_only_undominated_rows():
+    rows = [
+        _row(model="a", time_s=1.0, error_m=1e-3),
+        _row(model="b", time_s=2.0, error_m=1e-6),
+        _row(model="c", time_s=3.0, error_m=1e-4),  # slower and less accurate than b
+        _row(model="d", time_s=0.5, error_m=1e-2),
+        _row(model="e", time_s=0.1, error_m=1e-9, success=False),  # failed: not on the front
+    ]
+    assert [r.model for r in pareto_front(rows)] == ["d", "a", "b"]
+
+
+def _arc_polyline(segments: int) -> np.ndarray:
+    """Nodes of an inextensible unit-length rod bent into a quarter circle, ``segments`` equal
+    segments (each along the tangent at its midpoint, as a discretized rod is)."""
+    h = 1.0 / segments
+    mid = (np.arange(segments) + 0.5) * h * (np.pi / 2)
+    steps = h * np.column_stack([np.cos(mid), np.sin(mid), 0 * mid])
+    return np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+
+
+def test_shape_error_compares_rods_at_equal_arclength():
+    ref = _eq(_arc_polyline(256))
+    errs = [shape_error(_eq(_arc_polyline(n)), ref) for n in (4, 8, 16)]
+    assert shape_error(ref, ref) == 0.0
+    # second order in the segment length, as the discretization itself
+    assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.2)
+    assert errs[1] / errs[2] == pytest.approx(4.0, rel=0.2)
+
+
+def _eq(positions):
+    from magchain.results import Equilibrium
+
+    n = positions.shape[0]
+    return Equilibrium(
+        positions,
+        np.zeros((n, 3)),
+        positions[-1],
+        {},
+        True,
+        "",
+        0,
+        0.0,
+        True,
+        1.0,
+        np.zeros(1),
+        np.zeros(1),
+    )
+
+
+def test_charts_draw_from_rows():
+    rows = run_case(chain_case(4, ("full", "k1")), ["ipopt"], repeats=1)
+    rows += run_case(chain_case(5, ("full", "k1")), ["ipopt"], repeats=1)
+    fig = time_vs_error_figure(rows)
+    assert len([ax for ax in fig.axes if ax.get_visible()]) == 2
+    fig2 = time_vs_length_figure(rows)
+    assert len(fig2.axes[0].get_lines()) == 2  # ipopt (full), ipopt (k1)
+
+
+def test_hard_scene_saddle_is_escaped_and_judged():
+    robot = suite.design_chain(4)
+    p = pack_params(Base(), Environment(field=UniformField(0.04, (-1.0, 0.0, 0.0))))
+    case = HardCase("saddle", "anti-parallel", robot, (p,), branch_tol=1e-6)
+    out = run_failures([case], ["ipopt", "newton"])
+    assert [o.verdict for o in out] == ["right branch", "right branch"]
+    assert all(o.snap and o.stable for o in out)  # the saddle escape is reported
+    md = failures_markdown(out)
+    assert "| ipopt | right (snap)" in md
+
+
+def test_bench_command_writes_csv_charts_and_failure_table(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(suite, "bench_suite", _tiny_cases)
+    robot = suite.design_chain(4)
+    p = pack_params(Base(), Environment(field=UniformField(0.04, (0.0, 0.0, 1.0))))
+    tiny = [HardCase("weak", "tiny", robot, (p,))]
+    monkeypatch.setattr(failures, "failure_cases", lambda quick=False: tiny)
+    out = tmp_path / "b"
+    assert (
+        main(["bench", "--quick", "--out", str(out), "--methods", "ipopt", "--repeats", "1"]) == 0
+    )
+    with (out / "results.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0])[:7] == ISSUE_COLUMNS
+    assert {(r["scene"], r["model"]) for r in rows} == {
+        ("chain-4", "full"),
+        ("chain-4", "k1"),
+        ("chain-6", "full"),
+    }
+    assert all(r["success"] == "True" for r in rows)
+    for name in ("time_vs_error.png", "time_vs_length.png", "failures.csv", "failures.md"):
+        assert (out / name).stat().st_size > 0
+    assert "right" in (out / "failures.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--methods", "fastest"], "method"),
+        (["--repeats", "0"], "--repeats"),
+    ],
+)
+def test_bench_bad_input_is_exit_2(tmp_path, capsys, argv, needle):
+    assert main(["bench", "--out", str(tmp_path / "b"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_bench_out_must_be_a_directory(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["bench", "--out", str(f)]) == 2
+    assert "--out" in capsys.readouterr().err
