@@ -29,13 +29,15 @@ for once, and a rung's δx is the sum of its pieces.
 
 ``fidelity = "auto"``
 ---------------------
-1. *Pilot*: solve the scene's first step, cold, with the exact field and all pairs (``exact``, or
-   ``planar-exact`` on a planar scene; ``k8`` pairs beyond 30 spheres, whose build would
-   otherwise dominate).
+1. *Pilot*: solve the scene's first step, cold, with the exact field and all pairs (``exact``;
+   ``k8`` pairs beyond 30 spheres, whose build would otherwise dominate).
 2. Estimate every candidate rung from the pilot's equilibrium and take the cheapest whose estimate
-   times :data:`SAFETY` is within the tolerance (``[model] tolerance``, default 10 µm). Cost is a
-   count of the symbolic terms (:func:`rung_cost`): interacting pairs and contact constraints
-   (×2/3 in the plane), skin and field terms, ×1.8 for the exact field's re-sampling.
+   times :data:`SAFETY` is within the tolerance (``[model] tolerance``, default 10 µm). Cost is
+   a count of the symbolic terms (:func:`rung_cost`): interacting pairs and contact constraints
+   (×:data:`PLANAR_FACTOR` in the plane, as measured), skin and field terms, ×1.8 for the exact
+   field's re-sampling. Stay with the pilot's rung (its first step is solved, its solver
+   built) when it meets the tolerance itself and the cheaper rung would cost more than
+   :data:`PAYOFF` of it.
 3. Solve the scene with it by continuation (the pilot's first step is reused when the pilot is
    chosen), and estimate its error again at every step's own equilibrium. If a step exceeds the
    tolerance (the loads changed along the way), the pilot estimates are scaled by how far off
@@ -101,6 +103,7 @@ from .solve.methods import DEFAULT_METHOD
 from .solve.stability import active_set
 
 __all__ = [
+    "PAYOFF",
     "SAFETY",
     "ModelChoice",
     "RungEstimate",
@@ -120,6 +123,15 @@ PILOT_ALL_PAIRS_MAX = 30
 """Largest chain whose pilot solve uses all pairs (longer: ``k8``)."""
 NEIGHBOUR_LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
 """The kN rungs ``auto`` considers (those with N < n − 1)."""
+PLANAR_FACTOR = 1.6
+"""Cost of the planar rung relative to its 3-D twin. It has 2/3 of the variables, but its
+stability test runs in 3-D on top of the planar solve (the out-of-plane modes are the ones that
+fail, e.g. the validation chain's sideways buckling), so a warm Newton step costs more: 4.4 ms
+against 2.8 ms (``exact``) and 2.4 ms against 1.5 ms (``full``, 10 spheres) in
+``bench/results.csv``."""
+PAYOFF = 0.5
+"""``auto`` leaves the pilot's rung (whose first step is solved and whose solver is built) only for
+a rung of at most this fraction of its cost: a rung that saves less costs more than it saves."""
 MAX_TRIES = 3
 """Rungs ``auto`` solves a scene with before it falls back to the pilot's rung at all pairs."""
 CONTACT_SLACK = 1e-6
@@ -227,8 +239,8 @@ def rung_cost(robot: Any, rung: ChainRung) -> float:
     """Relative cost of a rung: its symbolic terms, in units of one sphere pair.
 
     Pairs and contact constraints count 1 each, a skin bend 2, the dipole field 1 and the
-    gradient field 0.3 per sphere, gravity 0.1; the planar rung has 2/3 of the variables
-    (×2/3) and the exact field re-samples (×1.8).
+    gradient field 0.3 per sphere, gravity 0.1; the planar rung costs :data:`PLANAR_FACTOR` of
+    its 3-D twin and the exact field re-samples (×1.8).
     """
     n = robot.spheres
     nb = n - 1 if rung.neighbours is None else min(rung.neighbours, n - 1)
@@ -242,7 +254,7 @@ def rung_cost(robot: Any, rung: ChainRung) -> float:
     if rung.gravity and robot.sphere_mass > 0.0:
         terms += 0.1 * (n - 1)
     if rung.planar:
-        terms *= 2.0 / 3.0
+        terms *= PLANAR_FACTOR
     if rung.field == "exact":
         terms *= 1.8
     return float(terms)
@@ -274,7 +286,7 @@ def pilot_rung(scene: Scene) -> ChainRung:
     n = scene.robot.spheres
     nb = None if n <= PILOT_ALL_PAIRS_MAX else 8
     f = "exact" if magnet_shape(scene) else "dipole"
-    return ChainRung(planar_scene(scene), nb, f)
+    return ChainRung(planar_scene(scene) and PLANAR_FACTOR < 1.0, nb, f)
 
 
 # -- the estimate -----------------------------------------------------------------------------
@@ -493,6 +505,21 @@ def _pilot_choice(
     return pilot, psolver, first, ranked
 
 
+def _pick(
+    robot: Any, ranked: Sequence[RungEstimate], budget: float, pilot: ChainRung
+) -> RungEstimate | None:
+    """The cheapest rung whose estimate times :data:`SAFETY` is within ``budget``, unless it
+    saves less than :data:`PAYOFF` of the pilot's cost and the pilot itself is within it."""
+    pick = next((r for r in ranked if SAFETY * r.error_m <= budget), None)
+    if pick is None or pick.rung == pilot.name:
+        return pick
+    own = next((r for r in ranked if r.rung == pilot.name), None)
+    if own is not None and SAFETY * own.error_m <= budget:
+        if pick.cost > PAYOFF * rung_cost(robot, pilot):
+            return own
+    return pick
+
+
 def choose(
     scene: Scene, method: str = DEFAULT_METHOD, options: SolverOptions | None = None
 ) -> tuple[str, float | None]:
@@ -506,8 +533,7 @@ def choose(
     if scene.robot.design != "ball_chain":
         return "full", None
     pilot, _, _, ranked = _pilot_choice(scene, method, options)
-    tol = scene.model.tolerance
-    pick = next((r for r in ranked if SAFETY * r.error_m <= tol), None)
+    pick = _pick(scene.robot, ranked, scene.model.tolerance, pilot)
     if pick is None:
         return ChainRung(pilot.planar, None, pilot.field).name, None
     return pick.rung, pick.error_m
@@ -547,7 +573,7 @@ def solve_with_fidelity(
     safe = ChainRung(pilot.planar, None, pilot.field)
     budget = tol  # what a rung's pilot estimate may be, corrected after each miss
     for _ in range(MAX_TRIES):
-        pick = next((r for r in ranked if SAFETY * r.error_m <= budget), None)
+        pick = _pick(robot, ranked, budget, pilot)
         chosen = safe if pick is None else ChainRung.parse(pick.rung)
         solver = rung_solver(robot, chosen.name, method, shape, options)
         steps = _run(solver, params, continuation, first if chosen == pilot else None)

@@ -3,8 +3,8 @@
 Equilibria are not unique, so a shape depends on the history of the loads (hysteresis,
 snap-through). Each step starts from the previous shape and multipliers (IPOPT warm start). A
 step whose shape moves more than ``jump_tol`` (in units of the model length, e.g. the sphere
-diameter) is bisected in the loads; when the jump survives ``max_depth`` bisections the branch has
-ended at a fold: the step is accepted and flagged as a snap.
+diameter) is subdivided in the loads; when the jump survives down to legs of ``2**-max_depth`` of
+the step the branch has ended at a fold: the step is accepted and flagged as a snap.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ class ContinuationOptions:
     jump_tol : float
         Largest move of any sphere or node in one accepted solve, in model lengths.
     max_depth : int
-        Bisections of one step before a remaining jump is called a snap (2**depth substeps).
+        The shortest leg is ``2**-max_depth`` of a step; a jump that remains over a leg that
+        short is a snap.
     """
 
     jump_tol: float = 0.25
@@ -98,42 +99,71 @@ def continue_to(
 
     Every leg is solved from the previous leg's shape and multipliers and tested for stability,
     without the saddle escape. A leg is accepted when it converged to a stable shape that moved
-    at most ``jump_tol``; otherwise its loads are bisected. At ``max_depth`` the branch has
-    ended: an unstable result is escaped from (the chain snaps to the stable shape nearby), and
-    the step is flagged as a snap when the shape jumped or escaped.
+    at most ``jump_tol``; otherwise it is subdivided: into two when it failed or ended on an
+    unstable point, and into about ``moved / jump_tol`` equal parts when it converged to a stable
+    shape too far away (the move is close to linear in the load on a smooth branch, so one
+    subdivision usually suffices). No leg is shorter than ``2**-max_depth`` of the step. A leg
+    that short which still fails has reached the end of the branch: an unstable result is
+    escaped from (the chain snaps to the stable shape nearby), and the step is flagged as a snap
+    when the shape escaped, or moved more than ``jump_tol`` and more than twice what the
+    enclosing leg's move predicted for a leg of its length (on a smooth branch the move shrinks
+    with the leg; across a fold it does not).
     """
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
     length = solver.model.length_scale
+    pa0, pb0 = np.asarray(p_from, float), np.asarray(p_to, float)
+    min_span = 2.0**-opts.max_depth
     state = {"solves": 0, "snap": False, "ended": False}
 
-    def solve(p, eq, escape):
+    def solve(s, eq, escape):
         state["solves"] += 1
+        p = pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
         return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape)
 
-    def leg(pa, eq, pb, depth):
-        sol = solve(pb, eq, False)
-        if sol.success and sol.stable and _moved(sol, eq, length) <= opts.jump_tol:
+    def parts(sol, eq, span):
+        most = int(np.floor(span / min_span + 1e-9))
+        if most < 2:
+            return most
+        if not (sol.success and sol.stable):
+            return 2
+        want = int(np.ceil(1.25 * _moved(sol, eq, length) / opts.jump_tol))
+        return max(2, min(want, most))
+
+    def leg(sa, eq, sb, rate):
+        sol = solve(sb, eq, False)
+        moved = _moved(sol, eq, length) if sol.success else np.inf
+        if sol.success and sol.stable and moved <= opts.jump_tol:
             return sol
         if state["ended"]:  # no stable branch to follow any more: just carry on
             return sol
-        if depth < opts.max_depth:
-            pm = interpolate_params(pa, pb, 0.5)
-            mid = leg(pa, eq, pm, depth + 1)
-            if not mid.success:
-                return sol if sol.success else mid
-            return leg(pm, mid, pb, depth + 1)
+        m = parts(sol, eq, sb - sa)
+        if m >= 2:
+            sub_rate = moved / (sb - sa) if sol.success and sol.stable else None
+            cur, step = eq, (sb - sa) / m
+            for k in range(1, m + 1):
+                nxt = leg(sa + (k - 1) * step, cur, sb if k == m else sa + k * step, sub_rate)
+                if not nxt.success:
+                    return sol if sol.success else nxt
+                cur = nxt
+            return cur
         if sol.success and not sol.stable:  # the branch ends here: fall off it
-            sol = solve(pb, eq, True)
+            fell = solve(sb, eq, True)
+            if fell.success:
+                sol, moved = fell, _moved(fell, eq, length)
             state["ended"] = not sol.stable
-        if sol.success and (_moved(sol, eq, length) > opts.jump_tol or sol.escaped_saddle):
+        # a jump: more than jump_tol, and more than twice what the smooth branch predicted
+        smooth = np.inf if rate is None else 2.0 * rate * (sb - sa)
+        if sol.success and (moved > max(opts.jump_tol, smooth) or sol.escaped_saddle):
             state["snap"] = True
         return sol
 
-    sol = leg(np.asarray(p_from, float), start, np.asarray(p_to, float), 0)
-    if state["ended"] and sol.success and not sol.stable:
-        sol = solve(p_to, sol, True)
-        state["snap"] = state["snap"] or sol.escaped_saddle
+    sol = leg(0.0, start, 1.0, None)
+    if state["ended"]:  # the branch ended on the way: the chain fell off it
+        if sol.success and not sol.stable:
+            fell = solve(1.0, sol, True)
+            sol = fell if fell.success else sol
+        state["snap"] = True
     return replace(
         sol, snap=state["snap"], substeps=state["solves"], solve_time_s=time.perf_counter() - t0
     )

@@ -91,7 +91,7 @@ class SolverOptions:
     hessian: str = "exact"
     warm_mu: float = 1e-7
     escape_step: float = 0.1
-    escape_max_iter: int = 200
+    escape_max_iter: int = 3000
     feasibility_tol: float = 1e-7
     reach_box: bool = True
     newton_tol: float = 1e-10
