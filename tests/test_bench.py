@@ -187,3 +187,70 @@ def test_bench_out_must_be_a_directory(tmp_path, capsys):
     f.write_text("x")
     assert main(["bench", "--out", str(f)]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_cost_scaling_script_recovers_power_laws(tmp_path):
+    """``scripts/cost_scaling.py`` fits t ∝ nᵇ over the chain-N rows of a results.csv: exact
+    power laws give their exponents back; a method on one length only gets no fit."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rows = []
+    for n in (5, 10, 20, 40):
+        rows.append(
+            _row(
+                scene=f"chain-{n}",
+                model="full",
+                method="a",
+                size=n,
+                time_s=1e-4 * n**2,
+                warm_s=1e-5 * n**1.5,
+                build_s=1e-3 * n**3,
+            )
+        )
+        rows.append(
+            _row(
+                scene=f"chain-{n}",
+                model="full",
+                method="b",
+                size=n,
+                time_s=2e-3 * n,
+                warm_s=1e-4 * n,
+                build_s=1e-2 * n,
+            )
+        )
+    rows.append(_row(scene="chain-5", model="full", method="c", size=5))
+    rows.append(_row(scene="chain-80", model="full", method="b", size=80, success=False))
+    rows.append(_row(scene="validation-psi30", model="full", method="a", size=10, time_s=9.0))
+    csv_path, out = tmp_path / "results.csv", tmp_path / "scaling.md"
+    csv_path.write_text(rows_csv(rows))
+    script = Path(__file__).resolve().parents[1] / "scripts" / "cost_scaling.py"
+    done = subprocess.run(
+        [
+            sys.executable,
+            str(script),
+            "--csv",
+            str(csv_path),
+            "--out",
+            str(out),
+            "--models",
+            "full",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    table = out.read_text()
+    assert done.stdout == table
+    line = {
+        r.split("|")[2].strip(): r.split("|")
+        for r in table.splitlines()
+        if r.startswith("| `full`")
+    }
+    assert set(line) == {"a", "b"}
+    # cold solve, per iteration (3 iterations at every length), warm step, build
+    assert [float(line["a"][k]) for k in (4, 5, 6, 7)] == [2.0, 2.0, 1.5, 3.0]
+    assert [float(line["b"][k]) for k in (4, 5, 6, 7)] == [1.0, 1.0, 1.0, 1.0]
+    assert line["b"][3].strip() == "5, 10, 20, 40"  # the failed 80-sphere row is left out
+    assert "no fit: c (`full`, n = 5)" in table

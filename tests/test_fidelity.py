@@ -4,6 +4,7 @@ dipole model warns out of its range."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from dataclasses import replace
@@ -185,3 +186,87 @@ def test_cli_unknown_fidelity_is_exit_2_naming_file_and_key(tmp_path, problems_d
     assert main(["solve", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.toml" in err and "model.fidelity" in err and "Traceback" not in err
+
+
+# -- the estimate's physics: linear response, saddles, truncation -----------------------------
+def _field_env(strength: float = 0.01, angle_deg: float = 90.0, gravity: bool = False):
+    a = math.radians(angle_deg)
+    return Environment(
+        field=UniformField(strength, (math.cos(a), 0.0, math.sin(a))),
+        gravity=Gravity() if gravity else None,
+    )
+
+
+def test_estimate_is_infinite_at_a_saddle(chain_factory):
+    """The straight chain in an exactly anti-parallel field is stationary but unstable: no
+    first-order distance to a minimum exists, and the estimate says so."""
+    robot = chain_factory(5, skin=True)
+    p = _p(_field_env(0.01, 180.0))
+    solver = rung_solver(robot, "full", "ipopt")
+    eq = solver.solve(p, escape=False)
+    assert eq.success and not eq.stable
+    est = estimate_rungs(robot, solver, eq, p, [ChainRung.parse("k1")])
+    assert est["k1"] == math.inf
+
+
+def test_neighbour_estimates_shrink_with_n_and_are_first_order(chain_factory):
+    """One equilibrium of the reference gives every kN's estimate: they shrink as N grows,
+    vanish at N = n − 1 (all pairs) and equal the planar rung's on a planar scene. Estimated at
+    each rung's own equilibrium (as ``auto`` checks its choice), the estimate's relative error
+    falls with the error itself, as a first-order estimate's must."""
+    robot = chain_factory(6, skin=True)
+    p = _p(_field_env(0.01, 90.0))
+    ref_solver = rung_solver(robot, "full", "ipopt")
+    ref = ref_solver.solve(p)
+    rungs = [ChainRung.parse(f"k{k}") for k in range(1, 6)]
+    rungs += [ChainRung.parse(f"planar-k{k}") for k in range(1, 5)]
+    est = estimate_rungs(robot, ref_solver, ref, p, rungs)
+    ks = [est[f"k{k}"] for k in range(1, 6)]
+    assert all(a > b for a, b in itertools.pairwise(ks))
+    assert ks[-1] == 0.0  # k5 of 6 spheres is all pairs
+    misses = []
+    for k in range(1, 5):
+        assert est[f"planar-k{k}"] == pytest.approx(est[f"k{k}"], rel=1e-9)
+        solver = rung_solver(robot, f"k{k}", "ipopt")
+        eq = solver.solve(p)
+        own = estimate_rungs(robot, solver, eq, p, [rungs[k - 1]])[f"k{k}"]
+        actual = _err(eq, ref)
+        misses.append(abs(own - actual) / actual)
+    assert all(a > b for a, b in itertools.pairwise(misses))
+    assert misses[0] < 0.3  # k1: 0.2 d off, the linear response still within 30 %
+    assert misses[-1] < 0.05  # k4: 0.025 d off, within 5 %
+
+
+def test_estimate_of_a_dropped_load_is_first_order_in_it(chain_factory):
+    """Dropping gravity: the estimate and the actual error both double when the sphere mass
+    doubles (small loads: linear response), and agree with each other."""
+    env = _field_env(0.01, 90.0, gravity=True)
+    p = _p(env)
+    ests, actuals = [], []
+    for mass in (2e-6, 4e-6):
+        robot = chain_factory(5, skin=True, mass=mass)
+        solver = rung_solver(robot, "full", "ipopt")
+        ref = solver.solve(p)
+        ests.append(
+            estimate_rungs(robot, solver, ref, p, [ChainRung.parse("nogravity")])["nogravity"]
+        )
+        actuals.append(_err(rung_solver(robot, "nogravity", "ipopt").solve(p), ref))
+    assert ests[0] > 1e-6  # a few µm: measurable, far below a diameter
+    assert ests[1] / ests[0] == pytest.approx(2.0, rel=0.01)
+    assert actuals[1] / actuals[0] == pytest.approx(2.0, rel=0.01)
+    for e, a in zip(ests, actuals, strict=True):
+        assert a == pytest.approx(e, rel=0.01)
+
+
+def test_auto_with_an_unreachable_tolerance_solves_the_reference_model(chain_factory):
+    """No truncation meets 1 pm: auto keeps all pairs, the skin and the field model, and its
+    shape is the reference's."""
+    robot = chain_factory(5, skin=True)
+    env = _field_env(0.01, 90.0)
+    scene = Scene(robot, Base(), (env,), model=ModelSettings("auto", 1e-12))
+    steps, choice = solve_with_fidelity(scene)
+    spec = ChainRung.parse(choice.name)
+    assert spec.neighbours is None and spec.skin and spec.gravity
+    ref = rung_solver(robot, "full", "ipopt").solve(_p(env))
+    assert _err(steps[0], ref) < 1e-9
+    assert choice.estimated_error == 0.0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ from magchain.scene import Base, Environment, Gravity, UniformField
 from magchain.scene_io import load_scene
 from magchain.solve.continuation import solve_path
 from magchain.solve.scene_solve import solver_for
+from magchain.workspace import turning_radii
 
 B = 0.04
 """The comparison's field strength, T."""
@@ -338,3 +340,79 @@ def test_magchain_solve_on_a_rod_scene(problems_dir, tmp_path):
     # the field turns in the x-z plane; the last step (180°) against the closed-form arc
     ref = tip_magnet_arc(rod, B, math.pi).tip
     assert np.array(data["steps"][-1]["tip"])[[0, 2]] == pytest.approx(ref, abs=2e-5)
+
+
+# -- what sets each design's turning radius (README, "Design comparison") -----------------------
+def test_particle_rod_clamp_curvature_is_set_by_the_material_not_the_length():
+    """First integral at ψ = 180° with the free end aligned (θ(L) → π): θ'(0)² = 4M|B|/(E·I),
+    so the tightest turn, at the clamp, has radius ½·√(E·I/(M|B|)) = 0.327 mm whatever the
+    length; the discretized model (graded mesh) finds it at its first joint."""
+    rod = particle_rod()
+    half_lm = 0.5 * math.sqrt(rod.bending_stiffness / (rod.moment_per_length * B))
+    assert half_lm == pytest.approx(0.3266e-3, rel=1e-3)
+    path = np.radians(np.arange(0.0, 180.1, 15.0))
+    for length in (5e-3, 20e-3):
+        end = particle_rod_bvp(particle_rod(length=length), B, path)[-1]
+        assert end.theta[-1] == pytest.approx(math.pi, abs=1e-2)  # the far part lies along B
+        lam = rod.moment_per_length * B / rod.bending_stiffness
+        exact = 2.0 * lam * (1.0 + math.cos(math.pi - end.theta[-1]))  # the first integral
+        assert end.curvature[0] == pytest.approx(math.sqrt(exact), rel=1e-6)
+        assert 1.0 / end.curvature[0] == pytest.approx(half_lm, rel=1e-4)
+        assert np.all(np.diff(np.abs(end.curvature)) <= 1e-9 * end.curvature[0])  # max at clamp
+    short = particle_rod(length=5e-3)  # 7.7 times √(E·I/(M|B|)): long enough, and quick
+    eqs = turn(short, "g20", np.degrees(path))
+    assert all(eq.success and eq.stable for eq in eqs)
+    cells = build_model(short, "g20").meta["joint_cells"]
+    radii = turning_radii(eqs[-1].positions, np.array([1.0, 0.0, 0.0]), cells)
+    assert int(np.argmin(radii)) == 0  # the first joint, at the clamp
+    assert radii.min() == pytest.approx(half_lm, rel=5e-3)
+
+
+def test_tip_magnet_turning_radius_grows_with_the_rod_and_not_with_the_magnet():
+    """θ = k sin(ψ − θ) keeps the magnet short of the field (θ < ψ), so at 180° the flexible
+    part is an arc of radius L_r/θ > L_r/π, and for k >> 1 it tends to L_r/π: the turning radius
+    is set by the rod's length. A weaker magnet (Table I's 0.67 mA m² instead of 0.75 mA m²)
+    hardly changes it."""
+    radii = []
+    for length in (2e-3, 5e-3, 10e-3, 20e-3):
+        rod = tip_rod(length=length)
+        k = rod.magnet_moment * B * rod.rod_length / rod.bending_stiffness
+        arc = tip_magnet_arc(rod, B, math.pi)
+        assert 0.0 < arc.tip_angle < math.pi
+        radius = 1.0 / arc.curvature
+        assert radius > rod.rod_length / math.pi
+        # α = π − θ solves α + k sin α = π, so α ≈ π/(1 + k) and R ≈ L_r/(π − π/(1 + k))
+        assert radius == pytest.approx(rod.rod_length * (1 + k) / (math.pi * k), rel=1e-3)
+        weaker = replace(rod, magnet_moment=0.67e-3)
+        assert 1.0 / tip_magnet_arc(weaker, B, math.pi).curvature == pytest.approx(
+            radius, rel=0.15 / k
+        )
+        radii.append(radius)
+    assert np.all(np.diff(radii) > 0.0)
+    assert radii[-1] == pytest.approx(19e-3 / math.pi, rel=5e-3)  # 6.05 mm at full length
+
+
+@pytest.mark.parametrize(
+    ("table", "key"),
+    [
+        (TIP_TABLE.replace("42.7e3", "-42.7e3") + "magnet_remanence = 1.48\n",
+         "robot.youngs_modulus"),
+        (TIP_TABLE.replace("magnet_diameter = 0.9e-3", "magnet_diameter = 1.2e-3")
+         + "magnet_remanence = 1.48\n", "robot.magnet_diameter"),
+        ('design = "particle_rod"\nlength = 0.01\nouter_diameter = 1e-3\nyoungs_modulus = 1e5\n'
+         "remanence = 0.59\nmoment_per_length = 0.37\n", "robot.moment_per_length"),
+        ('design = "particle_rod"\nlength = 0.01\nouter_diameter = 1e-3\nyoungs_modulus = 1e5\n'
+         "remanence = 0.59\nsegments = 40\n", "robot.segments"),
+    ],
+    ids=["tip-negative-modulus", "tip-magnet-wider-than-rod", "particle-both-moments",
+         "particle-unknown-key"],
+)  # fmt: skip
+def test_bad_rod_scene_exits_2_with_one_line(tmp_path, capsys, table, key):
+    """``magchain solve`` on a bad rod scene: exit status 2, one line naming file and key."""
+    path = _scene(tmp_path, table)
+    out = tmp_path / "out.json"
+    assert main(["solve", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"{path}: {key}:" in err
+    assert not out.exists()

@@ -405,3 +405,24 @@ def test_bad_workspace_scene(tmp_path, capsys):
     path.write_text(robot + field)
     assert main(["workspace", str(path), "--angle-step", "0", "--quiet"]) == 2
     assert "--angle-step" in capsys.readouterr().err
+
+
+def test_ball_chain_area_converges_at_second_order_in_angle_step():
+    """The ball chain has no closed form; its workspace converges in the field-angle step of B
+    instead. B is a smooth curve (no snaps), so the chords of the polygon lose an area ∝ step²:
+    halving the step divides the change by 4. C does not depend on B's step at all."""
+    chain = small_study().designs[0][1]
+    areas, cs = [], []
+    for step in (20.0, 10.0, 5.0):
+        settings = WorkspaceSettings(B, (1.35e-3, 4.05e-3), step, 45.0)  # 2 and 5 spheres
+        design = ("ball_chain", chain, "Ball chain", "full")
+        study = WorkspaceStudy("chain", "", settings, (design,))
+        ws = run_workspace(study).designs[0]
+        assert ws.converged and ws.stable and ws.snaps == 0 and ws.simple
+        assert ws.reach == pytest.approx(4.05e-3)
+        areas.append(ws.area)
+        cs.append(ws.c)
+    ratio = (areas[1] - areas[0]) / (areas[2] - areas[1])
+    assert ratio == pytest.approx(4.0, rel=0.05)
+    assert areas[0] < areas[1] < areas[2] < revolute_bound(4.05e-3)
+    assert cs[0] == pytest.approx(cs[2], abs=1e-9)

@@ -54,13 +54,24 @@ def _validation_scene(name: str, psis: Sequence[float], direction: float) -> Sce
 
 def auto_scenes(quick: bool = False) -> list[Scene]:
     """The scenes compared: the validation experiment (both magnet directions) and design
-    chains turned in a uniform field (no magnet: the symbolic rungs are exact there)."""
+    chains turned in a uniform field (no magnet: the symbolic rungs are exact there). A scene
+    whose ``[model]`` asks for ``auto`` is compared at its own tolerance."""
     down = _validation_scene("validation-down", (0, 30, 60, 75, 90), 1.0)
     up = _validation_scene("validation-up", (90, 75, 60, 30), -1.0)
     chains = []
+    envs = tuple(field_env(a) for a in (30.0, 60.0, 90.0))
     for n in (10, 20) if quick else (10, 20, 30):
-        envs = tuple(field_env(a) for a in (30.0, 60.0, 90.0))
         chains.append(Scene(design_chain(n), Base(), envs, name=f"chain-{n}-turn"))
+    if not quick:  # a long chain at a looser tolerance, where a cheaper rung qualifies
+        chains.append(
+            Scene(
+                design_chain(50),
+                Base(),
+                envs,
+                name="chain-50-turn",
+                model=ModelSettings("auto", 1e-4),
+            )
+        )
     return ([down] if quick else [down, up]) + chains
 
 
@@ -86,20 +97,21 @@ def run_auto(
     """One :class:`AutoRow` per scene (module doc)."""
     rows = []
     for scene in scenes:
+        tol = scene.model.tolerance if scene.model.fidelity == "auto" else tolerance
         shape = magnet_shape(scene)
         ref_rung = "exact" if shape is not None else "full"
         ref_solver = rung_solver(
             scene.robot, ref_rung, "ipopt", shape, SolverOptions(tol=1e-12), resample_tol=1e-11
         )
         ref = _run(ref_solver, _params(scene), None)
-        a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tolerance)))
-        f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tolerance)))
+        a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tol)))
+        f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tol)))
         est = auto.model["estimated_error"]
         rows.append(
             AutoRow(
                 scene=scene.name,
                 spheres=scene.robot.spheres,
-                tolerance=tolerance,
+                tolerance=tol,
                 auto_rung=auto.model["name"],
                 estimated_error=math.nan if est is None else float(est),
                 auto_error_m=_max_error(auto.steps, ref),
@@ -134,15 +146,16 @@ def auto_csv(rows: Sequence[AutoRow]) -> str:
 def auto_markdown(rows: Sequence[AutoRow]) -> str:
     """The rows as a Markdown table."""
     lines = [
-        "| scene | spheres | auto picks | estimated | auto error | full error | auto | full "
-        "| full / auto |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| scene | spheres | tolerance | auto picks | estimated | auto error | full error | auto "
+        "| full | full / auto | first run: full / auto |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r.scene} | {r.spheres} | `{r.auto_rung}` | {r.estimated_error:.2g} m | "
+            f"| {r.scene} | {r.spheres} | {r.tolerance:.0e} m | `{r.auto_rung}` | "
+            f"{r.estimated_error:.2g} m | "
             f"{r.auto_error_m:.2g} m | {r.full_error_m:.2g} m | {r.auto_s:.3g} s "
             f"({r.auto_first_s:.3g} s first) | {r.full_s:.3g} s ({r.full_first_s:.3g} s first) "
-            f"| {r.speedup:.2f} |"
+            f"| {r.speedup:.2f} | {r.full_first_s / r.auto_first_s:.2f} |"
         )
     return "\n".join(lines) + "\n"

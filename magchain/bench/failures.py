@@ -299,7 +299,10 @@ def _warned(case: HardCase, steps: Sequence[Equilibrium]) -> bool:
 def _both_branches(case: HardCase, steps: Sequence[Equilibrium]) -> bool | None:
     if case.name != "hysteresis" or len(steps) < 4:
         return None
-    return _distance(steps[1], steps[3], case.params[1]) > 0.1 * case.robot.sphere_diameter
+    # raw positions: the two shapes at 180 deg are mirror images, which the rotation about the
+    # (then symmetric) axis maps onto each other, yet the chain sits on a different side of it
+    a, b = np.asarray(steps[1].positions), np.asarray(steps[3].positions)
+    return float(np.max(np.linalg.norm(a - b, axis=1))) > 0.1 * case.robot.sphere_diameter
 
 
 def _judge(

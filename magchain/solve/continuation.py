@@ -152,8 +152,9 @@ def continue_to(
             if fell.success:
                 sol, moved = fell, _moved(fell, eq, length)
             state["ended"] = not sol.stable
-        # a jump: more than jump_tol, and more than twice what the smooth branch predicted
-        smooth = np.inf if rate is None else 2.0 * rate * (sb - sa)
+        # a jump: more than jump_tol, and more than twice what the smooth branch predicted (when
+        # the enclosing leg converged to a stable shape, so that it predicts anything)
+        smooth = 0.0 if rate is None else 2.0 * rate * (sb - sa)
         if sol.success and (moved > max(opts.jump_tol, smooth) or sol.escaped_saddle):
             state["snap"] = True
         return sol

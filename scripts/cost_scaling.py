@@ -1,0 +1,190 @@
+"""How solve costs grow with chain length: log-log slopes from ``magchain bench``'s results.csv.
+
+For each model rung asked for (default ``full``, the paper's model with all pairs, and ``k4``,
+the banded rung the suite runs up to 100 spheres) and each method, the rows of the ``chain-N``
+scenes that succeeded are fitted by least squares in log-log,
+
+    log t = a + b·log n,
+
+for the cold solve (``time_s``), the cold solve per iteration (``time_s / iterations``), the
+warm continuation step (``warm_s``) and the solver build (``build_s``); ``b`` is the growth
+exponent (t ∝ nᵇ) over the chain lengths that have data. A
+method run on fewer than two lengths of a rung gets no fit (it is named under the table).
+Prints the table and writes it as Markdown (default ``bench/scaling.md``). Reads only the CSV,
+never solves.
+
+Run: ``.venv/bin/python scripts/cost_scaling.py [--csv bench/results.csv] [--out bench/scaling.md]
+[--models full k4]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_MODELS = ("full", "k4")
+TIMES = ("time_s", "per_iteration", "warm_s", "build_s")
+"""The series fitted: cold solve, cold solve per iteration, warm continuation step, solver build
+(``per_iteration`` is ``time_s / iterations``, the others are columns of the CSV)."""
+
+
+@dataclass(frozen=True)
+class Fit:
+    """The growth of one (model, method) over the chain lengths it was run on.
+
+    Attributes
+    ----------
+    model, method : str
+    sizes : tuple of int
+        Chain lengths (spheres) with a successful row, ascending.
+    slopes : dict
+        Series of :data:`TIMES` -> fitted exponent b (NaN: fewer than two lengths with a
+        positive time).
+    first, last : dict
+        Series -> time in s at the shortest and the longest chain, and ``"iterations"`` ->
+        the cold solve's iterations there.
+    """
+
+    model: str
+    method: str
+    sizes: tuple[int, ...]
+    slopes: dict[str, float]
+    first: dict[str, float]
+    last: dict[str, float]
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """The CSV's rows as dicts of strings."""
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _series(row: dict[str, str], name: str) -> float:
+    if name == "per_iteration":
+        its = _number(row.get("iterations", ""))
+        return _number(row.get("time_s", "")) / its if its > 0 else math.nan
+    return _number(row.get(name, ""))
+
+
+def loglog_slope(sizes: Sequence[float], times: Sequence[float]) -> float:
+    """Least-squares slope of log(times) against log(sizes) (NaN below two valid points)."""
+    pts = [
+        (math.log(n), math.log(t))
+        for n, t in zip(sizes, times, strict=True)
+        if n > 0 and math.isfinite(t) and t > 0.0
+    ]
+    if len({x for x, _ in pts}) < 2:
+        return math.nan
+    x, y = np.array(pts).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def fits(rows: Iterable[dict[str, str]], models: Sequence[str]) -> list[Fit]:
+    """One :class:`Fit` per (model, method) of the ``chain-N`` scenes, models in the order
+    given, methods in the order of the CSV."""
+    chains = [
+        r
+        for r in rows
+        if r["scene"].startswith("chain-") and r["model"] in models and r["success"] == "True"
+    ]
+    out = []
+    for model in models:
+        methods = dict.fromkeys(r["method"] for r in chains if r["model"] == model)
+        for method in methods:
+            sel = sorted(
+                (r for r in chains if r["model"] == model and r["method"] == method),
+                key=lambda r: int(r["size"]),
+            )
+            sizes = [int(r["size"]) for r in sel]
+            slopes, first, last = {}, {}, {}
+            for col in (*TIMES, "iterations"):
+                vals = [_series(r, col) for r in sel]
+                slopes[col] = loglog_slope(sizes, vals)
+                first[col], last[col] = vals[0], vals[-1]
+            out.append(Fit(model, method, tuple(sizes), slopes, first, last))
+    return out
+
+
+def _exp(v: float) -> str:
+    return "—" if not math.isfinite(v) else f"{v:.2f}"
+
+
+def _ms(v: float) -> str:
+    return "—" if not math.isfinite(v) else f"{1e3 * v:.3g}"
+
+
+def _int(v: float) -> str:
+    return "—" if not math.isfinite(v) else f"{v:.0f}"
+
+
+def markdown(table: Sequence[Fit], source: str) -> str:
+    """The fits as a Markdown table with a one-paragraph legend."""
+    lines = [
+        "| model | method | spheres n | cold solve ∝ nᵇ | per iteration ∝ nᵇ | warm step ∝ nᵇ "
+        "| build ∝ nᵇ | cold (ms), shortest → longest | cold iterations | warm (ms) |",
+        "|---|---|---|---:|---:|---:|---:|---|---|---|",
+    ]
+    single = [f for f in table if len(f.sizes) < 2]
+    for f in table:
+        if len(f.sizes) < 2:
+            continue
+        sizes = ", ".join(str(n) for n in f.sizes)
+        lines.append(
+            f"| `{f.model}` | {f.method} | {sizes} | {_exp(f.slopes['time_s'])} "
+            f"| {_exp(f.slopes['per_iteration'])} | {_exp(f.slopes['warm_s'])} "
+            f"| {_exp(f.slopes['build_s'])} "
+            f"| {_ms(f.first['time_s'])} → {_ms(f.last['time_s'])} "
+            f"| {_int(f.first['iterations'])} → {_int(f.last['iterations'])} "
+            f"| {_ms(f.first['warm_s'])} → {_ms(f.last['warm_s'])} |"
+        )
+    lines += [
+        "",
+        f"Exponents b of least-squares fits log t = a + b·log n over the successful rows of the "
+        f"`chain-N` scenes of `{source}` (design-comparison chains, 0.9 mm spheres, 40 mT at 90°): "
+        "*cold solve* `time_s` (median, from straight, stability test included), *per "
+        "iteration* `time_s / iterations` (the cold solve's iterations), *warm step* `warm_s` "
+        "(median continuation step to 91°), *build* `build_s` (the rung's symbolic model, its "
+        "Hessian and the method's solver). Columns to the right: the values at the shortest → "
+        "the longest chain. Written by `scripts/cost_scaling.py`; a fit over two or three "
+        "lengths is a local exponent, not an asymptote.",
+    ]
+    if single:
+        runs = ", ".join(f"{f.method} (`{f.model}`, n = {f.sizes[0]})" for f in single)
+        lines[-1] += f" Run on one length only, no fit: {runs}."
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--csv", type=Path, default=ROOT / "bench" / "results.csv")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "scaling.md")
+    ap.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS), metavar="RUNG")
+    args = ap.parse_args(argv)
+    table = fits(read_rows(args.csv), args.models)
+    try:
+        source = args.csv.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        source = args.csv.name
+    text = markdown(table, source)
+    print(text, end="")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
