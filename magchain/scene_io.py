@@ -10,7 +10,7 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .errors import InputError, SceneError
 from .robots import BallChain, ParticleRod, TipMagnetRod
@@ -25,7 +25,9 @@ from .scene import (
     UniformField,
 )
 
-__all__ = ["ROBOT_PARSERS", "load_scene", "parse_scene"]
+T = TypeVar("T")
+
+__all__ = ["ROBOT_PARSERS", "load_scene", "parse_scene", "read_toml"]
 
 _TOP = {
     "name",
@@ -293,8 +295,9 @@ def _base(data: Mapping[str, Any]) -> Base:
     return Base(**dict(t))
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
+def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
+    """Read the TOML file ``path`` and ``parse(data, stem)`` it; every problem (missing,
+    unreadable, not TOML, a bad value) is a :class:`SceneError` naming the file and the key."""
     path = Path(path)
     try:
         with path.open("rb") as fh:
@@ -306,6 +309,11 @@ def load_scene(path: str | Path) -> Scene:
     except OSError as err:
         raise SceneError(str(path), "", f"cannot be read ({err.strerror})") from None
     try:
-        return parse_scene(data, default_name=path.stem)
+        return parse(data, path.stem)
     except InputError as err:
         raise SceneError(str(path), err.key, err.message) from None
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
+    return read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))

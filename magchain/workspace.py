@@ -25,7 +25,6 @@ from __future__ import annotations
 import itertools
 import math
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field, replace
@@ -35,13 +34,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError, SceneError
+from .errors import InputError
 from .executor import SerialExecutor
 from .models.base import pack_params
 from .models.factory import build_model
 from .physics.bending import bend_angle
 from .scene import Base, Environment, UniformField
-from .scene_io import ROBOT_PARSERS, parse_scene
+from .scene_io import ROBOT_PARSERS, parse_scene, read_toml
 from .solve.continuation import ContinuationOptions, solve_path
 from .solve.scene_solve import solver_for
 from .validate import positive
@@ -841,17 +840,4 @@ def parse_workspace(data: Mapping[str, Any], name: str = "workspace") -> Workspa
 
 def load_workspace(path: str | Path) -> WorkspaceStudy:
     """Read and validate a workspace (or scene) file; raises SceneError naming file and key."""
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise SceneError(str(path), "", "no such file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(str(path), "", f"not valid TOML ({err})") from None
-    except OSError as err:
-        raise SceneError(str(path), "", f"cannot be read ({err.strerror})") from None
-    try:
-        return parse_workspace(data, name=path.stem)
-    except InputError as err:
-        raise SceneError(str(path), err.key, err.message) from None
+    return read_toml(path, lambda data, stem: parse_workspace(data, name=stem))

@@ -34,36 +34,54 @@ import numpy as np
 from magchain.outputs import write_json, write_text
 from magchain.scene_io import load_scene
 from magchain.solve.inverse import PlanConstraints, Planner, PlanOptions, Pose
+from magchain.solve.ladder import rung_solver
+from magchain.solve.plan_exact import ExactFieldPlanner, ExactStart
 from magchain.solve.scene_solve import solver_for
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "plan_validation.toml"
 
 
-def random_targets(planner: Planner, start, n: int, seed: int) -> list[np.ndarray]:
-    """Tips realized by moving the magnet from ``start`` to random poses in the box."""
+def random_targets(planner: Planner, start, n: int, seed: int) -> list[tuple[np.ndarray, list]]:
+    """Tips realized by moving the magnet from ``start`` to random poses in the box, with the
+    path of poses that realized each."""
     rng = np.random.default_rng(seed)
     c = planner.constraints
-    out: list[np.ndarray] = []
+    out: list[tuple[np.ndarray, list]] = []
     while len(out) < n:
         centre = rng.uniform(c.lower, c.upper)
         if not 0.15 < np.linalg.norm(centre) < 0.35:
             continue
         u = rng.normal(size=3)
-        st, snap, _ = planner.walk(start, Pose(centre, u / np.linalg.norm(u)))
+        st, snap, path = planner.walk(start, Pose(centre, u / np.linalg.norm(u)))
         if not snap and st.eq.stable:
-            out.append(st.eq.tip)
+            out.append((st.eq.tip, path))
     return out
 
 
-def circle_targets(planner: Planner, start, n: int) -> list[np.ndarray]:
-    """Tips realized by the magnet going round a circle in the y-z plane (continuation)."""
+def circle_targets(planner: Planner, start, n: int) -> list[tuple[np.ndarray, list]]:
+    """Tips realized by the magnet going round a circle in the y-z plane (continuation), with
+    each leg's path of poses."""
     out = []
     st = start
     for a in np.linspace(0.0, 2.0 * np.pi, n, endpoint=False):
         centre = np.array([0.25, 0.06 * np.sin(a), -0.12 + 0.06 * np.cos(a)])
-        st, _, _ = planner.walk(st, Pose(centre, np.array([1.0, 0.0, 0.0])))
-        out.append(st.eq.tip)
+        st, _, path = planner.walk(st, Pose(centre, np.array([1.0, 0.0, 0.0])))
+        out.append((st.eq.tip, path))
+    return out
+
+
+def exact_targets(planner: ExactFieldPlanner, start, legs, chained: bool) -> list[np.ndarray]:
+    """The exact-field tips of the same magnet paths: what the chain really reaches (legs that
+    snap or end unstable on the exact field are left out)."""
+    out = []
+    eq = start
+    for _, path in legs:
+        got, snap, _, _ = planner._realize(eq if chained else start, path)
+        if got.success and got.stable and not snap:
+            out.append(got.tip)
+        if chained:
+            eq = got
     return out
 
 
@@ -121,8 +139,19 @@ def main() -> None:
     planners["kkt"].plan(start.eq.tip, start)
     build_kkt = time.perf_counter() - t0
 
-    targets = random_targets(planners["outer"], start, args.targets, args.seed)
-    path = circle_targets(planners["outer"], start, args.trajectory)
+    mag = env.magnet
+    t0 = time.perf_counter()
+    exact_solver = rung_solver(scene.robot, "exact", magnet=(mag.diameter, mag.length))
+    exact = ExactFieldPlanner(planners["outer"], exact_solver)
+    xstart = ExactStart(start, exact_solver.solve(start.p))
+    build_exact = time.perf_counter() - t0
+
+    legs = random_targets(planners["outer"], start, args.targets, args.seed)
+    circle = circle_targets(planners["outer"], start, args.trajectory)
+    targets = [t for t, _ in legs]
+    path = [t for t, _ in circle]
+    xtargets = exact_targets(exact, xstart.exact, legs, chained=False)
+    xpath = exact_targets(exact, xstart.exact, circle, chained=True)
     out: dict = {
         "scene": str(SCENE.relative_to(ROOT)),
         "machine": {
@@ -134,6 +163,7 @@ def main() -> None:
             "forward_solver": build_forward,
             "sensitivities": build_sens,
             "kkt_nlp": build_kkt,
+            "exact_field_solver_and_start": build_exact,
         },
         "start_equilibrium_s": start_s,
         "methods": {},
@@ -157,6 +187,26 @@ def main() -> None:
         traj = summary(results, times)
         out["methods"][name] = {"cold": cold, "trajectory": traj}
         print(f"{name}: cold {cold}\n{name}: trajectory {traj}")
+
+    # the shipped default (fidelity = "auto"): outer on the dipole model, realized and corrected
+    # on the exact field, on targets the exact field reaches
+    results, times = [], []
+    for tgt in xtargets:
+        t0 = time.perf_counter()
+        res, _, _ = exact.plan(tgt, xstart)
+        times.append(time.perf_counter() - t0)
+        results.append(res)
+    cold = summary(results, times)
+    results, times = [], []
+    st = xstart
+    for tgt in xpath:
+        t0 = time.perf_counter()
+        res, st, _ = exact.plan(tgt, st)
+        times.append(time.perf_counter() - t0)
+        results.append(res)
+    traj = summary(results, times)
+    out["methods"]["outer, exact field"] = {"cold": cold, "trajectory": traj}
+    print(f"outer, exact field: cold {cold}\nouter, exact field: trajectory {traj}")
 
     write_json(f"{args.out}.json", out)
     write_text(f"{args.out}.md", table(out))
@@ -194,7 +244,14 @@ def table(out: dict) -> str:
         f"{b['sensitivities']:.2f} s, KKT NLP (and its first plan) {b['kkt_nlp']:.2f} s; the "
         f"starting equilibrium (cold, from straight) {1e3 * out['start_equilibrium_s']:.0f} ms. "
         "Iterations: outer steps (method outer), IPOPT iterations of the NLP plus outer steps "
-        "of a repair (method kkt).",
+        'of a repair (method kkt). *outer, exact field* (what `fidelity = "auto"` runs, the '
+        "shipped scene's setting): outer plans on the dipole model, each realized on the exact "
+        "cylinder field and its aim corrected until the exact-field tip is within 0.1 mm; its "
+        "targets are the exact-field tips of the same magnet paths (those that stay stable), "
+        f"{out['methods']['outer, exact field']['cold']['count']} cold and "
+        f"{out['methods']['outer, exact field']['trajectory']['count']} on the circle; "
+        "exact-field solver and start built in "
+        f"{b['exact_field_solver_and_start']:.2f} s.",
         "",
     ]
     return "\n".join(lines)

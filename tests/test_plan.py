@@ -343,7 +343,8 @@ def test_cli_unreachable_and_trajectory(capsys, tmp_path):
     data = json.loads(out.read_text())
     assert rc == 1 and data["status"] == "unreachable" and data["tip_error"] > 0.06
     csv = tmp_path / "t.csv"
-    csv.write_text("x,y,z\n0.0275,0.0008,-0.0120\n0.0270,0.0016,-0.0131\n0.0263,0.0024,-0.0140\n")
+    rows = [r for r in (SCENE.parent / "plan_circle.csv").read_text().splitlines() if r[:1] != "#"]
+    csv.write_text("\n".join(rows[:4]) + "\n")  # the header and the circle's first 3 points
     out = tmp_path / "traj.json"
     rc, _, err = _cli(capsys, "plan", str(SCENE), "--targets", str(csv), "--out", str(out))
     data = json.loads(out.read_text())
@@ -364,3 +365,88 @@ def test_magnet_outline_is_to_scale(scene):
     corners, _ = magnet_outline(magnet, [0.2, 0.0, -0.1], [0.0, 1.0, 0.0], "side")
     sides = np.linalg.norm(np.diff(np.vstack([corners, corners[:1]]), axis=0), axis=1)
     np.testing.assert_allclose(sides, 76.2)
+
+
+# -- planning for the exact field -----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def exact_planner(scene, solver):
+    from magchain.solve.ladder import rung_solver
+    from magchain.solve.plan_exact import ExactFieldPlanner
+
+    mag = scene.steps[0].magnet
+    exact = rung_solver(scene.robot, "exact", magnet=(mag.diameter, mag.length))
+    return ExactFieldPlanner(_planner(scene, solver), exact)
+
+
+def _exact_walk(scene, planner, path):
+    """An independent exact-field realization of ``path``: a fresh IPOPT solver at a tight
+    tolerance, continuation pose by pose from the start."""
+    from magchain.solve.continuation import continue_to
+    from magchain.solve.forward import SolverOptions
+    from magchain.solve.ladder import rung_solver
+
+    mag = scene.steps[0].magnet
+    ref = rung_solver(
+        scene.robot,
+        "exact",
+        "ipopt",
+        (mag.diameter, mag.length),
+        SolverOptions(tol=1e-11),
+        resample_tol=1e-10,
+    )
+    params = [planner.params(q) for q in path]
+    eq = ref.solve(params[0])
+    for a, b in itertools.pairwise(params):
+        eq = continue_to(ref, a, eq, b)
+    return eq
+
+
+def test_exact_field_plan_lands_on_the_target(scene, planner, start, exact_planner):
+    """On the validation magnet the dipole model is off by ~1 % at the chain: the dipole
+    model's plan, realized on the exact field, misses the shipped target by more than the
+    tolerance; the corrected plan lands within it, checked by an independent exact-field
+    continuation along the returned path."""
+    target = np.asarray(scene.plan.target)
+    tol = scene.plan.tolerance
+    dipole_plan = planner.plan(target, start)
+    assert dipole_plan.reached
+    miss = np.linalg.norm(_exact_walk(scene, planner, dipole_plan.path).tip - target)
+    assert miss > tol
+    res, nxt, corrections = exact_planner.plan(target, exact_planner.start_state())
+    assert res.status == "reached" and corrections >= 1, res.message
+    ref = _exact_walk(scene, planner, res.path)
+    assert ref.success and ref.stable
+    np.testing.assert_allclose(res.tip, ref.tip, atol=1e-6)
+    assert np.linalg.norm(ref.tip - target) <= tol
+    assert np.linalg.norm(res.planned_tip - res.tip) > 0.5 * miss  # the models do differ
+    assert nxt.exact is res.equilibrium
+
+
+def test_exact_field_round_trips(scene, planner, start, exact_planner):
+    """Random reachable targets: every exact-field plan reached, constraints kept."""
+    st0 = exact_planner.start_state()
+    for target in _random_targets(planner, start, 4, seed=11):
+        res, _, _ = exact_planner.plan(target, st0)
+        assert res.status == "reached", res.message
+        assert res.tip_error <= scene.plan.tolerance and res.stable
+        dist = np.linalg.norm(res.equilibrium.positions - res.pose.position, axis=1)
+        assert dist.min() >= planner.constraints.min_distance - 1e-4
+
+
+def test_cli_plan_model_fidelity(capsys, tmp_path):
+    """``[model] fidelity``: auto plans for the exact field and says so; a rung planning does
+    not support is bad input naming the key."""
+    text = SCENE.read_text().split("\n[model]")[0]  # the shipped [model] table comes last
+    auto = tmp_path / "auto.toml"
+    auto.write_text(text + '\n[model]\nfidelity = "auto"\n')
+    out = tmp_path / "auto.json"
+    rc, _, err = _cli(capsys, "plan", str(auto), "--out", str(out))
+    data = json.loads(out.read_text())
+    assert rc == 0, err
+    assert data["model"]["name"] == "exact" and data["model"]["requested"] == "auto"
+    assert 0.005 < data["model"]["dipole_error"] < 0.05
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + '\n[model]\nfidelity = "k4"\n')
+    rc, _, err = _cli(capsys, "plan", str(bad), "--out", str(tmp_path / "bad.json"))
+    assert rc == 2 and "model.fidelity" in err and str(bad) in err
+    assert not (tmp_path / "bad.json").exists()

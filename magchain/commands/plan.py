@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -108,30 +109,92 @@ def read_targets(path: str | Path) -> NDArray[np.float64]:
     return np.asarray(out, dtype=float)
 
 
+PLAN_FIDELITIES = ("full", "exact", "auto")
+"""``[model] fidelity`` values planning supports: the dipole model, or (``exact``, ``auto``)
+planning on it with the realized shape on the exact field (:mod:`magchain.solve.plan_exact`)."""
+
+
 def _planner(scene: Scene, path: str, method: str | None) -> Any:
+    """The planner for ``scene``: a :class:`Planner` on the dipole model (``fidelity =
+    "full"``), or an :class:`ExactFieldPlanner` around it (``"exact"``, ``"auto"``)."""
     from ..solve.inverse import DEFAULT_METHOD, PlanConstraints, Planner, PlanOptions
-    from ..solve.scene_solve import choose_rung, solver_for
+    from ..solve.ladder import rung_solver
+    from ..solve.plan_exact import ExactFieldPlanner
+    from ..solve.scene_solve import solver_for
 
     env = scene.steps[0]
     if env.magnet is None:
         raise SceneError(path, "magnet", "planning needs a [magnet] table (the magnet to move)")
+    if scene.robot.design != "ball_chain":
+        raise SceneError(path, "robot.design", "planning is implemented for ball chains only")
+    requested = scene.model.fidelity
+    if requested not in PLAN_FIDELITIES:
+        raise SceneError(
+            path,
+            "model.fidelity",
+            f"planning supports {', '.join(map(repr, PLAN_FIDELITIES))} (the dipole model, or "
+            f"planning on it with the shape realized on the exact field); instead received "
+            f"{requested!r}",
+        )
     settings = scene.plan
     opts: dict[str, Any] = {"method": method or settings.method or DEFAULT_METHOD}
     if settings.regularization is not None:
         opts["regularization"] = settings.regularization
-    rung = choose_rung(scene)[0]
-    return Planner(
-        solver_for(scene.robot, rung),
+    planner = Planner(
+        solver_for(scene.robot, "full"),
         scene.base,
         env,
         PlanConstraints.from_settings(settings, env.magnet),
         PlanOptions(**opts),
     )
+    if requested == "full":
+        return planner
+    shape = (env.magnet.diameter, env.magnet.length)
+    return ExactFieldPlanner(planner, rung_solver(scene.robot, "exact", magnet=shape))
+
+
+def _model_json(scene: Scene, results: list[Any], corrections: list[int] | None) -> dict:
+    """The ``"model"`` object of the plan JSON: which field the realized shapes used, and the
+    dipole model's largest relative field error at them."""
+    from ..physics.cylinder import DIPOLE_ERROR_LIMIT, cylinder_remanence, dipole_error
+
+    mag = scene.steps[0].magnet
+    br = mag.remanence or cylinder_remanence(mag.diameter, mag.length, mag.moment)
+    worst = 0.0
+    for r in results:
+        if r.equilibrium.success:
+            err = dipole_error(
+                np.asarray(r.equilibrium.positions),
+                mag.diameter,
+                mag.length,
+                br,
+                r.pose.position,
+                r.pose.direction,
+            )
+            worst = max(worst, float(err.max()))
+    exact = corrections is not None
+    warnings = []
+    if not exact and worst > DIPOLE_ERROR_LIMIT:
+        warnings.append(
+            f"the dipole model of the magnet is off by {100 * worst:.1f} % at the chain "
+            f'(> {100 * DIPOLE_ERROR_LIMIT:.0f} %; use fidelity = "auto" or "exact")'
+        )
+    out: dict[str, Any] = {
+        "name": "exact" if exact else "full",
+        "planning_model": "full",
+        "requested": scene.model.fidelity,
+        "dipole_error": worst,
+        "warnings": warnings,
+    }
+    if exact:
+        out["corrections"] = corrections
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
     """Plan, write JSON (and the figure); 0 if every target was reached, else 1."""
     from ..solve.inverse import plan_json, trajectory_json
+    from ..solve.plan_exact import ExactFieldPlanner
 
     if args.target is not None and args.targets is not None:
         raise InputError("--targets", "give --target or --targets, not both")
@@ -147,19 +210,32 @@ def run(args: argparse.Namespace) -> int:
             )
         target = np.asarray(scene.plan.target)
     planner = _planner(scene, args.scene, args.method)
+    exact = isinstance(planner, ExactFieldPlanner)
     start = planner.start_state()
+    corrections: list[int] | None = None
     try:
-        if targets is None:
+        if exact and targets is None:
+            res, _, c = planner.plan(target, start)
+            results, corrections = [res], [c]
+        elif exact:
+            results, corrections = planner.plan_trajectory(targets, start)
+        elif targets is None:
             results = [planner.plan(target, start)]
-            out = {**plan_json(results[0]), "scene": scene.name}
         else:
             results = planner.plan_trajectory(targets, start)
-            out = trajectory_json(results, scene.name)
     except InputError as err:
         raise SceneError(args.scene, err.key, err.message) from None
+    if targets is None:
+        out = {**plan_json(results[0]), "scene": scene.name}
+    else:
+        out = trajectory_json(results, scene.name)
+    out["model"] = _model_json(scene, results, corrections)
+    for w in out["model"]["warnings"]:
+        print(f"magchain: warning: {args.scene}: {w}", file=sys.stderr)
     write_json(args.out, out)
     if args.plot:
         from ..plot_plan import plan_figure
 
-        save_figure(plan_figure(scene, results, start.eq), args.plot)
+        start_eq = start.exact if exact else start.eq
+        save_figure(plan_figure(scene, results, start_eq), args.plot)
     return 0 if all(r.reached for r in results) else 1

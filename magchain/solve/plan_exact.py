@@ -1,0 +1,198 @@
+"""Planning for the exact field of the magnet: plan on the dipole model, correct on the exact one.
+
+The planner (:class:`magchain.solve.inverse.Planner`) needs the tip's derivatives with respect
+to the magnet pose, which the symbolic point-dipole model gives and the sampled exact cylinder
+field (rung ``exact``) does not. Near a large magnet the dipole model is off by a few per cent
+(2 % at the validation chain, which moves its tip by 0.2–0.3 mm, more than the 0.1 mm a plan must
+reach), so a plan on the dipole model alone is not reached in reality. :class:`ExactFieldPlanner`
+closes the gap by *defect correction*:
+
+1. plan the pose for an aim point a₀ = target on the dipole model, from the starting pose;
+2. realize it on the exact field: move the magnet along the planned path of poses (at most
+   :data:`MAX_LEGS` legs of it) and solve each pose's exact-field equilibrium from the previous
+   one (continuation, which subdivides a leg that moves the shape too far);
+3. if the realized tip t_k misses the target by more than the tolerance, shift the aim by the
+   miss, a_{k+1} = a_k − (t_k − target), and plan again; up to :data:`MAX_CORRECTIONS` times,
+   and only while the dipole model reaches its aim (an unreachable target gets the exact-field
+   realization of the best pose found, and no corrections).
+
+The difference between the two models changes slowly with the pose, so each correction shrinks
+the miss by about the relative difference of the two models' tip sensitivities: a few per cent
+far from the magnet (one or two corrections reach 0.1 mm), some tens of per cent with the chain
+one magnet diameter from it, where the dipole field is 20–30 % off. ``tip``, ``shape``,
+``stable`` and ``status`` of the result are those of the exact-field equilibrium realized
+along the path; ``planned_tip`` is the dipole model's prediction at the planned pose.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..results import Equilibrium
+from ..validate import vector3
+from .continuation import continue_to
+from .inverse import Planner, PlanResult, PlanState, Pose
+
+__all__ = ["MAX_CORRECTIONS", "ExactFieldPlanner", "ExactStart"]
+
+MAX_CORRECTIONS = 5
+"""Re-plans with a shifted aim before the best realized pose is returned as it is."""
+MAX_LEGS = 6
+"""Legs of the planned path the exact-field realization follows (the continuation subdivides
+each where the shape moves more than a quarter diameter)."""
+FAR = 10.0
+"""A dipole plan that ends more than this many tolerances from its aim has found the target out
+of reach: its pose is realized, not corrected."""
+
+
+@dataclass(frozen=True)
+class ExactStart:
+    """Where a plan starts: the dipole model's state (for planning) and the exact-field
+    equilibrium at the same pose (for realizing)."""
+
+    planning: PlanState
+    exact: Equilibrium
+
+
+def _decimate(path: Sequence[Pose], legs: int = MAX_LEGS) -> list[Pose]:
+    """At most ``legs`` + 1 poses of ``path``, evenly spread, first and last kept (the
+    continuation between them subdivides where the shape moves too far)."""
+    if len(path) <= legs + 1:
+        return list(path)
+    idx = np.unique(np.round(np.linspace(0, len(path) - 1, legs + 1)).astype(int))
+    return [path[i] for i in idx]
+
+
+class ExactFieldPlanner:
+    """Plans with ``planner`` (dipole model) and realizes on ``exact`` (the exact-field solver of
+    the same robot, :func:`magchain.solve.ladder.rung_solver` at rung ``exact``).
+
+    The interface is :class:`~magchain.solve.inverse.Planner`'s: :meth:`start_state`,
+    :meth:`plan`, :meth:`plan_trajectory`; the states passed between them are
+    :class:`ExactStart`.
+    """
+
+    def __init__(self, planner: Planner, exact: Any, max_corrections: int = MAX_CORRECTIONS):
+        self.planner = planner
+        self.exact = exact
+        self.max_corrections = int(max_corrections)
+        self.constraints = planner.constraints
+        self.options = planner.options
+
+    def start_state(self) -> ExactStart:
+        """The starting pose's equilibrium on both models, each solved from straight."""
+        st = self.planner.start_state()
+        return ExactStart(st, self.exact.solve(st.p))
+
+    def _realize(
+        self, start: Equilibrium, path: Sequence[Pose]
+    ) -> tuple[Equilibrium, bool, float, int]:
+        """The exact-field equilibrium at the end of ``path``, each pose solved from the previous
+        one; with the snap flag, the least clearance along the way (m) and the solves used."""
+        eq, snap, solves = start, False, 0
+        clear = self.constraints.clearance(start.positions, path[0].position)
+        for a, b in itertools.pairwise(path):
+            pa, pb = self.planner.params(a), self.planner.params(b)
+            eq = continue_to(self.exact, pa, eq, pb)
+            solves += eq.substeps
+            snap = snap or eq.snap
+            if not eq.success:
+                break
+            clear = min(clear, self.constraints.clearance(eq.positions, b.position))
+        return eq, snap, clear, solves
+
+    def plan(
+        self, target: Sequence[float] | NDArray[np.float64], start: ExactStart | None = None
+    ) -> tuple[PlanResult, ExactStart, int]:
+        """Plan ``target`` (m) from ``start`` (default: :meth:`start_state`).
+
+        Returns the result (its tip, shape, stability and status those of the exact field), the
+        state the next plan starts from, and the number of corrections made.
+        """
+        t0 = time.perf_counter()
+        target = np.asarray(vector3("target", target), dtype=float)
+        start = start or self.start_state()
+        tol = self.constraints.tolerance
+        aim = target.copy()
+        best: tuple[float, PlanResult, Equilibrium, bool, float] | None = None
+        solves = corrections = 0
+        last: tuple[Equilibrium, Pose] | None = None
+        for k in range(self.max_corrections + 1):
+            res = self.planner.plan(aim, start.planning)
+            solves += res.forward_solves
+            if res.status == "failed":
+                break
+            if last is None:  # along the path, from the start
+                eq, snap, clear, n = self._realize(start.exact, _decimate(res.path))
+            else:  # a correction moves the pose a little: on from the last realized shape
+                eq, snap2, clear2, n = self._realize(last[0], [last[1], res.pose])
+                snap, clear = snap or snap2, min(clear, clear2)
+            solves += n
+            last = (eq, res.pose)
+            if not eq.success:
+                break
+            err = float(np.linalg.norm(eq.tip - target))
+            improved = best is None or err < best[0]
+            if improved:
+                best = (err, res, eq, snap, clear)
+                corrections = k
+            if err <= tol and eq.stable:
+                break
+            if res.tip_error > FAR * tol or not improved:
+                break  # the dipole model is far from its aim (out of reach), or no progress
+            aim = aim - (eq.tip - target)
+        if best is None:  # nothing realized: report the dipole plan as it failed
+            failed = replace(res, target=target, solve_time_s=time.perf_counter() - t0)
+            return failed, start, 0
+        err, res, eq, snap, clear = best
+        if not eq.stable:
+            status = "failed" if snap else "unreachable"
+        elif err <= tol:
+            status = "reached"
+        else:
+            status = "unreachable"
+        message = res.message
+        if corrections:
+            message += f"; exact field: {corrections} aim correction(s)"
+        out = replace(
+            res,
+            status=status,
+            target=target,
+            tip=eq.tip,
+            tip_error=err,
+            equilibrium=eq,
+            stable=bool(eq.stable),
+            solve_time_s=time.perf_counter() - t0,
+            forward_solves=solves,
+            planned_tip=res.planned_tip,
+            snap=res.snap or snap,
+            clearance=float(clear),
+            message=message,
+        )
+        nxt = ExactStart(res.state, eq) if res.state is not None else start
+        return out, nxt, corrections
+
+    def plan_trajectory(
+        self, targets: Sequence[Sequence[float]] | NDArray[np.float64], start: ExactStart | None
+    ) -> tuple[list[PlanResult], list[int]]:
+        """Plan ``targets`` (shape (k, 3), m) in order, each from the previous pose and shapes;
+        the results and each one's number of corrections."""
+        from ..errors import InputError
+
+        out, corr = [], []
+        st = start or self.start_state()
+        for k, t in enumerate(targets):
+            try:
+                res, st, c = self.plan(t, st)
+            except InputError as err:
+                raise err.within(f"targets[{k}]") from None
+            out.append(res)
+            corr.append(c)
+        return out, corr
