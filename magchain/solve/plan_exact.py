@@ -124,9 +124,19 @@ class ExactFieldPlanner:
         best: tuple[float, PlanResult, Equilibrium, bool, float] | None = None
         solves = corrections = 0
         last: tuple[Equilibrium, Pose] | None = None
+        prev: PlanResult | None = None
         for k in range(self.max_corrections + 1):
-            res = self.planner.plan(aim, start.planning)
+            if prev is None or prev.state is None:
+                res = self.planner.plan(aim, start.planning)
+            else:  # a correction: on from the last plan's pose and shape, the path extended
+                more = self.planner.plan(aim, prev.state)
+                res = replace(
+                    more,
+                    path=prev.path + more.path[1:],
+                    iterations=prev.iterations + more.iterations,
+                )
             solves += res.forward_solves
+            prev = res
             if res.status == "failed":
                 break
             if last is None:  # along the path, from the start
