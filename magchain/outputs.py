@@ -10,7 +10,36 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["save_figure", "write_json", "write_text"]
+from .errors import InputError
+
+__all__ = ["check_writable", "save_figure", "write_json", "write_text"]
+
+
+def _temp_in(path: Path, suffix: str, key: str | None = None) -> tuple[int, str]:
+    """A temporary file beside ``path`` (its folder created); an unwritable place is bad input
+    naming ``key`` (default: the path)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    except OSError as err:
+        raise InputError(key or str(path), f"cannot be written ({err.strerror})") from None
+
+
+def check_writable(path: str | Path | None, key: str, directory: bool = False) -> None:
+    """Fail early, before a long computation, when ``path`` (a file, or with ``directory`` a
+    folder to write files into) cannot be written: InputError naming the option ``key``."""
+    if path is None:
+        return
+    path = Path(path)
+    if directory:
+        if path.exists() and not path.is_dir():
+            raise InputError(key, f"{str(path)!r} exists and is not a directory")
+        path = path / "probe"
+    elif path.is_dir():
+        raise InputError(key, f"{str(path)!r} is a directory")
+    fd, tmp = _temp_in(path, ".tmp", key)
+    os.close(fd)
+    Path(tmp).unlink(missing_ok=True)
 
 
 def write_text(path: str | Path | None, text: str) -> None:
@@ -19,8 +48,7 @@ def write_text(path: str | Path | None, text: str) -> None:
         sys.stdout.write(text)
         return
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = _temp_in(path, ".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
@@ -42,8 +70,7 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 150, close: bool = True) 
     not pile figures up.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    fd, tmp = _temp_in(path, path.suffix)
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi)

@@ -248,3 +248,30 @@ def test_magnet_inside_the_chain_fails_cleanly(tmp_path, capsys):
     # what could not be computed is null, what could is a number
     assert step["energy"]["total"] is None
     assert isinstance(step["energy"]["chain"], float)
+
+
+@pytest.mark.parametrize("command", ["solve", "workspace"])
+def test_unwritable_output_is_bad_input_before_solving(tmp_path, capsys, monkeypatch, command):
+    """An --out or --plot that cannot be written stops the command with exit 2 naming the
+    option, before any solve (the solver is never called)."""
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL_SCENE)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    called = []
+    monkeypatch.setattr(solve_command, "solve_scene", lambda *a, **k: called.append(a))
+    for option, target in (("--out", blocker / "x.json"), ("--plot", tmp_path)):
+        code = main([command, str(scene), option, str(target)])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert option in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not called
+
+
+def test_bench_output_folder_checked_first(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["bench", "--quick", "--out", str(blocker)]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert main(["bench", "--quick", "--out", str(blocker / "sub")]) == 2
+    assert "--out" in capsys.readouterr().err

@@ -62,13 +62,23 @@ def auto_scenes(quick: bool = False) -> list[Scene]:
     envs = tuple(field_env(a) for a in (30.0, 60.0, 90.0))
     for n in (10, 20) if quick else (10, 20, 30):
         chains.append(Scene(design_chain(n), Base(), envs, name=f"chain-{n}-turn"))
-    if not quick:  # a long chain at a looser tolerance, where a cheaper rung qualifies
+    if not quick:  # long chains at a looser tolerance, where cheaper rungs qualify
         chains.append(
             Scene(
                 design_chain(50),
                 Base(),
                 envs,
                 name="chain-50-turn",
+                model=ModelSettings("auto", 1e-4),
+            )
+        )
+        short = tuple(field_env(a) for a in (30.0, 32.0))  # all pairs of 100 spheres are slow
+        chains.append(
+            Scene(
+                design_chain(100),
+                Base(),
+                short,
+                name="chain-100-turn",
                 model=ModelSettings("auto", 1e-4),
             )
         )

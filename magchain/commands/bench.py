@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from ..errors import InputError
-from ..outputs import save_figure, write_text
+from ..outputs import check_writable, save_figure, write_text
 
 __all__ = ["register", "run"]
 
@@ -51,8 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from ..solve.methods import check_method
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", f"{str(out)!r} exists and is not a directory")
+    check_writable(out, "--out", directory=True)
     methods = None
     if args.methods:
         methods = [check_method(m) for m in args.methods]

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError, SceneError
-from ..outputs import save_figure, write_json
+from ..outputs import check_writable, save_figure, write_json
 from ..scene import PLAN_METHODS, Scene
 from ..scene_io import load_scene
 
@@ -209,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
                 args.scene, "plan.target", "missing: give --target X Y Z or a [plan] target"
             )
         target = np.asarray(scene.plan.target)
+    check_writable(args.out, "--out")
+    check_writable(args.plot, "--plot")
     planner = _planner(scene, args.scene, args.method)
     exact = isinstance(planner, ExactFieldPlanner)
     start = planner.start_state()

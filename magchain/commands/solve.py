@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ..errors import InputError, SceneError
-from ..outputs import save_figure, write_json
+from ..outputs import check_writable, save_figure, write_json
 from ..scene_io import load_scene
 from ..solve.scene_solve import scene_json, solve_scene
 
@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
     scene = load_scene(args.scene)
+    check_writable(args.out, "--out")
+    check_writable(args.plot, "--plot")
     try:
         result = solve_scene(scene)
     except SceneError:

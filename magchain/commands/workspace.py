@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from ..errors import InputError
 from ..executor import make_executor
-from ..outputs import save_figure, write_json
+from ..outputs import check_writable, save_figure, write_json
 from ..workspace import (
     WorkspaceSettings,
     load_workspace,
@@ -92,6 +92,8 @@ def _where(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     """Compute, write the JSON (and the figure); 0 if every solve converged to a stable shape."""
     study = load_workspace(args.scene)
+    check_writable(args.out, "--out")
+    check_writable(args.plot, "--plot")
     if args.angle_step is not None:
         try:
             settings = WorkspaceSettings(
