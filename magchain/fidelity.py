@@ -39,7 +39,8 @@ for once, and a rung's δx is the sum of its pieces.
    built) when it meets the tolerance itself and the cheaper rung would cost more than
    :data:`PAYOFF` of it.
 3. Solve the scene with it by continuation (the pilot's first step is reused when the pilot is
-   chosen), and estimate its error again at every step's own equilibrium. If a step exceeds the
+   chosen; another rung's first solve starts from the pilot's shape, on its branch), and
+   estimate its error again at every step's own equilibrium. If a step exceeds the
    tolerance (the loads changed along the way), the pilot estimates are scaled by how far off
    they were and the next rung that meets the scaled tolerance is tried; after
    :data:`MAX_TRIES` rungs the scene is solved with the pilot's rung at all pairs, whose estimate
@@ -64,7 +65,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -110,6 +111,7 @@ __all__ = [
     "candidate_rungs",
     "choose",
     "estimate_rungs",
+    "ladder_start",
     "magnet_shape",
     "pilot_rung",
     "planar_scene",
@@ -465,11 +467,44 @@ def _run(
     params: Sequence[NDArray[np.float64]],
     continuation: ContinuationOptions | None,
     first: Equilibrium | None = None,
+    near: Equilibrium | None = None,
 ) -> list[Equilibrium]:
+    """Every step's equilibrium: the first one ``first`` (already solved), or solved from
+    ``near`` (an equilibrium of another rung at the same loads), or cold; then continuation."""
+    if first is None and near is not None and near.success:
+        first = solver.solve(params[0], near.x, None)
+        if not first.success:
+            first = None
     steps = [solver.solve(params[0]) if first is None else first]
     for a, b in itertools.pairwise(params):
         steps.append(continue_to(solver, a, steps[-1], b, continuation))
     return steps
+
+
+def ladder_start(
+    robot: Any,
+    rung: str,
+    p0: NDArray[np.float64],
+    method: str = DEFAULT_METHOD,
+    shape: MagnetShape = None,
+    options: SolverOptions | None = None,
+) -> Equilibrium | None:
+    """For a ball chain longer than :data:`PILOT_ALL_PAIRS_MAX` spheres at a rung with more than
+    8 neighbours: the equilibrium of its ``k8`` twin at ``p0``, solved cold, to start the rung's
+    own first solve from; None otherwise.
+
+    Cold solves of long chains with all pairs are slow and fragile from the straight chain (100
+    spheres: IPOPT stops at its 500-iteration limit, unconverged); from the ``k8`` shape, which
+    is within its error estimate of the answer, they converge in a few iterations (8, in 1 s).
+    """
+    if robot.design != "ball_chain" or robot.spheres <= PILOT_ALL_PAIRS_MAX:
+        return None
+    spec = ChainRung.parse(rung)
+    if spec.neighbours is not None and spec.neighbours <= 8:
+        return None
+    twin = replace(spec, neighbours=8)
+    eq = rung_solver(robot, twin.name, method, shape, options).solve(p0)
+    return eq if eq.success else None
 
 
 def _self_estimate(
@@ -564,7 +599,8 @@ def solve_with_fidelity(
     if requested != "auto":
         spec = ChainRung.parse(requested)
         solver = rung_solver(robot, spec.name, method, shape, options)
-        steps = _run(solver, params, continuation)
+        near = ladder_start(robot, spec.name, params[0], method, shape, options)
+        steps = _run(solver, params, continuation, near=near)
         est = _self_estimate(robot, solver, steps, params, spec, shape)
         dip, notes = _dipole_check(scene, steps, spec.name)
         return steps, ModelChoice(spec.name, requested, tol, est, dip, notes)
@@ -576,7 +612,7 @@ def solve_with_fidelity(
         pick = _pick(robot, ranked, budget, pilot)
         chosen = safe if pick is None else ChainRung.parse(pick.rung)
         solver = rung_solver(robot, chosen.name, method, shape, options)
-        steps = _run(solver, params, continuation, first if chosen == pilot else None)
+        steps = _run(solver, params, continuation, first if chosen == pilot else None, first)
         err = _self_estimate(robot, solver, steps, params, chosen, shape)
         if SAFETY * err <= tol or chosen == safe or pick is None:
             break
@@ -585,7 +621,7 @@ def solve_with_fidelity(
     else:
         chosen = safe
         solver = rung_solver(robot, chosen.name, method, shape, options)
-        steps = _run(solver, params, continuation, first if chosen == pilot else None)
+        steps = _run(solver, params, continuation, first if chosen == pilot else None, first)
         err = _self_estimate(robot, solver, steps, params, chosen, shape)
     dip, notes = _dipole_check(scene, steps, chosen.name)
     return steps, ModelChoice(chosen.name, requested, tol, err, dip, notes, ranked)

@@ -85,6 +85,22 @@ def exact_targets(planner: ExactFieldPlanner, start, legs, chained: bool) -> lis
     return out
 
 
+def timed(plan, targets, start, chained: bool) -> tuple[list, list[float]]:
+    """Plan every target (from ``start``, or each from the previous result when ``chained``);
+    the results and their wall times. ``plan(target, state)`` returns the result, or (result,
+    next state)."""
+    results, times, st = [], [], start
+    for tgt in targets:
+        t0 = time.perf_counter()
+        got = plan(tgt, st)
+        times.append(time.perf_counter() - t0)
+        res, nxt = got if isinstance(got, tuple) else (got, got.state)
+        results.append(res)
+        if chained:
+            st = nxt
+    return results, times
+
+
 def summary(results, times) -> dict:
     reached = [r.reached for r in results]
     raw = [r.reached and not r.repaired for r in results]
@@ -168,45 +184,16 @@ def main() -> None:
         "start_equilibrium_s": start_s,
         "methods": {},
     }
-    for name, planner in planners.items():
-        results, times = [], []
-        for tgt in targets:
-            t0 = time.perf_counter()
-            res = planner.plan(tgt, start)
-            times.append(time.perf_counter() - t0)
-            results.append(res)
-        cold = summary(results, times)
-        results, times = [], []
-        st = start
-        for tgt in path:
-            t0 = time.perf_counter()
-            res = planner.plan(tgt, st)
-            times.append(time.perf_counter() - t0)
-            results.append(res)
-            st = res.state
-        traj = summary(results, times)
-        out["methods"][name] = {"cold": cold, "trajectory": traj}
-        print(f"{name}: cold {cold}\n{name}: trajectory {traj}")
-
+    runs = [(name, planner.plan, targets, path, start) for name, planner in planners.items()]
     # the shipped default (fidelity = "auto"): outer on the dipole model, realized and corrected
     # on the exact field, on targets the exact field reaches
-    results, times = [], []
-    for tgt in xtargets:
-        t0 = time.perf_counter()
-        res, _, _ = exact.plan(tgt, xstart)
-        times.append(time.perf_counter() - t0)
-        results.append(res)
-    cold = summary(results, times)
-    results, times = [], []
-    st = xstart
-    for tgt in xpath:
-        t0 = time.perf_counter()
-        res, st, _ = exact.plan(tgt, st)
-        times.append(time.perf_counter() - t0)
-        results.append(res)
-    traj = summary(results, times)
-    out["methods"]["outer, exact field"] = {"cold": cold, "trajectory": traj}
-    print(f"outer, exact field: cold {cold}\nouter, exact field: trajectory {traj}")
+    exact_plan = lambda t, st: exact.plan(t, st)[:2]  # noqa: E731
+    runs.append(("outer, exact field", exact_plan, xtargets, xpath, xstart))
+    for name, plan, cold_targets, traj_targets, first in runs:
+        cold = summary(*timed(plan, cold_targets, first, chained=False))
+        traj = summary(*timed(plan, traj_targets, first, chained=True))
+        out["methods"][name] = {"cold": cold, "trajectory": traj}
+        print(f"{name}: cold {cold}\n{name}: trajectory {traj}")
 
     write_json(f"{args.out}.json", out)
     write_text(f"{args.out}.md", table(out))

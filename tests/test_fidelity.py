@@ -270,3 +270,28 @@ def test_auto_with_an_unreachable_tolerance_solves_the_reference_model(chain_fac
     ref = rung_solver(robot, "full", "ipopt").solve(_p(env))
     assert _err(steps[0], ref) < 1e-9
     assert choice.estimated_error == 0.0
+
+
+def test_long_chains_start_from_their_k8_twin(monkeypatch):
+    """``ladder_start``: a chain longer than the all-pairs limit, at a rung with more than 8
+    neighbours, gets its k8 twin's equilibrium; the all-pairs solve from it converges to the
+    same equilibrium as the cold solve from straight (where that one converges), in fewer
+    iterations. Shorter chains and rungs with <= 8 neighbours get no start."""
+    import magchain.fidelity as fidelity
+    from magchain.models.base import pack_params
+
+    robot = BallChain.from_remanence(12, 1e-3, 1.3)
+    p = pack_params(Base(), Environment(field=UniformField(0.03, (0.0, 1.0, 0.0))))
+    assert fidelity.ladder_start(robot, "full", p) is None  # 12 <= 30 spheres
+    monkeypatch.setattr(fidelity, "PILOT_ALL_PAIRS_MAX", 10)
+    assert fidelity.ladder_start(robot, "k4", p) is None
+    near = fidelity.ladder_start(robot, "full", p)
+    assert near is not None and near.success and near.model.startswith("k8")
+    full = rung_solver(robot, "full")
+    cold = full.solve(p)
+    warm = full.solve(p, near.x, None)
+    assert cold.success and warm.success and warm.stable
+    assert _err(warm, cold) < 1e-9
+    assert warm.iterations < cold.iterations
+    # the k8 twin is within its own error estimate of the answer
+    assert 0.0 < _err(near, cold) < 1e-4

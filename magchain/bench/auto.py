@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ..fidelity import _params, _run, magnet_shape
+from ..fidelity import _params, _run, ladder_start, magnet_shape
 from ..scene import Base, ModelSettings, Scene
 from ..solve.forward import SolverOptions
 from ..solve.ladder import rung_solver
@@ -45,6 +45,9 @@ class AutoRow:
     auto_s: float
     full_s: float
     speedup: float
+    reference_ok: bool = True
+    auto_ok: bool = True
+    full_ok: bool = True
 
 
 def _validation_scene(name: str, psis: Sequence[float], direction: float) -> Scene:
@@ -113,7 +116,9 @@ def run_auto(
         ref_solver = rung_solver(
             scene.robot, ref_rung, "ipopt", shape, SolverOptions(tol=1e-12), resample_tol=1e-11
         )
-        ref = _run(ref_solver, _params(scene), None)
+        params = _params(scene)
+        near = ladder_start(scene.robot, ref_rung, params[0], shape=shape)
+        ref = _run(ref_solver, params, None, near=near)
         a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tol)))
         f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tol)))
         est = auto.model["estimated_error"]
@@ -131,6 +136,9 @@ def run_auto(
                 auto_s=a_time,
                 full_s=f_time,
                 speedup=f_time / a_time,
+                reference_ok=all(r.success for r in ref),
+                auto_ok=auto.success,
+                full_ok=full.success,
             )
         )
         if progress is not None:
@@ -160,11 +168,16 @@ def auto_markdown(rows: Sequence[AutoRow]) -> str:
         "| full | full / auto | first run: full / auto |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def err(e: float, ok: bool, ref_ok: bool) -> str:
+        return "no reference" if not ref_ok else (f"{e:.2g} m" if ok else "**failed**")
+
     for r in rows:
         lines.append(
             f"| {r.scene} | {r.spheres} | {r.tolerance:.0e} m | `{r.auto_rung}` | "
             f"{r.estimated_error:.2g} m | "
-            f"{r.auto_error_m:.2g} m | {r.full_error_m:.2g} m | {r.auto_s:.3g} s "
+            f"{err(r.auto_error_m, r.auto_ok, r.reference_ok)} | "
+            f"{err(r.full_error_m, r.full_ok, r.reference_ok)} | {r.auto_s:.3g} s "
             f"({r.auto_first_s:.3g} s first) | {r.full_s:.3g} s ({r.full_first_s:.3g} s first) "
             f"| {r.speedup:.2f} | {r.full_first_s / r.auto_first_s:.2f} |"
         )

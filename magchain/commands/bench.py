@@ -25,7 +25,10 @@ from pathlib import Path
 from ..errors import InputError
 from ..outputs import check_writable, save_figure, write_text
 
-__all__ = ["register", "run"]
+__all__ = ["PARTS", "register", "run"]
+
+PARTS = ("suite", "auto", "failures")
+"""The parts of the bench: (model, method) pairs and charts, auto against full, hard scenes."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,6 +41,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", nargs="+", metavar="NAME", help="only these methods (default: all)")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per pair")
     p.add_argument("--no-failures", action="store_true", help="skip the hard-scene table")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        choices=PARTS,
+        metavar="PART",
+        help=f"run only these parts ({', '.join(PARTS)}; default: all), keeping the other "
+        "files in --out",
+    )
     p.set_defaults(run=run)
 
 
@@ -62,18 +73,23 @@ def run(args: argparse.Namespace) -> int:
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
+    parts = set(args.only or PARTS)
+    if args.no_failures:
+        parts.discard("failures")
     t0 = time.perf_counter()
-    rows = run_suite(bench_suite(args.quick), methods, repeats, say)
-    write_text(out / "results.csv", rows_csv(rows))
-    save_figure(time_vs_error_figure(rows), out / "time_vs_error.png")
-    save_figure(time_vs_length_figure(rows), out / "time_vs_length.png")
-    say(f"bench: {len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out / 'results.csv'}")
-    t1 = time.perf_counter()
-    auto_rows = run_auto(auto_scenes(args.quick), progress=say)
-    write_text(out / "auto.csv", auto_csv(auto_rows))
-    write_text(out / "auto.md", auto_markdown(auto_rows))
-    say(f"bench: auto against full in {time.perf_counter() - t1:.0f} s -> {out / 'auto.md'}")
-    if not args.no_failures:
+    if "suite" in parts:
+        rows = run_suite(bench_suite(args.quick), methods, repeats, say)
+        write_text(out / "results.csv", rows_csv(rows))
+        save_figure(time_vs_error_figure(rows), out / "time_vs_error.png")
+        save_figure(time_vs_length_figure(rows), out / "time_vs_length.png")
+        say(f"bench: {len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out / 'results.csv'}")
+    if "auto" in parts:
+        t1 = time.perf_counter()
+        auto_rows = run_auto(auto_scenes(args.quick), progress=say)
+        write_text(out / "auto.csv", auto_csv(auto_rows))
+        write_text(out / "auto.md", auto_markdown(auto_rows))
+        say(f"bench: auto against full in {time.perf_counter() - t1:.0f} s -> {out / 'auto.md'}")
+    if "failures" in parts:
         t1 = time.perf_counter()
         outcomes = run_failures(failure_cases(args.quick), methods, say)
         write_text(out / "failures.csv", failures_csv(outcomes))
