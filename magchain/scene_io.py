@@ -240,6 +240,10 @@ def _model(t: Mapping[str, Any]) -> ModelSettings:
 
 def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
     """A :class:`Scene` from a parsed TOML mapping; raises :class:`InputError` naming the key."""
+    if "workspace" in data or "designs" in data:
+        raise InputError(
+            "workspace", "this is a workspace file, not a scene: run `magchain workspace` on it"
+        )
     _check_keys(data, _TOP, "", ("robot",))
     name = _string(data, "name", default_name)
     description = _string(data, "description", "")

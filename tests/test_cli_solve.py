@@ -275,3 +275,10 @@ def test_bench_output_folder_checked_first(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
     assert main(["bench", "--quick", "--out", str(blocker / "sub")]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_solve_on_a_workspace_file_says_which_command(capsys):
+    path = Path(__file__).resolve().parents[1] / "problems" / "design_comparison.toml"
+    assert main(["solve", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "magchain workspace" in err and str(path) in err and len(err.strip().splitlines()) == 1
