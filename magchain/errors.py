@@ -35,6 +35,10 @@ class InputError(MagchainError, ValueError):
         key = f"{prefix}.{self.key}" if self.key else prefix
         return InputError(key, self.message)
 
+    def in_file(self, path: str) -> SceneError:
+        """The same error found in the file ``path``."""
+        return SceneError(path, self.key, self.message)
+
 
 class SceneError(InputError):
     """An ``InputError`` found in a scene file; the message names the file and the key."""
@@ -43,6 +47,10 @@ class SceneError(InputError):
         self.path = path
         InputError.__init__(self, key, message)
         Exception.__init__(self, f"{path}: {key}: {message}" if key else f"{path}: {message}")
+
+    def in_file(self, path: str) -> SceneError:
+        """This error: it already names the file it was found in."""
+        return self
 
 
 class SolverError(MagchainError):

@@ -147,7 +147,7 @@ def plan_figure(
     final = results[-1]
     # overview: magnet path and poses
     ax = axes[0]
-    first = final.path[0] if len(results) == 1 else results[0].path[0]
+    first = results[0].path[0]
     draw_magnet(ax, magnet, first.position, first.direction, alpha=0.4, label="magnet at start")
     draw_magnet(ax, magnet, final.pose.position, final.pose.direction, label="magnet planned")
     pts = _path_points(results)
@@ -164,9 +164,8 @@ def plan_figure(
     for ax, view in zip(axes[1:], ("side", "top"), strict=True):
         if start is not None:
             draw_robot(ax, start, scene.robot, view, color="0.6", arrows=False, alpha=0.5)
-        if len(results) > 1:
-            for r in results[:-1]:
-                draw_robot(ax, r.equilibrium, scene.robot, view, arrows=False, alpha=0.25)
+        for r in results[:-1]:
+            draw_robot(ax, r.equilibrium, scene.robot, view, arrows=False, alpha=0.25)
         draw_robot(ax, final.equilibrium, scene.robot, view)
         draw_targets(ax, targets, tips, view)
         ax.set_title(f"{view} view: chain")

@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
+from .plotting import band
 from .workspace import DesignWorkspace, WorkspaceResult, revolute_bound
 
 __all__ = [
@@ -51,13 +52,6 @@ def draw_workspace(ax: Axes, ws: DesignWorkspace, *, color: str | None = None) -
     )
 
 
-def _outline(pts: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
-    tang = np.gradient(pts, axis=0)
-    tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-15)
-    normal = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
-    return np.vstack([pts + radius * normal, (pts - radius * normal)[::-1]])
-
-
 def draw_shape(
     ax: Axes,
     xy: NDArray[np.float64],
@@ -75,7 +69,7 @@ def draw_shape(
             ax.add_patch(Circle(q, r, facecolor=c, edgecolor="k", lw=0.2, alpha=0.5 * alpha))
         return
     if len(pts) >= 2:
-        ax.fill(*_outline(pts, 0.5e3 * robot.outer_diameter).T, color=c, alpha=0.35 * alpha, lw=0)
+        ax.fill(*band(pts, 0.5e3 * robot.outer_diameter).T, color=c, alpha=0.35 * alpha, lw=0)
     ax.plot(pts[:, 0], pts[:, 1], color=c, lw=0.6, alpha=alpha)
     nodes = getattr(robot, "magnet_nodes", 0)
     if nodes and len(pts) > nodes:
@@ -117,12 +111,11 @@ def shapes_figure(
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), constrained_layout=True, squeeze=False)
     robots = {key: robot for key, robot, _l, _r in result.study.designs}
     for ax, ws in zip(axes[0], result.designs, strict=True):
-        robot = ws.sweeps[-1]
         draw_workspace(ax, ws)
         full_robot = _full_robot(robots[ws.key], ws)
         for xy in _sampled(ws, angles, lengths):
             draw_shape(ax, xy, full_robot, alpha=0.9)
-        ax.set_title(f"{ws.label} ({robot.model})", fontsize=10)
+        ax.set_title(f"{ws.label} ({ws.sweeps[-1].model})", fontsize=10)
         _axes_style(ax)
     fig.suptitle(
         f"Sampled shapes, {1e3 * result.study.settings.field_strength:.0f} mT: the field at "

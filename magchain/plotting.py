@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from .results import Equilibrium
 from .scene import Environment, Scene
 
-__all__ = ["VIEWS", "draw_robot", "draw_source_arrow", "solve_figure"]
+__all__ = ["VIEWS", "band", "draw_robot", "draw_source_arrow", "solve_figure"]
 
 VIEWS = {"side": (0, 2, "x (mm)", "z (mm)"), "top": (0, 1, "x (mm)", "y (mm)")}
 """View name -> (horizontal axis, vertical axis, labels)."""
@@ -45,6 +45,12 @@ def _outline(pts: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]
     tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-15)
     normal = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
     return pts + radius * normal, pts - radius * normal
+
+
+def band(pts: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    """The closed outline (k, 2) of a planar polyline thickened to ``radius`` on either side."""
+    a, b = _outline(pts, radius)
+    return np.vstack([a, b[::-1]])
 
 
 def draw_robot(
@@ -96,10 +102,8 @@ def draw_robot(
                 alpha=alpha,
             )
     else:
-        a, b = _outline(pts, r_skin)
         ax.fill(
-            np.concatenate([a[:, 0], b[::-1, 0]]),
-            np.concatenate([a[:, 1], b[::-1, 1]]),
+            *band(pts, r_skin).T,
             color=skin_color,
             alpha=0.5 * alpha,
             lw=0,

@@ -6,9 +6,8 @@ A design only says what the robot is made of; :mod:`magchain.models` turns it in
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-
-from scipy.constants import mu_0
 
 from .errors import InputError
 from .physics.dipole import cylinder_moment, sphere_moment
@@ -21,6 +20,14 @@ __all__ = [
     "rod_second_moment",
     "tube_second_moment",
 ]
+
+
+def _validate(robot: object, positives: Iterable[str], non_negatives: Iterable[str]) -> None:
+    """Check and store the robot's fields: ``positives`` must be > 0, ``non_negatives`` >= 0."""
+    for key in positives:
+        object.__setattr__(robot, key, positive(key, getattr(robot, key)))
+    for key in non_negatives:
+        object.__setattr__(robot, key, non_negative(key, getattr(robot, key)))
 
 
 def tube_second_moment(inner_diameter: float, outer_diameter: float) -> float:
@@ -63,17 +70,13 @@ class BallChain:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "spheres", integer("spheres", self.spheres, 2))
-        object.__setattr__(
-            self, "sphere_diameter", positive("sphere_diameter", self.sphere_diameter)
+        _validate(
+            self,
+            ("sphere_diameter", "sphere_moment"),
+            ("sphere_mass", "skin_youngs_modulus", "skin_thickness"),
         )
-        object.__setattr__(self, "sphere_moment", positive("sphere_moment", self.sphere_moment))
-        object.__setattr__(self, "sphere_mass", non_negative("sphere_mass", self.sphere_mass))
-        e = non_negative("skin_youngs_modulus", self.skin_youngs_modulus)
-        t = non_negative("skin_thickness", self.skin_thickness)
-        if e > 0.0 and t <= 0.0:
+        if self.skin_youngs_modulus > 0.0 and self.skin_thickness <= 0.0:
             raise InputError("skin_thickness", "must be > 0 when skin_youngs_modulus is > 0")
-        object.__setattr__(self, "skin_youngs_modulus", e)
-        object.__setattr__(self, "skin_thickness", t)
 
     @classmethod
     def from_remanence(
@@ -143,17 +146,18 @@ class TipMagnetRod:
     """Rod nodes on the rigid magnet besides the one where it is attached (its distal end)."""
 
     def __post_init__(self) -> None:
-        for key in (
-            "length",
-            "outer_diameter",
-            "youngs_modulus",
-            "magnet_diameter",
-            "magnet_length",
-            "magnet_moment",
-        ):
-            object.__setattr__(self, key, positive(key, getattr(self, key)))
-        for key in ("mass_per_length", "magnet_mass"):
-            object.__setattr__(self, key, non_negative(key, getattr(self, key)))
+        _validate(
+            self,
+            (
+                "length",
+                "outer_diameter",
+                "youngs_modulus",
+                "magnet_diameter",
+                "magnet_length",
+                "magnet_moment",
+            ),
+            ("mass_per_length", "magnet_mass"),
+        )
         if self.length <= self.magnet_length:
             raise InputError(
                 "length",
@@ -231,10 +235,10 @@ class ParticleRod:
     design = "particle_rod"
 
     def __post_init__(self) -> None:
-        for key in ("length", "outer_diameter", "youngs_modulus", "moment_per_length"):
-            object.__setattr__(self, key, positive(key, getattr(self, key)))
-        object.__setattr__(
-            self, "mass_per_length", non_negative("mass_per_length", self.mass_per_length)
+        _validate(
+            self,
+            ("length", "outer_diameter", "youngs_modulus", "moment_per_length"),
+            ("mass_per_length",),
         )
 
     @classmethod
@@ -249,7 +253,8 @@ class ParticleRod:
         """A rod whose moment per length is Br·(πD²/4)/μ0 (remanence in T, diameter in m)."""
         d = positive("outer_diameter", outer_diameter)
         br = positive("remanence", remanence)
-        return cls(length, d, youngs_modulus, br * math.pi * d**2 / 4.0 / mu_0, **kwargs)
+        # the moment of a 1 m length of the rod
+        return cls(length, d, youngs_modulus, cylinder_moment(d, 1.0, br), **kwargs)
 
     @property
     def rod_length(self) -> float:

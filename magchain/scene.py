@@ -12,8 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .physics.dipole import cylinder_moment
-from .validate import non_negative, positive, unit_vector, vector3
+from .physics.dipole import cylinder_moment, cylinder_remanence
+from .validate import non_negative, positive, string, unit_vector, vector3
 
 __all__ = [
     "PLAN_METHODS",
@@ -117,6 +117,11 @@ class Magnet:
     def moment_vector(self) -> NDArray[np.float64]:
         """Dipole moment vector in A m², shape (3,)."""
         return self.moment * np.asarray(self.direction)
+
+    @property
+    def polarization(self) -> float:
+        """Br in T for the exact cylinder field: ``remanence`` when known, else μ0·|m|/V."""
+        return self.remanence or cylinder_remanence(self.diameter, self.length, self.moment)
 
     def moved(self, position: Any = None, direction: Any = None) -> Magnet:
         """The same magnet at another pose (None keeps the current value)."""
@@ -234,8 +239,7 @@ class ModelSettings:
     tolerance: float = 1e-5
 
     def __post_init__(self) -> None:
-        if not isinstance(self.fidelity, str):
-            raise InputError("fidelity", f"must be a string; instead received {self.fidelity!r}")
+        _set(self, "fidelity", string("fidelity", self.fidelity))
         _set(self, "tolerance", positive("tolerance", self.tolerance))
 
 

@@ -24,6 +24,7 @@ from .scene import (
     Scene,
     UniformField,
 )
+from .validate import string
 
 T = TypeVar("T")
 
@@ -71,10 +72,16 @@ def _within(prefix: str, fn: Callable[[], Any]) -> Any:
 
 
 def _string(table: Mapping[str, Any], key: str, default: str) -> str:
-    value = table.get(key, default)
-    if not isinstance(value, str):
-        raise InputError(key, f"must be a string; instead received {value!r}")
-    return value
+    return string(key, table.get(key, default))
+
+
+def _one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
+    """Which of two alternative keys ``t`` has (exactly one is required)."""
+    if given in t and derived in t:
+        raise InputError(derived, f"give {given} or {derived}, not both")
+    if given not in t and derived not in t:
+        raise InputError(given, f"missing (or give {derived})")
+    return given if given in t else derived
 
 
 # -- robots ---------------------------------------------------------------------------------
@@ -95,24 +102,10 @@ def _ball_chain(t: Mapping[str, Any]) -> BallChain:
         ("spheres", "sphere_diameter"),
     )
     extra = {k: t[k] for k in ("sphere_mass", "skin_youngs_modulus", "skin_thickness") if k in t}
-    if "sphere_remanence" in t and "sphere_moment" in t:
-        raise InputError("sphere_moment", "give sphere_remanence or sphere_moment, not both")
-    if "sphere_remanence" in t:
-        return BallChain.from_remanence(
-            t["spheres"], t["sphere_diameter"], t["sphere_remanence"], **extra
-        )
-    if "sphere_moment" in t:
-        return BallChain(t["spheres"], t["sphere_diameter"], t["sphere_moment"], **extra)
-    raise InputError("sphere_remanence", "missing (or give sphere_moment)")
-
-
-def _one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
-    """Which of two alternative keys ``t`` has (exactly one is required)."""
-    if given in t and derived in t:
-        raise InputError(derived, f"give {given} or {derived}, not both")
-    if given not in t and derived not in t:
-        raise InputError(given, f"missing (or give {derived})")
-    return given if given in t else derived
+    args = (t["spheres"], t["sphere_diameter"])
+    if _one_of(t, "sphere_remanence", "sphere_moment") == "sphere_remanence":
+        return BallChain.from_remanence(*args, t["sphere_remanence"], **extra)
+    return BallChain(*args, t["sphere_moment"], **extra)
 
 
 def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
@@ -176,15 +169,10 @@ def _magnet(t: Mapping[str, Any]) -> Magnet:
         "",
         ("diameter", "length", "position", "direction"),
     )
-    if "remanence" in t and "moment" in t:
-        raise InputError("moment", "give remanence or moment, not both")
-    if "remanence" in t:
-        return Magnet.from_remanence(
-            t["diameter"], t["length"], t["remanence"], t["position"], t["direction"]
-        )
-    if "moment" in t:
-        return Magnet(t["diameter"], t["length"], t["moment"], t["position"], t["direction"])
-    raise InputError("remanence", "missing (or give moment)")
+    size, pose = (t["diameter"], t["length"]), (t["position"], t["direction"])
+    if _one_of(t, "remanence", "moment") == "remanence":
+        return Magnet.from_remanence(*size, t["remanence"], *pose)
+    return Magnet(*size, t["moment"], *pose)
 
 
 def _gravity(t: Mapping[str, Any]) -> Gravity:
@@ -315,7 +303,7 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
     try:
         return parse(data, path.stem)
     except InputError as err:
-        raise SceneError(str(path), err.key, err.message) from None
+        raise err.in_file(str(path)) from None
 
 
 def load_scene(path: str | Path) -> Scene:

@@ -9,7 +9,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["finite", "integer", "non_negative", "positive", "unit_vector", "vector3"]
+__all__ = ["finite", "integer", "non_negative", "positive", "string", "unit_vector", "vector3"]
 
 
 def _number(key: str, value: object) -> float:
@@ -49,6 +49,13 @@ def integer(key: str, value: object, minimum: int) -> int:
     if value < minimum:
         raise InputError(key, f"must be >= {minimum}; instead received {value!r}")
     return int(value)
+
+
+def string(key: str, value: object) -> str:
+    """``value``; it must be a string."""
+    if not isinstance(value, str):
+        raise InputError(key, f"must be a string; instead received {value!r}")
+    return value
 
 
 def vector3(key: str, value: object) -> tuple[float, float, float]:

@@ -43,7 +43,7 @@ from .scene import Base, Environment, UniformField
 from .scene_io import ROBOT_PARSERS, parse_scene, read_toml
 from .solve.continuation import ContinuationOptions, solve_path
 from .solve.scene_solve import solver_for
-from .validate import positive
+from .validate import positive, string
 
 __all__ = [
     "LENGTH_SETTERS",
@@ -238,7 +238,7 @@ def turning_radii(
     """Radius of the arc at each joint of a discretized robot, ρⱼ = (cⱼ/2)·cot(θⱼ/2), in m.
 
     The paper's eq. (rho) with cⱼ = d for a ball chain; for a rod, cⱼ is the length of rod a
-    joint stands for (:mod:`magchain.models.rods`). Straight joints have ρ = inf.
+    joint stands for (a model's ``meta["joint_cells"]``). Straight joints have ρ = inf.
 
     Parameters
     ----------
@@ -259,13 +259,6 @@ def turning_radii(
     theta = bend_angle(links[: len(cells)], links[1 : len(cells) + 1])
     with np.errstate(divide="ignore"):
         return np.where(theta > 1e-12, 0.5 * cells / np.tan(0.5 * theta), np.inf)
-
-
-def _joint_cells(robot: Any, meta: Mapping[str, Any]) -> NDArray[np.float64]:
-    if "joint_cells" in meta:
-        return np.asarray(meta["joint_cells"], dtype=float)
-    # ball chain: the skin arc of each of spheres 1..n-1 spans the sphere diameter
-    return np.full(robot.spheres - 1, robot.sphere_diameter)
 
 
 def _params(strength: float, angle_deg: float) -> NDArray[np.float64]:
@@ -300,7 +293,7 @@ def sweep(
     step = math.radians(float(angles[1] - angles[0]))
     jump = max(0.25, 1.5 * reach * step / solver.model.length_scale)
     eqs = solve_path(solver, params, ContinuationOptions(jump_tol=jump))
-    cells = _joint_cells(robot, solver.model.meta)
+    cells = solver.model.meta["joint_cells"]
     pos = np.stack([eq.positions for eq in eqs])
     radii = np.array([np.min(turning_radii(p, np.array([1.0, 0.0, 0.0]), cells)) for p in pos])
     return SweepResult(
@@ -556,7 +549,7 @@ class WorkspaceResult:
         return all(d.converged and d.stable for d in self.designs)
 
 
-def _design_workspace(key, robot, label, sweeps: list[SweepResult]) -> DesignWorkspace:
+def _design_workspace(key, design, label, sweeps: list[SweepResult]) -> DesignWorkspace:
     sweeps = sorted(sweeps, key=lambda s: s.length)
     full = sweeps[-1]
     polygon, a, b, c = boundary_polygon(full.tips, np.array([s.tips[-1] for s in sweeps]))
@@ -564,7 +557,7 @@ def _design_workspace(key, robot, label, sweeps: list[SweepResult]) -> DesignWor
     i = int(np.argmin(radii))
     return DesignWorkspace(
         key=key,
-        design=robot.design,
+        design=design,
         label=label,
         reach=full.reach,
         polygon=polygon,
@@ -597,7 +590,7 @@ def workspace_tasks(study: WorkspaceStudy) -> list[tuple[str, Any, float, str]]:
 
     def cost(task: tuple[str, Any, float, str]) -> float:
         robot, length = task[1], task[2]
-        n = getattr(robot, "spheres", 0) if robot is not None else 0
+        n = getattr(robot, "spheres", 0)  # rods and rigid robots (None) count 0
         return -(4.0 * n * n + 10.0 * length / study.settings.full_length)
 
     return sorted(tasks, key=cost)
@@ -632,11 +625,11 @@ def run_workspace(
         done[res.key].append(res)
         if on_done is not None:
             on_done(res)
-    designs = []
-    for key, template, label, _rung in study.designs:
-        full = robot_at_length(template, settings.full_length)
-        designs.append(_design_workspace(key, full or template, label, done[key]))
-    return WorkspaceResult(study, tuple(designs), time.perf_counter() - t0)
+    designs = tuple(
+        _design_workspace(key, template.design, label, done[key])
+        for key, template, label, _rung in study.designs
+    )
+    return WorkspaceResult(study, designs, time.perf_counter() - t0)
 
 
 # -- JSON -----------------------------------------------------------------------------------
@@ -742,11 +735,8 @@ def _template(t: Mapping[str, Any], full_length: float) -> tuple[Any, str, str]:
     length_key = _LENGTH_KEYS.get(design, "length")
     if length_key in t:
         raise InputError(length_key, "is set by the [workspace] lengths; remove it")
-    label = t.get("label", design)
-    rung = t.get("fidelity", "full")
-    for k, v in (("label", label), ("fidelity", rung)):
-        if not isinstance(v, str):
-            raise InputError(k, f"must be a string; instead received {v!r}")
+    label = string("label", t.get("label", design))
+    rung = string("fidelity", t.get("fidelity", "full"))
     table = {k: v for k, v in t.items() if k not in ("label", "fidelity")}
     table[length_key] = 2 if length_key == "spheres" else full_length
     robot = ROBOT_PARSERS[design](table)
@@ -811,9 +801,8 @@ def parse_workspace(data: Mapping[str, Any], name: str = "workspace") -> Workspa
     for k in ("workspace", "designs"):
         if k not in data:
             raise InputError(k, "missing (or give a scene with a [robot] table)")
-    for k in ("name", "description"):
-        if not isinstance(data.get(k, ""), str):
-            raise InputError(k, f"must be a string; instead received {data[k]!r}")
+    title = string("name", data.get("name", name))
+    description = string("description", data.get("description", ""))
     if not isinstance(data["workspace"], Mapping):
         raise InputError("workspace", "must be a table")
     try:
@@ -833,9 +822,7 @@ def parse_workspace(data: Mapping[str, Any], name: str = "workspace") -> Workspa
         if any(key == d[0] for d in designs):
             raise InputError(f"designs[{i}].design", f"{key!r} appears twice")
         designs.append((key, robot, label, rung))
-    return WorkspaceStudy(
-        data.get("name", name), data.get("description", ""), settings, tuple(designs)
-    )
+    return WorkspaceStudy(title, description, settings, tuple(designs))
 
 
 def load_workspace(path: str | Path) -> WorkspaceStudy:

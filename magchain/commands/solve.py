@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import InputError, SceneError
+from ..errors import InputError
 from ..outputs import check_writable, save_figure, write_json
 from ..scene_io import load_scene
 from ..solve.scene_solve import scene_json, solve_scene
@@ -29,10 +29,8 @@ def run(args: argparse.Namespace) -> int:
     check_writable(args.plot, "--plot")
     try:
         result = solve_scene(scene)
-    except SceneError:
-        raise
     except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
-        raise SceneError(args.scene, err.key, err.message) from None
+        raise err.in_file(args.scene) from None
     write_json(args.out, scene_json(result))
     for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)

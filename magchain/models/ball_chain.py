@@ -227,13 +227,13 @@ def build_ball_chain(
     Returns
     -------
     SymbolicModel
-        Its ``meta`` holds ``spheres``, ``gravity`` (whether gravity is modelled), ``rung`` (the
-        :class:`ChainRung`), ``n_params`` (length of its parameter vector), ``augment`` (None, or
-        ``augment(p18, x3, exact) -> p`` computing the extra parameters from the 3-D
-        variables of the current shape, None: straight),
-        ``resample`` (the extra parameters depend on the shape), and for a planar rung
-        ``to_reduced(x3, p)`` and ``to_spatial(xr, p)``, the maps between its in-plane
-        coordinates and the 3-D variables of the :meth:`ChainRung.spatial` rung.
+        Its ``meta`` holds ``spheres``, ``gravity`` (whether gravity is modelled),
+        ``joint_cells`` (the length d each of spheres 1..n−1's skin arcs spans, in m), ``rung``
+        (the :class:`ChainRung`), ``augment`` (None, or ``augment(p18, x3, exact) -> p``
+        computing the extra parameters from the 3-D variables of the current shape, None:
+        straight), and for a planar rung ``to_reduced(x3, p)`` and ``to_spatial(xr, p)``, the
+        maps between its in-plane coordinates and the 3-D variables of the
+        :meth:`ChainRung.spatial` rung.
     """
     if rung is None:
         rung = ChainRung(neighbours=neighbours)
@@ -341,17 +341,14 @@ def build_ball_chain(
             return np.concatenate(
                 [np.ravel([(k, 0.0) for k in range(1, n)]), np.tile((1.0, 0.0), n - 1)]
             )
-        u = np.asarray(pv[PARAM_SLICES["base_dir"]], dtype=float)
-        xs = np.concatenate([k * u for k in range(1, n)])
-        return np.concatenate([xs, np.tile(u, n - 1)])
+        return _straight(n, pv[PARAM_SLICES["base_dir"]])
 
     meta: dict[str, object] = {
         "spheres": n,
         "gravity": has_gravity,
+        "joint_cells": np.full(n - 1, d),
         "rung": rung,
-        "n_params": N_PARAMS + n_extra,
         "augment": None if n_extra == 0 else _augmenter(robot, rung),
-        "resample": rung.field == "exact",
     }
     if rung.planar:
         meta["to_reduced"] = _to_reduced
@@ -380,6 +377,12 @@ def build_ball_chain(
     )
 
 
+def _straight(n: int, direction: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The 3-D variables of the straight chain of ``n`` spheres along the base ``direction``."""
+    u = np.asarray(direction, dtype=float)
+    return np.concatenate([np.concatenate([k * u for k in range(1, n)]), np.tile(u, n - 1)])
+
+
 # -- numbers the rungs need ------------------------------------------------------------------
 def _augmenter(
     robot: BallChain, rung: ChainRung
@@ -392,8 +395,7 @@ def _augmenter(
         """The full parameter vector for ``p18`` at the shape of the 3-D variables ``x3``."""
         p18 = np.asarray(p18, dtype=float)[:N_PARAMS]
         if x3 is None:
-            u = p18[PARAM_SLICES["base_dir"]]
-            x3 = np.concatenate([np.arange(1, n)[:, None] * u, np.tile(u, (n - 1, 1))]).ravel()
+            x3 = _straight(n, p18[PARAM_SLICES["base_dir"]])
         st = chain_state(robot, x3, p18)
         parts = [p18]
         if rung.planar:
@@ -473,7 +475,7 @@ def chain_state(robot: BallChain, x3: NDArray[np.float64], p: NDArray[np.float64
     return ChainState(centres, dipoles, positions)
 
 
-def _pack(robot: BallChain, d_centres: NDArray[np.float64], d_dipoles: NDArray[np.float64]):
+def _pack(d_centres: NDArray[np.float64], d_dipoles: NDArray[np.float64]) -> NDArray[np.float64]:
     """Gradients per sphere (shape (n, 3) each) to a gradient in x (sphere 1 is fixed)."""
     return np.concatenate([d_centres[1:].ravel(), d_dipoles[1:].ravel()])
 
@@ -529,7 +531,7 @@ def energy_gradients(
     pairs = np.zeros((n - 1, nx))
     for s in range(1, n):
         _, dc, du = _pair_terms(st, s)
-        pairs[s - 1] = _pack(robot, dc, du)
+        pairs[s - 1] = _pack(dc, du)
     X, U = st.centres, st.dipoles
 
     d = robot.sphere_diameter
@@ -551,12 +553,12 @@ def energy_gradients(
         # link k (k >= 1) is X_k - X_{k-1}; link 0 is the fixed base direction
         dc[1:] += dlinks[1:]
         dc[:-1] -= dlinks[1:]
-        skin = (ei / d / e0) * _pack(robot, dc, np.zeros((n, 3)))
+        skin = (ei / d / e0) * _pack(dc, np.zeros((n, 3)))
     gravity = np.zeros(nx)
     if robot.sphere_mass > 0.0:
         gvec = np.asarray(p[PARAM_SLICES["gravity"]], dtype=float)
         dc = np.tile(-(robot.sphere_mass * d / e0) * gvec, (n, 1))
-        gravity = _pack(robot, dc, np.zeros((n, 3)))
+        gravity = _pack(dc, np.zeros((n, 3)))
     return {"pairs": pairs, "skin": skin, "gravity": gravity}
 
 
@@ -581,4 +583,4 @@ def external_gradient(
     e0 = KM * m * m / d**3
     du = -(m / e0) * np.asarray(field, dtype=float)
     dc = -(m * d / e0) * np.einsum("kab,ka->kb", np.asarray(gradient, dtype=float), st.dipoles)
-    return _pack(robot, dc, du)
+    return _pack(dc, du)

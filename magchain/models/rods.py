@@ -193,10 +193,5 @@ def build_rod(
         energy_scale=e0,
         length_scale=robot.outer_diameter,
         initial=initial,
-        meta={
-            "segments": n_flex,
-            "gravity": has_mass,
-            "joint_cells": np.asarray(cells) * 1.0,
-            "reach": robot.length,
-        },
+        meta={"gravity": has_mass, "joint_cells": np.asarray(cells, dtype=float)},
     )

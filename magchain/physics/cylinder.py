@@ -17,14 +17,11 @@ thresholds at which magchain warns that a solve used the dipole model where it i
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from magpylib.core import magnet_cylinder_axial_Bfield
 from numpy.typing import ArrayLike, NDArray
-from scipy.constants import mu_0
 
-from .dipole import KM, dipole_field
+from .dipole import KM, cylinder_moment, cylinder_remanence, dipole_field
 
 __all__ = [
     "DIPOLE_ERROR_LIMIT",
@@ -43,11 +40,6 @@ NEAR_FACTOR = 1.0
 """A sphere closer than this many magnet diameters to the magnet centre triggers a warning."""
 DIPOLE_ERROR_LIMIT = 0.02
 """Relative error of the dipole model (paper: 2 %) above which a solve warns."""
-
-
-def cylinder_remanence(diameter: float, length: float, moment: float) -> float:
-    """The remanence Br = μ0·|m|/V in T of a cylinder (m, m) with moment ``moment`` (A m²)."""
-    return mu_0 * moment / (math.pi * diameter**2 * length / 4.0)
 
 
 def cylinder_field(
@@ -151,6 +143,6 @@ def dipole_error(
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     exact = cylinder_field(pts, diameter, length, remanence, position, direction)
     a = np.asarray(direction, dtype=float)
-    moment = remanence * math.pi * diameter**2 * length / 4.0 / mu_0 * a / np.linalg.norm(a)
+    moment = cylinder_moment(diameter, length, remanence) * a / np.linalg.norm(a)
     approx = dipole_field(pts - np.asarray(position, dtype=float), moment)
     return np.linalg.norm(approx - exact, axis=1) / np.linalg.norm(exact, axis=1)

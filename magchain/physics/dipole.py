@@ -17,6 +17,7 @@ from scipy.constants import mu_0
 __all__ = [
     "KM",
     "cylinder_moment",
+    "cylinder_remanence",
     "dipole_energy",
     "dipole_field",
     "dipole_field_sym",
@@ -37,6 +38,11 @@ def sphere_moment(diameter: float, remanence: float) -> float:
 def cylinder_moment(diameter: float, length: float, remanence: float) -> float:
     """Moment of a uniformly magnetized cylinder, |m| = Br·(πD²L/4)/μ0, in A m² (m, m, T)."""
     return remanence * math.pi * diameter**2 * length / 4.0 / mu_0
+
+
+def cylinder_remanence(diameter: float, length: float, moment: float) -> float:
+    """The remanence Br = μ0·|m|/V in T of a cylinder (m, m) with moment ``moment`` (A m²)."""
+    return mu_0 * moment / (math.pi * diameter**2 * length / 4.0)
 
 
 def dipole_field(r: ArrayLike, m: ArrayLike) -> NDArray[np.float64]:
