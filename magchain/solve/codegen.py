@@ -25,6 +25,7 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 
@@ -148,13 +149,13 @@ class CompiledMixin:
         model = self.model  # type: ignore[attr-defined]
         shared = model_functions(model)
         names = ("_kkt", "_shape", "_residual")  # the same library for every compiled method
-        nlp = {"x": model.x, "p": model.p, "f": model.objective, "g": model.g}
         try:
             funcs = [shared[n[1:]] for n in names]
             size = sum(int(f.n_instructions()) for f in funcs)
             if size > MAX_INSTRUCTIONS:
                 raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
-            oracle = ca.nlpsol("oracle", self.plugin, nlp, self._nlpsol_options(False))  # type: ignore[attr-defined]
+            opts = self._nlpsol_options(False)
+            oracle = ca.nlpsol("oracle", self.plugin, self._nlp_problem(), opts)  # type: ignore[attr-defined]
             deps = [oracle.oracle()] + [oracle.get_function(n) for n in oracle.get_function()]
             source = _generate(deps + funcs, "magchain_forward")
             cached = _cached(source, "magchain_forward")
@@ -176,18 +177,16 @@ class CompiledMixin:
         self.codegen = f"unavailable: {why}"
         self.result_extra = {"codegen": self.codegen}
 
-    def _build_solvers(self) -> None:
+    def _nlp_problem(self) -> Any:
         if self._so is None:
-            super()._build_solvers()  # type: ignore[misc]
-            return
-        so = str(self._so)
-        self._nlp_spec = so
-        self._escape_solver = None
-        cold, warm = (self._nlpsol_options(w) for w in (False, True))  # type: ignore[attr-defined]
-        for opts in (cold, warm):  # every function comes from the library
+            return super()._nlp_problem()  # type: ignore[misc]
+        return str(self._so)
+
+    def _nlpsol_options(self, warm: bool) -> dict[str, Any]:
+        opts = super()._nlpsol_options(warm)  # type: ignore[misc]
+        if self._so is not None:  # every function comes from the library
             opts.pop("hess_lag", None)
-        self._cold = ca.nlpsol("cold", self.plugin, so, cold)
-        self._warm = ca.nlpsol("warm", self.plugin, so, warm)
+        return opts
 
 
 class CodegenIpopt(CompiledMixin, ForwardSolver):

@@ -9,6 +9,7 @@ the step the branch has ended at a fold: the step is accepted and flagged as a s
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -121,13 +122,13 @@ def continue_to(
         p = pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
         return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape)
 
-    def parts(sol, eq, span):
+    def parts(sol, moved, span):
         most = int(np.floor(span / min_span + 1e-9))
         if most < 2:
             return most
         if not (sol.success and sol.stable):
             return 2
-        want = int(np.ceil(1.25 * _moved(sol, eq, length) / opts.jump_tol))
+        want = int(np.ceil(1.25 * moved / opts.jump_tol))
         return max(2, min(want, most))
 
     def leg(sa, eq, sb, rate):
@@ -137,7 +138,7 @@ def continue_to(
             return sol
         if state["ended"]:  # no stable branch to follow any more: just carry on
             return sol
-        m = parts(sol, eq, sb - sa)
+        m = parts(sol, moved, sb - sa)
         if m >= 2:
             sub_rate = moved / (sb - sa) if sol.success and sol.stable else None
             cur, step = eq, (sb - sa) / m
@@ -175,19 +176,12 @@ def solve_path(
     solver: ForwardSolver,
     params: Sequence[NDArray[np.float64]],
     options: ContinuationOptions | None = None,
-    start: Equilibrium | None = None,
+    first: Equilibrium | None = None,
 ) -> list[Equilibrium]:
-    """Solve loads ``params`` in order: the first cold from straight (or from ``start``, taken
-    as the equilibrium at ``params[0]``'s predecessor), each next one by :func:`continue_to`."""
-    out: list[Equilibrium] = []
-    prev_p = None
-    prev = start
-    for p in params:
-        p = np.asarray(p, dtype=float)
-        if prev is None:
-            eq = solver.solve(p)
-        else:
-            eq = continue_to(solver, p if prev_p is None else prev_p, prev, p, options)
-        out.append(eq)
-        prev, prev_p = eq, p
+    """Solve loads ``params`` in order: the first cold from straight (or ``first``, its
+    equilibrium already solved), each next one by :func:`continue_to` from the previous."""
+    params = [np.asarray(p, dtype=float) for p in params]
+    out = [solver.solve(params[0]) if first is None else first]
+    for a, b in itertools.pairwise(params):
+        out.append(continue_to(solver, a, out[-1], b, options))
     return out

@@ -3,8 +3,9 @@
 :class:`ForwardSolver` builds the NLP graph and the IPOPT solvers once for a model; every solve
 after that only changes the parameter vector, the start point and the multipliers. It is the
 ``"ipopt"`` method of :mod:`magchain.solve.methods`; the other methods subclass it and replace
-how the NLP itself is solved (:meth:`ForwardSolver._nlp_solve`), keeping the start point, the
-stability test, the saddle escape and the result.
+how the NLP itself is solved (:meth:`ForwardSolver._nlpsol_call`) or try a step of their own
+first (:meth:`ForwardSolver._warm_step`), keeping the start point, the stability test, the saddle
+escape and the result.
 
 Cold solves and the reach box
 -----------------------------
@@ -43,6 +44,8 @@ __all__ = [
     "ForwardSolver",
     "NlpOutcome",
     "SolverOptions",
+    "axial_generator",
+    "axisymmetric_loads",
     "model_functions",
     "reach_box",
 ]
@@ -168,6 +171,46 @@ def reach_box(model: SymbolicModel, p: NDArray[np.float64]) -> NDArray[np.float6
     return np.repeat(np.linalg.norm(x0, axis=1) + REACH_MARGIN, 3)
 
 
+def axisymmetric_loads(p: NDArray[np.float64], gravity: bool = True) -> bool:
+    """Whether the loads of ``p`` are symmetric about the base axis: the uniform field, the
+    magnet's offset from the base and its moment, and gravity (unless ``gravity`` is False) all
+    parallel to the base direction (or zero)."""
+    u = p[PARAM_SLICES["base_dir"]]
+    vecs = [p[PARAM_SLICES["field"]], p[PARAM_SLICES["mag_mom"]]]
+    if np.linalg.norm(p[PARAM_SLICES["mag_mom"]]) > 0.0:
+        vecs.append(p[PARAM_SLICES["mag_pos"]] - p[PARAM_SLICES["base_pos"]])
+    if gravity:
+        vecs.append(p[PARAM_SLICES["gravity"]])
+    for v in vecs:
+        nv = float(np.sqrt(v @ v))
+        c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+        if nv > 0.0 and float(np.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2)) > 1e-9 * nv:
+            return False
+    return True
+
+
+def axial_generator(
+    model: SymbolicModel, x: NDArray[np.float64], p: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """The rotation about the base axis at ``x``, when the loads are symmetric about it
+    (:func:`axisymmetric_loads`; gravity counts if the model keeps it).
+
+    Models stack x as 3-vectors in the base-centred frame, so the generator is u × block.
+    A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane.
+    """
+    if "to_spatial" in model.meta:
+        return None
+    if not axisymmetric_loads(p, model.meta.get("gravity", True)):
+        return None
+    u = p[PARAM_SLICES["base_dir"]]
+    b = np.asarray(x, dtype=float).reshape(-1, 3)
+    gen = np.empty_like(b)
+    gen[:, 0] = u[1] * b[:, 2] - u[2] * b[:, 1]
+    gen[:, 1] = u[2] * b[:, 0] - u[0] * b[:, 2]
+    gen[:, 2] = u[0] * b[:, 1] - u[1] * b[:, 0]
+    return gen.ravel()
+
+
 _FUNCTIONS: dict[int, dict[str, ca.Function]] = {}
 _FUNCTIONS_LOCK = threading.Lock()
 
@@ -262,25 +305,28 @@ class ForwardSolver:
             opts["hess_lag"] = self._hess_lag
         return opts
 
-    def _build_solvers(self) -> None:
+    def _nlp_problem(self) -> Any:
+        """What ``casadi.nlpsol`` solves: the model's NLP (a compiled library's path in
+        :mod:`magchain.solve.codegen`)."""
         model = self.model
-        nlp = {"x": model.x, "p": model.p, "f": model.objective, "g": model.g}
-        self._nlp_spec: Any = nlp
+        return {"x": model.x, "p": model.p, "f": model.objective, "g": model.g}
+
+    def _build_solvers(self) -> None:
+        nlp = self._nlp_problem()
         self._cold = ca.nlpsol("cold", self.plugin, nlp, self._nlpsol_options(False))
         self._warm = ca.nlpsol("warm", self.plugin, nlp, self._nlpsol_options(True))
-        self._escape_solver: Any = None
+
+    _escape_solver: Any = None
 
     def _escape_nlpsol(self) -> Any:
-        """The cold solver with ``escape_max_iter`` (built on first use), or ``_cold``."""
-        if getattr(self, "_escape_solver", None) is None:
-            spec = getattr(self, "_nlp_spec", None)
-            if spec is None or self.plugin != "ipopt":
-                return self._cold
+        """The cold IPOPT solver with ``escape_max_iter`` (built on first use); ``_cold`` for
+        other plugins."""
+        if self.plugin != "ipopt":
+            return self._cold
+        if self._escape_solver is None:
             opts = self._nlpsol_options(False)
-            if isinstance(spec, str):  # compiled: every function comes from the library
-                opts.pop("hess_lag", None)
             opts["ipopt.max_iter"] = self.options.escape_max_iter
-            self._escape_solver = ca.nlpsol("escape", self.plugin, spec, opts)
+            self._escape_solver = ca.nlpsol("escape", self.plugin, self._nlp_problem(), opts)
         return self._escape_solver
 
     # -- pieces ------------------------------------------------------------------------------
@@ -315,32 +361,9 @@ class ForwardSolver:
     def symmetry_generator(
         self, x: NDArray[np.float64], p: NDArray[np.float64]
     ) -> NDArray[np.float64] | None:
-        """The rotation about the base axis at ``x``, when the loads are symmetric about it.
-
-        The loads are axisymmetric when the uniform field, the magnet's offset from the base and
-        its moment, and gravity (if the robot has mass) are all parallel to the base direction.
-        Models stack x as 3-vectors in the base-centred frame, so the generator is u × block.
-        A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane.
-        """
-        if "to_spatial" in self.model.meta:
-            return None
-        u = p[PARAM_SLICES["base_dir"]]
-        vecs = [p[PARAM_SLICES["field"]], p[PARAM_SLICES["mag_mom"]]]
-        if np.linalg.norm(p[PARAM_SLICES["mag_mom"]]) > 0.0:
-            vecs.append(p[PARAM_SLICES["mag_pos"]] - p[PARAM_SLICES["base_pos"]])
-        if self.model.meta.get("gravity", True):
-            vecs.append(p[PARAM_SLICES["gravity"]])
-        for v in vecs:
-            nv = float(np.sqrt(v @ v))
-            c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-            if nv > 0.0 and float(np.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2)) > 1e-9 * nv:
-                return None
-        b = np.asarray(x, dtype=float).reshape(-1, 3)
-        gen = np.empty_like(b)
-        gen[:, 0] = u[1] * b[:, 2] - u[2] * b[:, 1]
-        gen[:, 1] = u[2] * b[:, 0] - u[0] * b[:, 2]
-        gen[:, 2] = u[0] * b[:, 1] - u[1] * b[:, 0]
-        return gen.ravel()
+        """The rotation about the base axis at ``x`` when the loads are symmetric about it
+        (:func:`axial_generator`)."""
+        return axial_generator(self.model, x, p)
 
     def evaluate(self, x: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
         """Positions (m), dipoles, tip (m), energy terms (J) and constraint values g at ``x``."""
@@ -431,7 +454,8 @@ class ForwardSolver:
         x0 : ndarray or None
             Start point (scaled); None: the straight robot.
         lam_g0 : ndarray or None
-            Constraint multipliers of a previous solution; with ``warm`` they warm-start IPOPT.
+            Constraint multipliers of a previous solution; with ``warm`` they warm-start IPOPT
+            (after a method's own continuation step, :meth:`_warm_step`, when it has one).
         warm : bool
             Use IPOPT's warm start when ``lam_g0`` is given.
         stability : bool
@@ -444,8 +468,23 @@ class ForwardSolver:
         p = np.asarray(p, dtype=float)
         if x0 is None:
             x0, lam_g0 = self.initial(p), None
-        out = self._nlp_solve(p, np.asarray(x0, dtype=float), lam_g0, warm)
-        return self._finish(p, out, t0, stability, escape)
+        x0 = np.asarray(x0, dtype=float)
+        extra = None
+        if warm and lam_g0 is not None:
+            found, extra = self._warm_step(p, x0, np.asarray(lam_g0, dtype=float))
+            if found is not None:
+                out, verdict, shape = found
+                return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
+        out = self._nlp_solve(p, x0, lam_g0, warm)
+        return self._finish(p, out, t0, stability, escape, extra=extra)
+
+    def _warm_step(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64], lam_g0: NDArray[np.float64]
+    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
+        """A warm-started step solved without the NLP solver, tried first by :meth:`solve`:
+        ``((outcome, verdict of a stable point, evaluated shape), None)``, or ``(None, extra)``
+        with what the NLP solve's result then carries in ``Equilibrium.extra``. Here: none."""
+        return None, None
 
     def _finish(
         self,

@@ -63,7 +63,7 @@ from ..results import Equilibrium
 from ..scene import PLAN_METHODS, Base, Environment, Magnet, PlanSettings
 from ..validate import non_negative, vector3
 from .continuation import slerp
-from .forward import ForwardSolver
+from .forward import ForwardSolver, reach_box
 from .sensitivity import EquilibriumSensitivity, KKTSensitivity
 from .threads import single_threaded
 
@@ -461,7 +461,7 @@ class _KKTProgram:
         z0 = np.concatenate([x_g, pose_g.position / ell, pose_g.direction, lam_g])
         lbx = np.full(self.nz, -np.inf)
         ubx = np.full(self.nz, np.inf)
-        reach = _reach(self.model, p_env)
+        reach = reach_box(self.model, p_env)
         if reach is not None:
             lbx[: self.nx], ubx[: self.nx] = -reach, reach
         lbx[self.nx + 3 : self.nx + 6], ubx[self.nx + 3 : self.nx + 6] = -1.5, 1.5
@@ -487,16 +487,6 @@ class _KKTProgram:
         status = stats["return_status"]
         ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         return pose, z[: self.nx], tip, z[lam_slice], int(stats["iter_count"]), ok, status
-
-
-def _reach(model: Any, p: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Half-widths of a box about the base holding every configuration (scaled x), when x is a
-    stack of 3-vectors: each block's length in the straight configuration plus half a model
-    length (no node of an inextensible robot gets farther from the base than when straight)."""
-    if model.nx % 3:
-        return None
-    x0 = np.asarray(model.initial(np.asarray(p, dtype=float)), dtype=float).reshape(-1, 3)
-    return np.repeat(np.linalg.norm(x0, axis=1) + 0.5, 3)
 
 
 def _kkt_program_for(model: Any, active: tuple[bool, ...], max_iter: int) -> _KKTProgram:

@@ -38,7 +38,6 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
-import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
@@ -48,9 +47,11 @@ from ..models.factory import build_model
 from ..physics.cylinder import cylinder_field_and_gradient, cylinder_remanence
 from ..results import Equilibrium
 from .fastcall import DenseCall
-from .forward import SolverOptions
+from .forward import SolverOptions, axial_generator, model_functions
 from .methods import DEFAULT_METHOD, Method
 from .stability import StabilityVerdict, active_set, reduced_hessian
+
+_ONE = np.ones(1)
 
 __all__ = [
     "RESAMPLE_TOL",
@@ -100,48 +101,20 @@ def needs_wrapper(model: SymbolicModel) -> bool:
     return model.meta.get("augment") is not None or "to_spatial" in model.meta
 
 
-def axial_generator(model: SymbolicModel, x3: NDArray[np.float64], p: NDArray[np.float64]):
-    """The rotation about the base axis at the 3-D point ``x3`` when the loads are axisymmetric."""
-    u = p[PARAM_SLICES["base_dir"]]
-    vecs = [p[PARAM_SLICES["field"]], p[PARAM_SLICES["mag_mom"]]]
-    if np.linalg.norm(p[PARAM_SLICES["mag_mom"]]) > 0.0:
-        vecs.append(p[PARAM_SLICES["mag_pos"]] - p[PARAM_SLICES["base_pos"]])
-    if model.meta.get("gravity", True):
-        vecs.append(p[PARAM_SLICES["gravity"]])
-    for v in vecs:
-        nv = np.linalg.norm(v)
-        if nv > 0.0 and np.linalg.norm(np.cross(u, v)) > 1e-9 * nv:
-            return None
-    return np.cross(u, np.asarray(x3, dtype=float).reshape(-1, 3)).ravel()
-
-
 class SpatialKKT:
-    """Hessian of the Lagrangian, constraint Jacobian, g and the objective's gradient of a 3-D
-    model, for stability tests and error estimates of solutions found some other way."""
+    """Hessian of the Lagrangian, constraint Jacobian, g and the Lagrangian's gradient of a 3-D
+    model, for stability tests and error estimates of solutions found some other way (the
+    model's shared :func:`~magchain.solve.forward.model_functions`, not a graph of its own)."""
 
     def __init__(self, model: SymbolicModel) -> None:
         self.model = model
-        x, p, g = model.x, model.p, model.g
-        lam = ca.SX.sym("lam", g.numel())
-        hess, _ = ca.hessian(model.objective + ca.dot(lam, g), x)
-        self._call = DenseCall(
-            ca.Function(
-                "kkt3",
-                [x, p, lam],
-                [
-                    ca.densify(hess),
-                    ca.densify(ca.jacobian(g, x)),
-                    ca.densify(g),
-                    ca.densify(ca.gradient(model.objective, x)),
-                ],
-            )
-        )
+        self._call = DenseCall(model_functions(model)["kkt"])
 
     def __call__(
         self, x: NDArray[np.float64], p: NDArray[np.float64], lam: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], ...]:
-        """(hess (nx, nx), jac (ng, nx), g (ng,), grad_f (nx,)) in the model's scaled units."""
-        return self._call(x, p, lam)
+        """(hess (nx, nx), jac (ng, nx), g (ng,), grad_L (nx,)) in the model's scaled units."""
+        return self._call(x, p, _ONE, lam)
 
     def stability(
         self, x: NDArray[np.float64], p: NDArray[np.float64], lam: NDArray[np.float64]
@@ -255,7 +228,6 @@ class RungSolver:
         t0 = time.perf_counter()
         p18 = np.asarray(p, dtype=float)[:N_PARAMS]
         xs = self.initial(p18) if x0 is None else np.asarray(x0, dtype=float)
-        shape = self._positions(xs, p18)
         pm = self.params(self.reduced, p18, xs)
         xr, lam = x0, lam_g0
         if self.planar and x0 is not None:
@@ -263,6 +235,7 @@ class RungSolver:
         inner_test = not self.planar
         # without a magnet the sampled correction is zero: nothing to iterate
         resample = self.spec.field == "exact" and self.magnet is not None
+        shape = self._positions(xs, p18) if resample else None
         samplings, converged, last_move = 1, not resample, np.inf
         while True:
             eq = self.inner.solve(

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -90,47 +91,19 @@ class Method(Protocol):
         ...
 
 
-def _ipopt(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return ForwardSolver(model, options)
-
-
 def _ipopt_lbfgs(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
     return ForwardSolver(model, replace(options or SolverOptions(), hessian="limited-memory"))
 
 
-def _sqp(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return SqpSolver(model, options)
-
-
-def _newton(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return NewtonSolver(model, options)
-
-
-def _ipopt_codegen(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return CodegenIpopt(model, options)
-
-
-def _newton_codegen(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return CodegenNewton(model, options)
-
-
-def _slsqp(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return ScipySolver(model, options, "slsqp")
-
-
-def _trust_constr(model: SymbolicModel, options: SolverOptions | None = None) -> ForwardSolver:
-    return ScipySolver(model, options, "trust-constr")
-
-
 METHODS: dict[str, Callable[..., Method]] = {
-    "ipopt": _ipopt,
+    "ipopt": ForwardSolver,
     "ipopt-lbfgs": _ipopt_lbfgs,
-    "sqp": _sqp,
-    "newton": _newton,
-    "ipopt-codegen": _ipopt_codegen,
-    "newton-codegen": _newton_codegen,
-    "scipy-slsqp": _slsqp,
-    "scipy-trust-constr": _trust_constr,
+    "sqp": SqpSolver,
+    "newton": NewtonSolver,
+    "ipopt-codegen": CodegenIpopt,
+    "newton-codegen": CodegenNewton,
+    "scipy-slsqp": partial(ScipySolver, algorithm="slsqp"),
+    "scipy-trust-constr": partial(ScipySolver, algorithm="trust-constr"),
 }
 """Method name -> ``factory(model, options=None) -> Method`` (every one a
 :class:`~magchain.solve.forward.ForwardSolver`)."""

@@ -19,19 +19,15 @@ know minima from saddles.
 
 from __future__ import annotations
 
-import time
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-from ..results import Equilibrium
 from .fastcall import DenseCall
 from .forward import ForwardSolver, NlpOutcome, model_functions
 from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
-from .threads import single_threaded
 
 __all__ = ["NEWTON_STATUS", "NewtonSolver"]
 
@@ -41,6 +37,9 @@ NEWTON_STATUS = "Newton_Converged"
 
 class NewtonSolver(ForwardSolver):
     """Continuation steps by Newton's method on the KKT system; cold solves and fallback by IPOPT.
+
+    :meth:`solve` tries Newton from (``x0``, ``lam_g0``) when both are given and ``warm``;
+    otherwise, and when Newton gives up, IPOPT solves as in :class:`ForwardSolver`.
 
     Parameters
     ----------
@@ -56,32 +55,12 @@ class NewtonSolver(ForwardSolver):
 
     method = "newton"
 
-    @single_threaded
-    def solve(
-        self,
-        p: NDArray[np.float64],
-        x0: NDArray[np.float64] | None = None,
-        lam_g0: NDArray[np.float64] | None = None,
-        *,
-        warm: bool = True,
-        stability: bool = True,
-        escape: bool = True,
-    ) -> Equilibrium:
-        """Equilibrium for parameters ``p``: Newton from (``x0``, ``lam_g0``) when both are
-        given and ``warm``; otherwise (and when Newton gives up) IPOPT. Parameters as in
-        :meth:`ForwardSolver.solve`."""
-        if x0 is None or lam_g0 is None or not warm:
-            return super().solve(p, x0, lam_g0, warm=warm, stability=stability, escape=escape)
-        t0 = time.perf_counter()
-        p = np.asarray(p, dtype=float)
-        found, reason = self.newton(p, np.asarray(x0, dtype=float), np.asarray(lam_g0, float))
-        if found is not None:
-            out, verdict, shape = found
-            return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
-        eq = ForwardSolver.solve(self, p, x0, lam_g0, warm=True, stability=stability, escape=escape)
-        return replace(
-            eq, solve_time_s=time.perf_counter() - t0, extra={**eq.extra, "fallback": reason}
-        )
+    def _warm_step(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64], lam_g0: NDArray[np.float64]
+    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
+        """Newton from (``x0``, ``lam_g0``); when it gives up, IPOPT's result says why."""
+        found, reason = self.newton(p, x0, lam_g0)
+        return (found, None) if found is not None else (None, {"fallback": reason})
 
     def _build_functions(self) -> None:
         super()._build_functions()

@@ -91,7 +91,7 @@ class ExactFieldPlanner:
         st = self.planner.start_state()
         return ExactStart(st, self.exact.solve(st.p))
 
-    def _realize(
+    def realize(
         self, start: Equilibrium, path: Sequence[Pose]
     ) -> tuple[Equilibrium, bool, float, int]:
         """The exact-field equilibrium at the end of ``path``, each pose solved from the previous
@@ -140,9 +140,9 @@ class ExactFieldPlanner:
             if res.status == "failed":
                 break
             if last is None:  # along the path, from the start
-                eq, snap, clear, n = self._realize(start.exact, _decimate(res.path))
+                eq, snap, clear, n = self.realize(start.exact, _decimate(res.path))
             else:  # a correction moves the pose a little: on from the last realized shape
-                eq, snap2, clear2, n = self._realize(last[0], [last[1], res.pose])
+                eq, snap2, clear2, n = self.realize(last[0], [last[1], res.pose])
                 snap, clear = snap or snap2, min(clear, clear2)
             solves += n
             last = (eq, res.pose)

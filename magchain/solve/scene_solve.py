@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..fidelity import choose, solve_with_fidelity
+from ..fidelity import solve_with_fidelity
 from ..models.factory import build_model
 from ..results import Equilibrium, equilibrium_json
 from ..scene import Scene
@@ -60,15 +60,6 @@ class SceneResult:
     def success(self) -> bool:
         """Every step converged."""
         return all(s.success for s in self.steps)
-
-
-def choose_rung(scene: Scene) -> tuple[str, float | None]:
-    """The model rung for ``scene`` and its estimated error in m (``[model]`` table).
-
-    ``auto`` runs the pilot solve of :mod:`magchain.fidelity`; an explicit rung comes back as its
-    canonical name with no estimate (:func:`solve_scene` estimates every rung it solves).
-    """
-    return choose(scene)
 
 
 def solve_scene(

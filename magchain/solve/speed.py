@@ -31,7 +31,7 @@ from ..results import Equilibrium
 from ..robots import BallChain
 from ..scene import Base, Environment, Gravity, UniformField
 from ..scene_io import load_scene
-from .continuation import continue_to
+from .continuation import continue_to, solve_path
 from .forward import ForwardSolver, SolverOptions
 from .methods import make_method
 
@@ -108,10 +108,7 @@ def reference_path(
 ) -> list[Equilibrium]:
     """IPOPT at a tight tolerance (1e-12) by continuation along ``angles`` (the first cold)."""
     ref = ForwardSolver(model, SolverOptions(tol=1e-12))
-    out = [ref.solve(path.params(angles[0]))]
-    for a, b in itertools.pairwise(angles):
-        out.append(continue_to(ref, path.params(a), out[-1], path.params(b)))
-    return out
+    return solve_path(ref, [path.params(a) for a in angles])
 
 
 @dataclass(frozen=True)
