@@ -70,7 +70,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .models.ball_chain import (
     ChainRung,
@@ -83,20 +83,18 @@ from .models.base import N_PARAMS, PARAM_SLICES, pack_params
 from .physics.cylinder import (
     DIPOLE_ERROR_LIMIT,
     NEAR_FACTOR,
-    cylinder_remanence,
     dipole_error,
     dipole_field_and_gradient,
 )
 from .results import Equilibrium
-from .scene import Scene
-from .solve.continuation import ContinuationOptions, continue_to, interpolate_params
-from .solve.forward import SolverOptions
+from .scene import Magnet, Scene
+from .solve.continuation import ContinuationOptions, interpolate_params, solve_path
+from .solve.forward import SolverOptions, axial_generator
 from .solve.ladder import (
     RESAMPLE_TOL,
     MagnetShape,
     RungSolver,
     SpatialKKT,
-    axial_generator,
     exact_sampler,
     rung_solver,
 )
@@ -109,13 +107,15 @@ __all__ = [
     "ModelChoice",
     "RungEstimate",
     "candidate_rungs",
-    "choose",
+    "dipole_range",
     "estimate_rungs",
     "ladder_start",
     "magnet_shape",
     "pilot_rung",
     "planar_scene",
     "rung_cost",
+    "scene_params",
+    "solve_steps",
     "solve_with_fidelity",
 ]
 
@@ -207,14 +207,15 @@ def magnet_shape(scene: Scene) -> MagnetShape:
     return None
 
 
-def _params(scene: Scene) -> list[NDArray[np.float64]]:
+def scene_params(scene: Scene) -> list[NDArray[np.float64]]:
+    """The parameter vector (shape (18,)) of every step of ``scene``."""
     return [pack_params(scene.base, env) for env in scene.steps]
 
 
 def planar_scene(scene: Scene, gravity: bool = True) -> bool:
     """Whether every step and the continuation between steps keep the loads in one plane
     through the base axis (:func:`magchain.models.ball_chain.symmetry_plane`)."""
-    params = _params(scene)
+    params = scene_params(scene)
     probes = list(params)
     for a, b in itertools.pairwise(params):
         probes += [interpolate_params(a, b, s) for s in (0.25, 0.5, 0.75)]
@@ -288,7 +289,7 @@ def pilot_rung(scene: Scene) -> ChainRung:
     n = scene.robot.spheres
     nb = None if n <= PILOT_ALL_PAIRS_MAX else 8
     f = "exact" if magnet_shape(scene) else "dipole"
-    return ChainRung(planar_scene(scene) and PLANAR_FACTOR < 1.0, nb, f)
+    return ChainRung(PLANAR_FACTOR < 1.0 and planar_scene(scene), nb, f)
 
 
 # -- the estimate -----------------------------------------------------------------------------
@@ -304,16 +305,8 @@ def _kkt_at(solver: Any, eq: Equilibrium, p18: NDArray[np.float64]):
     return model, pm, np.asarray(hess), np.asarray(jac), np.asarray(g).ravel()
 
 
-_KKT: dict[int, Any] = {}
-
-
 def _kkt_function(method: Any):
-    if hasattr(method, "kkt"):
-        return method.kkt
-    key = id(method.model)
-    if key not in _KKT:
-        _KKT[key] = SpatialKKT(method.model)
-    return _KKT[key]
+    return method.kkt if hasattr(method, "kkt") else SpatialKKT(method.model)
 
 
 def _field_residuals(
@@ -428,6 +421,16 @@ def estimate_rungs(
 
 
 # -- warnings about the dipole model ----------------------------------------------------------
+def dipole_range(magnet: Magnet, positions: ArrayLike) -> tuple[float, float]:
+    """(largest relative error of the point-dipole field at ``positions`` (k, 3) in m, distance
+    in m from the magnet's centre to the nearest of them)."""
+    pos = np.atleast_2d(np.asarray(positions, dtype=float))
+    m = magnet
+    err = dipole_error(pos, m.diameter, m.length, m.polarization, m.position, m.direction)
+    near = float(np.min(np.linalg.norm(pos - np.asarray(m.position), axis=1)))
+    return float(err.max()), near
+
+
 def _dipole_check(
     scene: Scene, steps: Sequence[Equilibrium], rung: str
 ) -> tuple[float | None, tuple[str, ...]]:
@@ -438,11 +441,8 @@ def _dipole_check(
         mag = env.magnet
         if mag is None or not eq.success:  # a failed solve's shape may sit on the magnet
             continue
-        pos = np.asarray(eq.positions, dtype=float)
-        br = mag.remanence or cylinder_remanence(mag.diameter, mag.length, mag.moment)
-        err = dipole_error(pos, mag.diameter, mag.length, br, mag.position, mag.direction)
-        worst = max(worst or 0.0, float(err.max()))
-        near = float(np.min(np.linalg.norm(pos - np.asarray(mag.position), axis=1)))
+        err, near = dipole_range(mag, eq.positions)
+        worst = max(worst or 0.0, err)
         if not uses_dipole:
             continue
         label = f"step {i + 1}" + (f" ({env.label})" if env.label else "")
@@ -450,11 +450,11 @@ def _dipole_check(
             notes.append(
                 f"{label}: a sphere is {near / mag.diameter:.2f} magnet diameters from the magnet "
                 f"centre, closer than the dipole model's range; its field error there is "
-                f'{100 * err.max():.0f} % (use fidelity = "auto" or "exact")'
+                f'{100 * err:.0f} % (use fidelity = "auto" or "exact")'
             )
-        elif err.max() > DIPOLE_ERROR_LIMIT:
+        elif err > DIPOLE_ERROR_LIMIT:
             notes.append(
-                f"{label}: the dipole model of the magnet is off by {100 * err.max():.1f} % at "
+                f"{label}: the dipole model of the magnet is off by {100 * err:.1f} % at "
                 f'the chain (> {100 * DIPOLE_ERROR_LIMIT:.0f} %; use fidelity = "auto" or '
                 '"exact")'
             )
@@ -462,10 +462,10 @@ def _dipole_check(
 
 
 # -- solving a scene at its fidelity ----------------------------------------------------------
-def _run(
+def solve_steps(
     solver: Any,
     params: Sequence[NDArray[np.float64]],
-    continuation: ContinuationOptions | None,
+    continuation: ContinuationOptions | None = None,
     first: Equilibrium | None = None,
     near: Equilibrium | None = None,
 ) -> list[Equilibrium]:
@@ -475,10 +475,7 @@ def _run(
         first = solver.solve(params[0], near.x, None)
         if not first.success:
             first = None
-    steps = [solver.solve(params[0]) if first is None else first]
-    for a, b in itertools.pairwise(params):
-        steps.append(continue_to(solver, a, steps[-1], b, continuation))
-    return steps
+    return solve_path(solver, params, continuation, first)
 
 
 def ladder_start(
@@ -526,18 +523,18 @@ def _self_estimate(
 
 def _pilot_choice(
     scene: Scene, method: str, options: SolverOptions | None
-) -> tuple[ChainRung, Any, Equilibrium, tuple[RungEstimate, ...]]:
-    """The pilot rung, its solver and first-step equilibrium, and every candidate's estimate
-    from it, cheapest first."""
+) -> tuple[ChainRung, Equilibrium, tuple[RungEstimate, ...]]:
+    """The pilot rung, its first-step equilibrium, and every candidate's estimate from it,
+    cheapest first."""
     robot, shape = scene.robot, magnet_shape(scene)
     pilot = pilot_rung(scene)
     psolver = rung_solver(robot, pilot.name, method, shape, options)
-    p0 = _params(scene)[0]
+    p0 = scene_params(scene)[0]
     first = psolver.solve(p0)
     cands = candidate_rungs(scene)
     est = estimate_rungs(robot, psolver, first, p0, cands, shape)
     ranked = tuple(RungEstimate(r.name, est[r.name], rung_cost(robot, r)) for r in cands)
-    return pilot, psolver, first, ranked
+    return pilot, first, ranked
 
 
 def _pick(
@@ -555,25 +552,6 @@ def _pick(
     return pick
 
 
-def choose(
-    scene: Scene, method: str = DEFAULT_METHOD, options: SolverOptions | None = None
-) -> tuple[str, float | None]:
-    """The rung ``auto`` picks for ``scene`` from its pilot solve, and that rung's estimate there
-    (m); an explicit ``[model] fidelity`` is returned as its canonical name with no estimate."""
-    requested = scene.model.fidelity
-    if requested != "auto":
-        if scene.robot.design != "ball_chain":
-            return requested, None
-        return ChainRung.parse(requested).name, None
-    if scene.robot.design != "ball_chain":
-        return "full", None
-    pilot, _, _, ranked = _pilot_choice(scene, method, options)
-    pick = _pick(scene.robot, ranked, scene.model.tolerance, pilot)
-    if pick is None:
-        return ChainRung(pilot.planar, None, pilot.field).name, None
-    return pick.rung, pick.error_m
-
-
 def solve_with_fidelity(
     scene: Scene,
     method: str = DEFAULT_METHOD,
@@ -585,14 +563,14 @@ def solve_with_fidelity(
     Returns the equilibria, one per step, and the :class:`ModelChoice`.
     """
     robot = scene.robot
-    params = _params(scene)
+    params = scene_params(scene)
     shape = magnet_shape(scene)
     requested, tol = scene.model.fidelity, scene.model.tolerance
 
     if robot.design != "ball_chain":
         rung = "full" if requested == "auto" else requested
         solver = rung_solver(robot, rung, method, shape, options)
-        steps = _run(solver, params, continuation)
+        steps = solve_steps(solver, params, continuation)
         dip, notes = _dipole_check(scene, steps, rung)
         return steps, ModelChoice(rung, requested, tol, None, dip, notes)
 
@@ -600,28 +578,23 @@ def solve_with_fidelity(
         spec = ChainRung.parse(requested)
         solver = rung_solver(robot, spec.name, method, shape, options)
         near = ladder_start(robot, spec.name, params[0], method, shape, options)
-        steps = _run(solver, params, continuation, near=near)
+        steps = solve_steps(solver, params, continuation, near=near)
         est = _self_estimate(robot, solver, steps, params, spec, shape)
         dip, notes = _dipole_check(scene, steps, spec.name)
         return steps, ModelChoice(spec.name, requested, tol, est, dip, notes)
 
-    pilot, _, first, ranked = _pilot_choice(scene, method, options)
+    pilot, first, ranked = _pilot_choice(scene, method, options)
     safe = ChainRung(pilot.planar, None, pilot.field)
     budget = tol  # what a rung's pilot estimate may be, corrected after each miss
-    for _ in range(MAX_TRIES):
-        pick = _pick(robot, ranked, budget, pilot)
+    for tries in range(MAX_TRIES + 1):
+        pick = _pick(robot, ranked, budget, pilot) if tries < MAX_TRIES else None
         chosen = safe if pick is None else ChainRung.parse(pick.rung)
         solver = rung_solver(robot, chosen.name, method, shape, options)
-        steps = _run(solver, params, continuation, first if chosen == pilot else None, first)
+        steps = solve_steps(solver, params, continuation, first if chosen == pilot else None, first)
         err = _self_estimate(robot, solver, steps, params, chosen, shape)
-        if SAFETY * err <= tol or chosen == safe or pick is None:
+        if pick is None or chosen == safe or SAFETY * err <= tol:
             break
         # the loads along the scene made it worse than at the first step: ask for less
         budget = min(budget, pick.error_m * tol / err) * 0.999
-    else:
-        chosen = safe
-        solver = rung_solver(robot, chosen.name, method, shape, options)
-        steps = _run(solver, params, continuation, first if chosen == pilot else None, first)
-        err = _self_estimate(robot, solver, steps, params, chosen, shape)
     dip, notes = _dipole_check(scene, steps, chosen.name)
     return steps, ModelChoice(chosen.name, requested, tol, err, dip, notes, ranked)

@@ -16,15 +16,15 @@ seconds, then cached, see :mod:`magchain.solve.codegen`); their build time is th
 from __future__ import annotations
 
 import argparse
-import csv
 import io
 import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
+from magchain.bench.runner import csv_text
 from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
 from magchain.solve.forward import model_functions
@@ -213,14 +213,9 @@ def main(argv: list[str] | None = None) -> int:
         " start; wall times).\n"
     )
     suffix = "_quick" if args.quick else ""
-    buf = io.StringIO()
-    fields = list(asdict(rows[0]).keys()) if rows else []
-    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        row = asdict(r)
-        writer.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in row.items()})
-    write_text(args.out_dir / f"forward{suffix}.csv", buf.getvalue())
+    columns = [f.name for f in fields(SpeedRow)] if rows else []
+    text = csv_text(rows, columns, lambda v: f"{v:.6g}" if isinstance(v, float) else v)
+    write_text(args.out_dir / f"forward{suffix}.csv", text)
     write_text(args.out_dir / f"forward{suffix}.md", markdown(rows, model_build, header))
     if any(r.family == "uniform" for r in rows):
         fig_path = args.figure

@@ -77,7 +77,7 @@ def exact_targets(planner: ExactFieldPlanner, start, legs, chained: bool) -> lis
     out = []
     eq = start
     for _, path in legs:
-        got, snap, _, _ = planner._realize(eq if chained else start, path)
+        got, snap, _, _ = planner.realize(eq if chained else start, path)
         if got.success and got.stable and not snap:
             out.append(got.tip)
         if chained:

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from magchain.outputs import write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODELS = ("full", "k4")
 TIMES = ("time_s", "per_iteration", "warm_s", "build_s")
@@ -181,8 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         source = args.csv.name
     text = markdown(table, source)
     print(text, end="")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_text(args.out, text)
     return 0
 
 

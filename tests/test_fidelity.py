@@ -45,7 +45,8 @@ def validation(problems_dir):
 def reference(validation):
     """The validation steps by the reference: exact field, all pairs, tight re-sampling."""
     scene = replace(validation, model=ModelSettings("exact"))
-    from magchain.fidelity import _params, _run  # the same continuation as solve_scene
+    from magchain.fidelity import scene_params as _params
+    from magchain.fidelity import solve_steps as _run  # the same continuation as solve_scene
 
     solver = rung_solver(scene.robot, "exact", "ipopt", (D_MAG, L_MAG), resample_tol=1e-11)
     return _run(solver, _params(scene), None)
@@ -59,7 +60,8 @@ def test_estimate_holds_for_each_rung(validation, reference, rung):
     a tenth of a diameter) it is within 25 % of the actual one, never far below it."""
     robot = validation.robot
     solver = rung_solver(robot, rung, "ipopt", (D_MAG, L_MAG))
-    from magchain.fidelity import _params, _run
+    from magchain.fidelity import scene_params as _params
+    from magchain.fidelity import solve_steps as _run
 
     params = _params(validation)
     steps = _run(solver, params, None)
@@ -76,7 +78,8 @@ def test_estimate_holds_for_each_rung(validation, reference, rung):
 def test_reference_rungs_estimate_zero_and_candidates_sorted(validation):
     robot = validation.robot
     solver = rung_solver(robot, "planar-exact", "ipopt", (D_MAG, L_MAG))
-    from magchain.fidelity import _params, rung_cost
+    from magchain.fidelity import rung_cost
+    from magchain.fidelity import scene_params as _params
 
     p0 = _params(validation)[0]
     eq = solver.solve(p0)

@@ -10,20 +10,15 @@ of all steps against the reference.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, fields, replace
 
-import numpy as np
-
-from ..fidelity import _params, _run, ladder_start, magnet_shape
+from ..fidelity import ladder_start, magnet_shape, scene_params, solve_steps
 from ..scene import Base, ModelSettings, Scene
-from ..solve.forward import SolverOptions
-from ..solve.ladder import rung_solver
 from ..solve.scene_solve import solve_scene
+from .runner import csv_text, reference_solver, shape_error
 from .suite import design_chain, field_env, validation_env, validation_robot
 
 __all__ = ["AutoRow", "auto_csv", "auto_markdown", "auto_scenes", "run_auto"]
@@ -66,33 +61,16 @@ def auto_scenes(quick: bool = False) -> list[Scene]:
     for n in (10, 20) if quick else (10, 20, 30):
         chains.append(Scene(design_chain(n), Base(), envs, name=f"chain-{n}-turn"))
     if not quick:  # long chains at a looser tolerance, where cheaper rungs qualify
-        chains.append(
-            Scene(
-                design_chain(50),
-                Base(),
-                envs,
-                name="chain-50-turn",
-                model=ModelSettings("auto", 1e-4),
-            )
-        )
         short = tuple(field_env(a) for a in (30.0, 32.0))  # all pairs of 100 spheres are slow
-        chains.append(
-            Scene(
-                design_chain(100),
-                Base(),
-                short,
-                name="chain-100-turn",
-                model=ModelSettings("auto", 1e-4),
-            )
-        )
+        loose = ModelSettings("auto", 1e-4)
+        for n, steps in ((50, envs), (100, short)):
+            scene = Scene(design_chain(n), Base(), steps, name=f"chain-{n}-turn", model=loose)
+            chains.append(scene)
     return ([down] if quick else [down, up]) + chains
 
 
 def _max_error(a, b) -> float:
-    return max(
-        float(np.max(np.linalg.norm(x.positions - y.positions, axis=1)))
-        for x, y in zip(a, b, strict=True)
-    )
+    return max(shape_error(x, y) for x, y in zip(a, b, strict=True))
 
 
 def _timed(scene: Scene) -> tuple[float, float, object]:
@@ -113,12 +91,10 @@ def run_auto(
         tol = scene.model.tolerance if scene.model.fidelity == "auto" else tolerance
         shape = magnet_shape(scene)
         ref_rung = "exact" if shape is not None else "full"
-        ref_solver = rung_solver(
-            scene.robot, ref_rung, "ipopt", shape, SolverOptions(tol=1e-12), resample_tol=1e-11
-        )
-        params = _params(scene)
+        ref_solver = reference_solver(scene.robot, ref_rung, shape)
+        params = scene_params(scene)
         near = ladder_start(scene.robot, ref_rung, params[0], shape=shape)
-        ref = _run(ref_solver, params, None, near=near)
+        ref = solve_steps(ref_solver, params, near=near)
         a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tol)))
         f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tol)))
         est = auto.model["estimated_error"]
@@ -152,13 +128,8 @@ def run_auto(
 
 def auto_csv(rows: Sequence[AutoRow]) -> str:
     """The rows as CSV."""
-    buf = io.StringIO()
-    fields = list(AutoRow.__dataclass_fields__)
-    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in asdict(r).items()})
-    return buf.getvalue()
+    columns = [f.name for f in fields(AutoRow)]
+    return csv_text(rows, columns, lambda v: f"{v:.4g}" if isinstance(v, float) else v)
 
 
 def auto_markdown(rows: Sequence[AutoRow]) -> str:

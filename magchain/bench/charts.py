@@ -126,12 +126,11 @@ def time_vs_error_figure(rows: Sequence[BenchRow]) -> Figure:
         plot_time_vs_error(ax, [r for r in rows if r.scene == scene], scene, style)
     for ax in list(axes.flat)[len(scenes) :]:
         ax.set_visible(False)
-    handles, labels = {}, {}
+    handles: dict[str, object] = {}  # label -> its first handle
     for ax in axes.flat:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(lab, h)
-            labels[lab] = lab
-    fig.legend(handles.values(), labels.values(), loc="lower center", ncol=5, fontsize=8)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=5, fontsize=8)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     return fig
 

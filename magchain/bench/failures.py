@@ -44,8 +44,6 @@ fresh machine; they solve what ``ipopt``/``newton`` solve) everywhere. The table
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -55,14 +53,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..fidelity import dipole_range
 from ..models.base import PARAM_SLICES, pack_params
-from ..physics.cylinder import DIPOLE_ERROR_LIMIT, NEAR_FACTOR, cylinder_remanence, dipole_error
+from ..physics.cylinder import DIPOLE_ERROR_LIMIT, NEAR_FACTOR
 from ..results import Equilibrium
 from ..scene import Base, Environment, Magnet
 from ..solve.continuation import ContinuationOptions, continue_to
-from ..solve.forward import SolverOptions
+from ..solve.forward import axisymmetric_loads
 from ..solve.ladder import MagnetShape, rung_solver
 from ..solve.methods import BASELINES, METHODS
+from .runner import REFERENCE_OPTIONS, csv_text
 from .suite import COMPILED_METHODS, MAGNET, design_chain, field_env, validation_robot
 
 __all__ = [
@@ -157,82 +157,71 @@ class HardOutcome:
 
 
 # -- the scenes ------------------------------------------------------------------------------
-def _fields(angles: Sequence[float], strength: float = 0.04) -> tuple[NDArray[np.float64], ...]:
-    return tuple(pack_params(Base(), field_env(a, strength)) for a in angles)
-
-
 def failure_cases(quick: bool = False) -> list[HardCase]:
     """The hard scenes (``quick``: the single-step ones, without the scipy baselines)."""
     chain = design_chain(11)
-    d = chain.sphere_diameter
     slow = (*BASELINES, *COMPILED_METHODS, "ipopt-lbfgs")
+
+    def in_field(
+        name: str,
+        description: str,
+        angles: Sequence[float],
+        strength: float = 0.04,
+        robot: Any = chain,
+        **kw: Any,
+    ) -> HardCase:
+        """``robot`` in a uniform field turned through ``angles``."""
+        kw.setdefault("branch_tol", 1e-3 * robot.sphere_diameter)
+        params = tuple(pack_params(Base(), field_env(a, strength)) for a in angles)
+        return HardCase(name, description, robot, params, **kw)
+
     near_mag = Magnet.from_remanence(
         MAGNET["diameter"], MAGNET["length"], MAGNET["remanence"], (0.03, 0.0, -0.07), (-1, 0, 0)
     )
     near_env = Environment(magnet=near_mag)
+    validation = validation_robot()
+    magnet_near = HardCase(
+        "magnet-near",
+        "validation chain, N52 magnet 0.9 D from the nearest sphere (dipole model, 19 % off)",
+        validation,
+        (pack_params(Base(), near_env),),
+        branch_tol=1e-3 * validation.sphere_diameter,
+        envs=(near_env,),
+    )
     cases = [
-        HardCase(
+        in_field(
             "saddle-antiparallel",
             "straight chain in an exactly anti-parallel field (a saddle)",
-            chain,
-            _fields([180.0]),
-            branch_tol=1e-3 * d,
+            [180.0],
         ),
-        HardCase(
+        in_field(
             "hysteresis",
             "field 150 -> 180 -> 210 -> 180 -> 150 deg: two snaps, two branches at 180 deg",
-            chain,
-            _fields([150.0, 180.0, 210.0, 180.0, 150.0]),
-            branch_tol=1e-3 * d,
+            [150.0, 180.0, 210.0, 180.0, 150.0],
             continuation=ContinuationOptions(jump_tol=1.0, max_depth=5),
             skip=slow,
         ),
-        HardCase(
-            "curl-contact",
-            "0.2 T at 175 deg: sphere 2 pressed on the catheter face",
-            chain,
-            _fields([175.0], 0.2),
-            branch_tol=1e-3 * d,
+        in_field(
+            "curl-contact", "0.2 T at 175 deg: sphere 2 pressed on the catheter face", [175.0], 0.2
         ),
-        HardCase(
-            "weak-field",
-            "10 uT at 90 deg: a 0.1 mm deflection",
-            chain,
-            _fields([90.0], 1e-5),
-            branch_tol=1e-6,
+        in_field(
+            "weak-field", "10 uT at 90 deg: a 0.1 mm deflection", [90.0], 1e-5, branch_tol=1e-6
         ),
-        HardCase(
-            "strong-field",
-            "1 T at 90 deg",
-            chain,
-            _fields([90.0], 1.0),
-            branch_tol=1e-3 * d,
-        ),
-        HardCase(
-            "magnet-near",
-            "validation chain, N52 magnet 0.9 D from the nearest sphere (dipole model, 19 % off)",
-            validation_robot(),
-            (pack_params(Base(), near_env),),
-            branch_tol=1e-3 * 3.175e-3,
-            envs=(near_env,),
-        ),
-        HardCase(
-            "magnet-near-exact",
-            "the same with the exact cylinder field (rung exact)",
-            validation_robot(),
-            (pack_params(Base(), near_env),),
+        in_field("strong-field", "1 T at 90 deg", [90.0], 1.0),
+        magnet_near,
+        replace(
+            magnet_near,
+            name="magnet-near-exact",
+            description="the same with the exact cylinder field (rung exact)",
             model="exact",
-            branch_tol=1e-3 * 3.175e-3,
             magnet=(MAGNET["diameter"], MAGNET["length"]),
-            envs=(near_env,),
         ),
-        HardCase(
+        in_field(
             "long-chain",
             "100 spheres (k4), 40 mT at 90 then 91 deg",
-            design_chain(100),
-            _fields([90.0, 91.0]),
+            [90.0, 91.0],
+            robot=design_chain(100),
             model="k4",
-            branch_tol=1e-3 * d,
             skip=slow,
         ),
     ]
@@ -253,20 +242,10 @@ def _sequence(solver: Any, case: HardCase) -> list[Equilibrium]:
     return steps
 
 
-def _axisymmetric(p: NDArray[np.float64]) -> bool:
-    u = p[PARAM_SLICES["base_dir"]]
-    vecs = [p[PARAM_SLICES["field"]], p[PARAM_SLICES["mag_mom"]], p[PARAM_SLICES["gravity"]]]
-    if np.any(p[PARAM_SLICES["mag_mom"]]):
-        vecs.append(p[PARAM_SLICES["mag_pos"]] - p[PARAM_SLICES["base_pos"]])
-    return all(
-        np.linalg.norm(np.cross(u, v)) <= 1e-9 * max(np.linalg.norm(v), 1e-300) for v in vecs
-    )
-
-
 def _distance(a: Equilibrium, b: Equilibrium, p: NDArray[np.float64]) -> float:
     """Largest sphere position difference (m), modulo the axial rotation when it is a symmetry."""
     pa, pb = np.asarray(a.positions), np.asarray(b.positions)
-    if not _axisymmetric(p):
+    if not axisymmetric_loads(p):
         return float(np.max(np.linalg.norm(pa - pb, axis=1)))
     base, u = p[PARAM_SLICES["base_pos"]], p[PARAM_SLICES["base_dir"]]
 
@@ -288,10 +267,8 @@ def _warned(case: HardCase, steps: Sequence[Equilibrium]) -> bool:
         mag = env.magnet
         if mag is None or not case.model or "exact" in case.model:
             continue
-        near = np.min(np.linalg.norm(np.asarray(eq.positions) - np.asarray(mag.position), axis=1))
-        br = mag.remanence or cylinder_remanence(mag.diameter, mag.length, mag.moment)
-        err = dipole_error(eq.positions, mag.diameter, mag.length, br, mag.position, mag.direction)
-        if near < NEAR_FACTOR * mag.diameter or float(err.max()) > DIPOLE_ERROR_LIMIT:
+        err, near = dipole_range(mag, eq.positions)
+        if near < NEAR_FACTOR * mag.diameter or err > DIPOLE_ERROR_LIMIT:
             return True
     return False
 
@@ -354,9 +331,7 @@ def run_failures(
     names = list(METHODS) if methods is None else list(methods)
     out: list[HardOutcome] = []
     for case in cases:
-        ref_solver = rung_solver(
-            case.robot, case.model, "ipopt", case.magnet, SolverOptions(tol=1e-12)
-        )
+        ref_solver = rung_solver(case.robot, case.model, "ipopt", case.magnet, REFERENCE_OPTIONS)
         ref = _sequence(ref_solver, case)
         ref_ok = len(ref) == len(case.params) and all(r.success and r.stable for r in ref)
         for method in names:
@@ -409,20 +384,11 @@ _CSV_COLUMNS = (
 
 def failures_csv(outcomes: Sequence[HardOutcome]) -> str:
     """The outcomes as CSV (one row per scene and method)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(_CSV_COLUMNS)
-    for o in outcomes:
-        row = []
-        for k in _CSV_COLUMNS:
-            v = getattr(o, k)
-            if isinstance(v, float):
-                v = "" if not math.isfinite(v) else f"{v:.4g}"
-            elif v is None:
-                v = ""
-            row.append(v)
-        w.writerow(row)
-    return buf.getvalue()
+
+    def cell(v: Any) -> Any:
+        return ("" if not math.isfinite(v) else f"{v:.4g}") if isinstance(v, float) else v
+
+    return csv_text(outcomes, _CSV_COLUMNS, cell)
 
 
 def _cell(o: HardOutcome) -> str:

@@ -23,22 +23,25 @@ import math
 import statistics
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..fidelity import estimate_rungs
 from ..models.ball_chain import ChainRung
 from ..results import Equilibrium
 from ..solve.forward import SolverOptions
-from ..solve.ladder import rung_solver
+from ..solve.ladder import MagnetShape, rung_solver
 from ..solve.methods import BASELINES, METHODS
 from .suite import COMPILED_METHODS, EXPENSIVE_METHODS, BenchCase
 
 __all__ = [
     "COLUMNS",
     "BenchRow",
+    "csv_text",
     "reference_solution",
+    "reference_solver",
     "rows_csv",
     "run_case",
     "run_suite",
@@ -85,19 +88,18 @@ class BenchRow:
     estimated_error: float
 
 
+def reference_solver(robot: Any, rung: str, magnet: MagnetShape) -> Any:
+    """IPOPT at ``tol = 1e-12`` on ``rung`` (the exact field re-sampled to 1e-11 m)."""
+    return rung_solver(
+        robot, rung, "ipopt", magnet, REFERENCE_OPTIONS, resample_tol=REFERENCE_RESAMPLE_TOL
+    )
+
+
 def reference_solution(case: BenchCase) -> Equilibrium | None:
     """The case's reference equilibrium (None when it has no reference)."""
     if case.reference is None:
         return None
-    solver = rung_solver(
-        case.robot,
-        case.reference,
-        "ipopt",
-        case.magnet,
-        REFERENCE_OPTIONS,
-        resample_tol=REFERENCE_RESAMPLE_TOL,
-    )
-    return solver.solve(case.params)
+    return reference_solver(case.robot, case.reference, case.magnet).solve(case.params)
 
 
 def shape_error(eq: Equilibrium, ref: Equilibrium) -> float:
@@ -118,8 +120,6 @@ def shape_error(eq: Equilibrium, ref: Equilibrium) -> float:
 def _estimate(case: BenchCase, solver: Any, eq: Equilibrium, model: str) -> float:
     if case.robot.design != "ball_chain" or not eq.success:
         return math.nan
-    from ..fidelity import estimate_rungs
-
     rung = ChainRung.parse(model)
     return estimate_rungs(case.robot, solver, eq, case.params, [rung], case.magnet)[rung.name]
 
@@ -194,16 +194,21 @@ def run_suite(
     return rows
 
 
+def csv_text(rows: Iterable[Any], columns: Sequence[str], cell: Callable[[Any], Any]) -> str:
+    """CSV text: a header of ``columns``, then per row its attributes of those names, each
+    through ``cell`` (None is written as empty)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows([cell(getattr(r, k)) for k in columns] for r in rows)
+    return buf.getvalue()
+
+
 def rows_csv(rows: Iterable[BenchRow]) -> str:
     """The rows as CSV text with the :data:`COLUMNS` header (NaN written as empty, an
     infinite estimate as ``inf``)."""
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        item = asdict(row)
-        for k, v in item.items():
-            if isinstance(v, float):
-                item[k] = "" if math.isnan(v) else f"{v:.6g}"
-        writer.writerow(item)
-    return buf.getvalue()
+
+    def cell(v: Any) -> Any:
+        return ("" if math.isnan(v) else f"{v:.6g}") if isinstance(v, float) else v
+
+    return csv_text(rows, COLUMNS, cell)

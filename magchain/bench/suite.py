@@ -20,7 +20,7 @@ minutes to build): their rows have no error, they are timed only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -92,7 +92,6 @@ class BenchCase:
     expensive: tuple[str, ...] = ()
     compiled: tuple[str, ...] = ()
     methods: tuple[str, ...] | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
 
 
 def validation_robot() -> BallChain:

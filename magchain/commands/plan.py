@@ -156,22 +156,15 @@ def _planner(scene: Scene, path: str, method: str | None) -> Any:
 def _model_json(scene: Scene, results: list[Any], corrections: list[int] | None) -> dict:
     """The ``"model"`` object of the plan JSON: which field the realized shapes used, and the
     dipole model's largest relative field error at them."""
-    from ..physics.cylinder import DIPOLE_ERROR_LIMIT, cylinder_remanence, dipole_error
+    from ..fidelity import dipole_range
+    from ..physics.cylinder import DIPOLE_ERROR_LIMIT
 
     mag = scene.steps[0].magnet
-    br = mag.remanence or cylinder_remanence(mag.diameter, mag.length, mag.moment)
     worst = 0.0
     for r in results:
         if r.equilibrium.success:
-            err = dipole_error(
-                np.asarray(r.equilibrium.positions),
-                mag.diameter,
-                mag.length,
-                br,
-                r.pose.position,
-                r.pose.direction,
-            )
-            worst = max(worst, float(err.max()))
+            at_pose = mag.moved(r.pose.position, r.pose.direction)
+            worst = max(worst, dipole_range(at_pose, r.equilibrium.positions)[0])
     exact = corrections is not None
     warnings = []
     if not exact and worst > DIPOLE_ERROR_LIMIT:
@@ -226,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             results = planner.plan_trajectory(targets, start)
     except InputError as err:
-        raise SceneError(args.scene, err.key, err.message) from None
+        raise err.in_file(args.scene) from None
     if targets is None:
         out = {**plan_json(results[0]), "scene": scene.name}
     else:
