@@ -64,12 +64,11 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from .models.ball_chain import (
@@ -90,6 +89,7 @@ from .results import Equilibrium
 from .scene import Magnet, Scene
 from .solve.continuation import ContinuationOptions, interpolate_params, solve_path
 from .solve.forward import SolverOptions, axial_generator
+from .solve.kkt import constrained_response
 from .solve.ladder import (
     RESAMPLE_TOL,
     MagnetShape,
@@ -371,21 +371,13 @@ def estimate_rungs(
     sym = axial_generator(model, x3, pm)
     if sym is not None and np.linalg.norm(sym) > 1e-9:
         a = np.vstack([a, sym / np.linalg.norm(sym)])
-    z = scipy.linalg.null_space(a) if a.shape[0] else np.eye(x3.size)
-    if z.shape[1] == 0:
-        return {r.name: 0.0 for r in rungs}
-    hz = z.T @ (0.5 * (hess + hess.T)) @ z
-    try:
-        chol = scipy.linalg.cho_factor(hz)
-    except scipy.linalg.LinAlgError:
-        return inf
-
     grads = energy_gradients(robot, x3, p18)
     fields = _field_residuals(robot, x3, p18, shape)
     cols = [grads["pairs"].T, fields["dipole"][:, None], fields["uniform"][:, None]]
     cols += [fields["gradient"][:, None], grads["skin"][:, None], grads["gravity"][:, None]]
-    resid = np.hstack(cols)
-    delta = -z @ scipy.linalg.cho_solve(chol, z.T @ resid)
+    delta = constrained_response(hess, a, np.hstack(cols))
+    if delta is None:  # not a strict minimum
+        return inf
     pair_delta = delta[:, : n - 1]
     tails = np.cumsum(pair_delta[:, ::-1], axis=1)[:, ::-1]  # tails[:, s-1] = sum over s' >= s
     named = {
@@ -468,14 +460,16 @@ def solve_steps(
     continuation: ContinuationOptions | None = None,
     first: Equilibrium | None = None,
     near: Equilibrium | None = None,
+    until: Callable[[int, Equilibrium], bool] | None = None,
 ) -> list[Equilibrium]:
     """Every step's equilibrium: the first one ``first`` (already solved), or solved from
-    ``near`` (an equilibrium of another rung at the same loads), or cold; then continuation."""
+    ``near`` (an equilibrium of another rung at the same loads), or cold; then continuation
+    (stopping early when ``until``, :func:`magchain.solve.continuation.solve_path`)."""
     if first is None and near is not None and near.success:
         first = solver.solve(params[0], near.x, None)
         if not first.success:
             first = None
-    return solve_path(solver, params, continuation, first)
+    return solve_path(solver, params, continuation, first, until)
 
 
 def ladder_start(
@@ -504,21 +498,45 @@ def ladder_start(
     return eq if eq.success else None
 
 
-def _self_estimate(
+def _solve_estimated(
     robot: Any,
     solver: Any,
-    steps: Sequence[Equilibrium],
     params: Sequence[NDArray[np.float64]],
     rung: ChainRung,
     shape: MagnetShape,
+    continuation: ContinuationOptions | None = None,
+    first: Equilibrium | None = None,
+    near: Equilibrium | None = None,
+    stop_over: float | None = None,
+) -> tuple[list[Equilibrium], float]:
+    """The steps solved at ``rung`` (:func:`solve_steps`) and the largest estimated error of
+    ``rung`` over them; with ``stop_over``, the path stops at the first step whose estimate
+    times :data:`SAFETY` exceeds it (a trial rung that fails: the later steps are not needed)."""
+    errs: list[float] = []
+
+    def over(i: int, eq: Equilibrium) -> bool:
+        errs.append(_step_estimate(robot, solver, eq, params[i], rung, shape))
+        return stop_over is not None and SAFETY * errs[-1] > stop_over
+
+    steps = solve_steps(solver, params, continuation, first, near, until=over)
+    return steps, max(errs)
+
+
+def _step_estimate(
+    robot: Any,
+    solver: Any,
+    eq: Equilibrium,
+    p: NDArray[np.float64],
+    rung: ChainRung,
+    shape: MagnetShape,
 ) -> float:
+    """The estimated error of ``rung`` at one step's equilibrium ``eq`` (the re-sampling
+    tolerance included for the exact field)."""
     reference_like = rung.neighbours is None and rung.skin and rung.gravity
     if reference_like and (rung.field == "exact" or shape is None):
         return RESAMPLE_TOL if rung.field == "exact" and shape is not None else 0.0
-    worst = 0.0
-    for eq, p in zip(steps, params, strict=True):
-        worst = max(worst, estimate_rungs(robot, solver, eq, p, [rung], shape)[rung.name])
-    return worst + (RESAMPLE_TOL if rung.field == "exact" else 0.0)
+    own = estimate_rungs(robot, solver, eq, p, [rung], shape)[rung.name]
+    return own + (RESAMPLE_TOL if rung.field == "exact" else 0.0)
 
 
 def _pilot_choice(
@@ -578,8 +596,7 @@ def solve_with_fidelity(
         spec = ChainRung.parse(requested)
         solver = rung_solver(robot, spec.name, method, shape, options)
         near = ladder_start(robot, spec.name, params[0], method, shape, options)
-        steps = solve_steps(solver, params, continuation, near=near)
-        est = _self_estimate(robot, solver, steps, params, spec, shape)
+        steps, est = _solve_estimated(robot, solver, params, spec, shape, continuation, near=near)
         dip, notes = _dipole_check(scene, steps, spec.name)
         return steps, ModelChoice(spec.name, requested, tol, est, dip, notes)
 
@@ -590,9 +607,12 @@ def solve_with_fidelity(
         pick = _pick(robot, ranked, budget, pilot) if tries < MAX_TRIES else None
         chosen = safe if pick is None else ChainRung.parse(pick.rung)
         solver = rung_solver(robot, chosen.name, method, shape, options)
-        steps = solve_steps(solver, params, continuation, first if chosen == pilot else None, first)
-        err = _self_estimate(robot, solver, steps, params, chosen, shape)
-        if pick is None or chosen == safe or SAFETY * err <= tol:
+        trial = pick is not None and chosen != safe
+        start = first if chosen == pilot else None
+        steps, err = _solve_estimated(
+            robot, solver, params, chosen, shape, continuation, start, first, tol if trial else None
+        )
+        if not trial or SAFETY * err <= tol:
             break
         # the loads along the scene made it worse than at the first step: ask for less
         budget = min(budget, pick.error_m * tol / err) * 0.999

@@ -478,3 +478,14 @@ def test_non_converging_solve_is_reported_not_raised(chain_factory):
     out = equilibrium_json(eq)
     assert out["success"] is False and out["status"] == "Maximum_Iterations_Exceeded"
     assert np.all(np.isfinite(eq.positions))
+
+
+def test_solve_path_stops_where_asked(chain_factory):
+    robot = chain_factory(4)
+    solver = solver_for(robot)
+    params = [_field(0.01, a) for a in (10.0, 20.0, 30.0, 40.0)]
+    seen = []
+    out = solve_path(solver, params, until=lambda i, eq: seen.append(i) or i == 1)
+    assert len(out) == 2 and seen == [0, 1]
+    full = solve_path(solver, params)
+    np.testing.assert_allclose(out[1].positions, full[1].positions, atol=1e-12)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -98,17 +98,18 @@ def continue_to(
 ) -> Equilibrium:
     """The equilibrium at loads ``p_to`` reached continuously from ``start`` (at ``p_from``).
 
-    Every leg is solved from the previous leg's shape and multipliers and tested for stability,
-    without the saddle escape. A leg is accepted when it converged to a stable shape that moved
-    at most ``jump_tol``; otherwise it is subdivided: into two when it failed or ended on an
-    unstable point, and into about ``moved / jump_tol`` equal parts when it converged to a stable
-    shape too far away (the move is close to linear in the load on a smooth branch, so one
-    subdivision usually suffices). No leg is shorter than ``2**-max_depth`` of the step. A leg
-    that short which still fails has reached the end of the branch: an unstable result is
-    escaped from (the chain snaps to the stable shape nearby), and the step is flagged as a snap
-    when the shape escaped, or moved more than ``jump_tol`` and more than twice what the
-    enclosing leg's move predicted for a leg of its length (on a smooth branch the move shrinks
-    with the leg; across a fold it does not).
+    Every leg is solved from the previous leg's shape and multipliers and tested for stability
+    (a certificate suffices, :mod:`magchain.solve.stability`; the result's eigenvalue is
+    computed at the end), without the saddle escape. A leg is accepted when it converged to a
+    stable shape that moved at most ``jump_tol``; otherwise it is subdivided: into two when it
+    failed or ended on an unstable point, and into about ``moved / jump_tol`` equal parts when
+    it converged to a stable shape too far away (the move is close to linear in the load on a
+    smooth branch, so one subdivision usually suffices). No leg is shorter than
+    ``2**-max_depth`` of the step. A leg that short which still fails has reached the end of
+    the branch: an unstable result is escaped from (the chain snaps to the stable shape nearby),
+    and the step is flagged as a snap when the shape escaped, or moved more than ``jump_tol``
+    and more than twice what the enclosing leg's move predicted for a leg of its length (on a
+    smooth branch the move shrinks with the leg; across a fold it does not).
     """
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
@@ -120,7 +121,7 @@ def continue_to(
     def solve(s, eq, escape):
         state["solves"] += 1
         p = pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
-        return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape)
+        return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape, certify=True)
 
     def parts(sol, moved, span):
         most = int(np.floor(span / min_span + 1e-9))
@@ -166,6 +167,9 @@ def continue_to(
             fell = solve(1.0, sol, True)
             sol = fell if fell.success else sol
         state["snap"] = True
+    if sol.success and sol.stable and np.isnan(sol.min_eigenvalue):  # a certified verdict
+        verdict = solver.stability(sol.x, pb0, sol.lam_g)
+        sol = replace(sol, stable=verdict.stable, min_eigenvalue=verdict.min_eigenvalue)
     return replace(
         sol, snap=state["snap"], substeps=state["solves"], solve_time_s=time.perf_counter() - t0
     )
@@ -177,11 +181,20 @@ def solve_path(
     params: Sequence[NDArray[np.float64]],
     options: ContinuationOptions | None = None,
     first: Equilibrium | None = None,
+    until: Callable[[int, Equilibrium], bool] | None = None,
 ) -> list[Equilibrium]:
     """Solve loads ``params`` in order: the first cold from straight (or ``first``, its
-    equilibrium already solved), each next one by :func:`continue_to` from the previous."""
+    equilibrium already solved), each next one by :func:`continue_to` from the previous.
+
+    ``until(i, eq)`` is called with each step's index and equilibrium; when it returns True the
+    path stops there, and the list is shorter than ``params``.
+    """
     params = [np.asarray(p, dtype=float) for p in params]
     out = [solver.solve(params[0]) if first is None else first]
-    for a, b in itertools.pairwise(params):
+    if until is not None and until(0, out[0]):
+        return out
+    for i, (a, b) in enumerate(itertools.pairwise(params), start=1):
         out.append(continue_to(solver, a, out[-1], b, options))
+        if until is not None and until(i, out[-1]):
+            break
     return out

@@ -343,9 +343,14 @@ class ForwardSolver:
 
     @single_threaded
     def stability(
-        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam_g: NDArray[np.float64],
+        certify: bool = False,
     ) -> StabilityVerdict:
-        """Reduced-Hessian test at ``x`` with multipliers ``lam_g``."""
+        """Reduced-Hessian test at ``x`` with multipliers ``lam_g`` (``certify``: only the
+        verdict is needed, :func:`magchain.solve.stability.reduced_hessian`)."""
         hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
         self._last_kkt = (np.array(x, dtype=float), hess, jac, g)
         return reduced_hessian_test(
@@ -356,6 +361,7 @@ class ForwardSolver:
             np.asarray(lam_g, dtype=float).ravel(),
             self.model.n_eq,
             symmetry=self.symmetry_generator(x, p),
+            certify=certify,
         )
 
     def symmetry_generator(
@@ -444,6 +450,7 @@ class ForwardSolver:
         warm: bool = True,
         stability: bool = True,
         escape: bool = True,
+        certify: bool = False,
     ) -> Equilibrium:
         """Minimize the energy for parameters ``p``.
 
@@ -463,6 +470,9 @@ class ForwardSolver:
         escape : bool
             When the stationary point found is unstable, perturb along the most negative
             curvature direction (both ways) and solve again; keep the lower stable result.
+        certify : bool
+            Only the stability verdict is needed, not the eigenvalue: a stable result may carry
+            ``min_eigenvalue`` NaN (certified, :mod:`magchain.solve.stability`).
         """
         t0 = time.perf_counter()
         p = np.asarray(p, dtype=float)
@@ -471,19 +481,24 @@ class ForwardSolver:
         x0 = np.asarray(x0, dtype=float)
         extra = None
         if warm and lam_g0 is not None:
-            found, extra = self._warm_step(p, x0, np.asarray(lam_g0, dtype=float))
+            found, extra = self._warm_step(p, x0, np.asarray(lam_g0, dtype=float), certify)
             if found is not None:
                 out, verdict, shape = found
                 return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
         out = self._nlp_solve(p, x0, lam_g0, warm)
-        return self._finish(p, out, t0, stability, escape, extra=extra)
+        return self._finish(p, out, t0, stability, escape, extra=extra, certify=certify)
 
     def _warm_step(
-        self, p: NDArray[np.float64], x0: NDArray[np.float64], lam_g0: NDArray[np.float64]
+        self,
+        p: NDArray[np.float64],
+        x0: NDArray[np.float64],
+        lam_g0: NDArray[np.float64],
+        certify: bool = False,
     ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
         """A warm-started step solved without the NLP solver, tried first by :meth:`solve`:
         ``((outcome, verdict of a stable point, evaluated shape), None)``, or ``(None, extra)``
-        with what the NLP solve's result then carries in ``Equilibrium.extra``. Here: none."""
+        with what the NLP solve's result then carries in ``Equilibrium.extra`` (``certify``: as
+        in :meth:`solve`). Here: none."""
         return None, None
 
     def _finish(
@@ -496,11 +511,12 @@ class ForwardSolver:
         verdict: StabilityVerdict | None = None,
         extra: dict[str, Any] | None = None,
         shape: dict[str, Any] | None = None,
+        certify: bool = False,
     ) -> Equilibrium:
         """Stability test, saddle escape and the result for a solved NLP (``verdict`` and
         ``shape``, when given, are those of ``out``)."""
         if verdict is None and stability and out.ok:
-            verdict = self.stability(out.x, p, out.lam_g)
+            verdict = self.stability(out.x, p, out.lam_g, certify)
         escaped = False
         if verdict is not None and not verdict.stable and escape:
             found = self._escape(p, out, verdict)

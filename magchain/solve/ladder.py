@@ -117,12 +117,17 @@ class SpatialKKT:
         return self._call(x, p, _ONE, lam)
 
     def stability(
-        self, x: NDArray[np.float64], p: NDArray[np.float64], lam: NDArray[np.float64]
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        certify: bool = False,
     ) -> StabilityVerdict:
-        """The reduced-Hessian test (modulo the axial symmetry when the loads have it)."""
+        """The reduced-Hessian test (modulo the axial symmetry when the loads have it;
+        ``certify``: only the verdict is needed)."""
         hess, jac, g, _ = self(x, p, lam)
         act = active_set(g, self.model.lbg, np.asarray(lam, float), self.model.n_eq)
-        return reduced_hessian(hess, jac[act], axial_generator(self.model, x, p), act)
+        return reduced_hessian(hess, jac[act], axial_generator(self.model, x, p), act, certify)
 
 
 class RungSolver:
@@ -205,13 +210,17 @@ class RungSolver:
         return self.inner.evaluate(xr, pm)
 
     def stability(
-        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam_g: NDArray[np.float64],
+        certify: bool = False,
     ) -> StabilityVerdict:
         """The 3-D reduced-Hessian test at the 3-D point ``x`` with 3-D multipliers ``lam_g``."""
         pm3 = self.params(self.model, p, x)
         if self.kkt3 is not None:
-            return self.kkt3.stability(x, pm3, lam_g)
-        return self.inner.stability(x, pm3, lam_g)
+            return self.kkt3.stability(x, pm3, lam_g, certify)
+        return self.inner.stability(x, pm3, lam_g, certify)
 
     def solve(
         self,
@@ -222,9 +231,11 @@ class RungSolver:
         warm: bool = True,
         stability: bool = True,
         escape: bool = True,
+        certify: bool = False,
     ) -> Equilibrium:
         """Equilibrium for the 18 shared parameters ``p`` from the 3-D point ``x0`` (None:
-        straight) with 3-D multipliers ``lam_g0``; the result's ``x``/``lam_g`` are 3-D."""
+        straight) with 3-D multipliers ``lam_g0``; the result's ``x``/``lam_g`` are 3-D
+        (``certify``: :meth:`magchain.solve.forward.ForwardSolver.solve`)."""
         t0 = time.perf_counter()
         p18 = np.asarray(p, dtype=float)[:N_PARAMS]
         xs = self.initial(p18) if x0 is None else np.asarray(x0, dtype=float)
@@ -239,7 +250,13 @@ class RungSolver:
         samplings, converged, last_move = 1, not resample, np.inf
         while True:
             eq = self.inner.solve(
-                pm, xr, lam, warm=warm, stability=stability and inner_test, escape=escape
+                pm,
+                xr,
+                lam,
+                warm=warm,
+                stability=stability and inner_test,
+                escape=escape,
+                certify=certify,
             )
             if not resample or not eq.success:
                 break
@@ -277,7 +294,8 @@ class RungSolver:
         # the 3-D model's parameters: the same samples without the plane (p[18:21])
         pm3 = np.concatenate([p18, pm[N_PARAMS + 3 :]])
         lam3 = eq.lam_g
-        verdict = self.kkt3.stability(x3, pm3, lam3) if (stability and eq.success) else None
+        ok = stability and eq.success
+        verdict = self.kkt3.stability(x3, pm3, lam3, certify) if ok else None
         if verdict is not None and not verdict.stable and escape:
             spatial = self._spatial_solver()
             out = spatial.solve(p18, x3, lam3, warm=False, stability=True, escape=True)

@@ -76,12 +76,18 @@ class Method(Protocol):
         warm: bool = True,
         stability: bool = True,
         escape: bool = True,
+        certify: bool = False,
     ) -> Equilibrium:
-        """Equilibrium for parameters ``p`` (shape (18,)) from ``x0`` (None: straight)."""
+        """Equilibrium for parameters ``p`` (shape (18,)) from ``x0`` (None: straight);
+        ``certify``: a stable verdict may be a certificate, ``min_eigenvalue`` NaN."""
         ...
 
     def stability(
-        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam_g: NDArray[np.float64],
+        certify: bool = False,
     ) -> StabilityVerdict:
         """The reduced-Hessian test at ``x`` with multipliers ``lam_g``."""
         ...

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import lapack
 
 from .fastcall import DenseCall
 from .forward import ForwardSolver, NlpOutcome, model_functions
+from .kkt import kkt_factor
 from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
 
 __all__ = ["NEWTON_STATUS", "NewtonSolver"]
@@ -56,10 +56,14 @@ class NewtonSolver(ForwardSolver):
     method = "newton"
 
     def _warm_step(
-        self, p: NDArray[np.float64], x0: NDArray[np.float64], lam_g0: NDArray[np.float64]
+        self,
+        p: NDArray[np.float64],
+        x0: NDArray[np.float64],
+        lam_g0: NDArray[np.float64],
+        certify: bool = False,
     ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
         """Newton from (``x0``, ``lam_g0``); when it gives up, IPOPT's result says why."""
-        found, reason = self.newton(p, x0, lam_g0)
+        found, reason = self.newton(p, x0, lam_g0, certify)
         return (found, None) if found is not None else (None, {"fallback": reason})
 
     def _build_functions(self) -> None:
@@ -68,9 +72,14 @@ class NewtonSolver(ForwardSolver):
         self._residual_call = DenseCall(self._residual)
 
     def newton(
-        self, p: NDArray[np.float64], x: NDArray[np.float64], lam: NDArray[np.float64]
+        self,
+        p: NDArray[np.float64],
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        certify: bool = False,
     ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, str]:
-        """Newton's method on the KKT system of the active set at (``x``, ``lam``).
+        """Newton's method on the KKT system of the active set at (``x``, ``lam``); the result's
+        stability verdict may be a certificate when ``certify`` (:meth:`ForwardSolver.solve`).
 
         The iteration is a chord method: the KKT matrix is the one of the start point (reused
         from the stability test that accepted it, when there was one) and is refreshed only
@@ -97,7 +106,7 @@ class NewtonSolver(ForwardSolver):
         active = active_set(g, lbg, lam, n_eq)
         lam[~active] = 0.0
         idx = np.flatnonzero(active)
-        lu = self._factor(hess, jac[idx])
+        lu = kkt_factor(hess, jac[idx])
         if lu is None:
             return None, "singular KKT matrix"
         last = np.inf
@@ -113,13 +122,11 @@ class NewtonSolver(ForwardSolver):
                 return None, "no convergence"
             if res > 0.1 * last:  # the chord is too old: a true Newton step
                 hess, jac, _, _ = self.kkt(x, p, lam)
-                lu = self._factor(hess, jac[idx])
+                lu = kkt_factor(hess, jac[idx])
                 if lu is None:
                     return None, "singular KKT matrix"
             last = res
-            step, info = lapack.dgetrs(lu[0], lu[1], -r)
-            if info != 0:
-                return None, "singular KKT matrix"
+            step = lu(-r)
             dx = step[:nx]
             if not np.all(np.isfinite(step)) or float(np.max(np.abs(dx))) > o.newton_max_step:
                 return None, "step too long"
@@ -132,22 +139,9 @@ class NewtonSolver(ForwardSolver):
             return None, "active set changed (a constraint is violated)"
         hess, jac, g, _ = self.kkt(x, p, lam)
         self._last_kkt = (x.copy(), hess, jac, g)
-        verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active)
+        verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active, certify)
         if not verdict.stable:
             return None, "not a minimum"
         shape = self.evaluate(x, p)
         f = shape["energy"]["total"] / model.energy_scale
         return (NlpOutcome(x, lam, f, True, NEWTON_STATUS, it), verdict, shape), ""
-
-    @staticmethod
-    def _factor(hess: NDArray[np.float64], a: NDArray[np.float64]) -> tuple | None:
-        nx, na = hess.shape[0], a.shape[0]
-        k = np.zeros((nx + na, nx + na), order="F")
-        k[:nx, :nx] = hess
-        k[:nx, nx:] = a.T
-        k[nx:, :nx] = a
-        lu, piv, info = lapack.dgetrf(k, overwrite_a=1)
-        d = np.abs(np.diag(lu))
-        if info != 0 or not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0):
-            return None
-        return lu, piv

@@ -5,8 +5,25 @@ reduced to the null space of the active constraints' Jacobian, is positive defin
 
 The null space comes from a complete QR factorization of the active Jacobian's transpose (the
 columns of Q beyond its rank), with an SVD only when the active rows are rank deficient; only the
-smallest eigenpair of the reduced Hessian is computed. Both are small dense problems (tens of
-rows), done in LAPACK without the thread pool of a large BLAS call.
+smallest eigenpair of the reduced Hessian is computed. Both are dense problems, done in LAPACK
+without the thread pool of a large BLAS call.
+
+A certificate instead of the eigenvalue
+---------------------------------------
+For long chains the null space and the reduced Hessian cost O(nx³) with a large constant (90 %
+of a continuation leg of 100 spheres). Where only the verdict is needed (an inner leg of a
+continuation step), :func:`certify_stable` tries a cheaper sufficient test: if the Cholesky
+factorization of
+
+    M = H + ρ AᵀA − τ I
+
+succeeds, then zᵀHz = zᵀMz + τ|z|² > τ|z|² for every z with Az = 0, so the smallest eigenvalue of
+the reduced Hessian (orthonormal basis) exceeds τ > ``STABLE_EIGENVALUE``: the point is a strict
+minimum. (Conversely, for a strict minimum M is positive definite for every ρ large enough:
+Finsler's lemma; two values of ρ are tried.) One Cholesky factorization of an nx × nx matrix
+replaces a QR, two products and an eigensolver (a banded one, after a bandwidth-reducing
+ordering, for the ``kN`` rungs); when it fails, which is no proof of anything,
+the full test runs. A certified verdict has ``min_eigenvalue`` NaN (not computed).
 """
 
 from __future__ import annotations
@@ -15,10 +32,20 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
 from numpy.typing import NDArray
 from scipy.linalg import lapack
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-__all__ = ["StabilityVerdict", "active_set", "reduced_hessian", "reduced_hessian_test"]
+__all__ = [
+    "CERTIFY_MIN_NX",
+    "StabilityVerdict",
+    "active_set",
+    "certify_stable",
+    "null_space",
+    "reduced_hessian",
+    "reduced_hessian_test",
+]
 
 ACTIVE_MULTIPLIER = 1e-8
 """An inequality whose multiplier exceeds this (in E0 units) is active."""
@@ -28,6 +55,14 @@ STABLE_EIGENVALUE = 1e-9
 """Smallest reduced-Hessian eigenvalue (E0 per scaled variable²) that counts as positive."""
 _RANK_TOL = 1e-10
 """Relative size of a diagonal entry of R below which the active rows count as dependent."""
+CERTIFY_MIN_NX = 120
+"""Fewest variables for which :func:`certify_stable` is tried before the full test (below it the
+full test costs well under a millisecond)."""
+BANDED_MAX_DENSITY = 0.2
+"""Largest fraction of nonzeros of M for which the certificate tries a banded factorization."""
+CERTIFY_MARGIN = 1e-11
+"""τ of the certificate relative to the largest diagonal entry of M (beyond the rounding error
+of a Cholesky factorization of a few hundred rows), and at least 10 ``STABLE_EIGENVALUE``."""
 
 
 @dataclass(frozen=True)
@@ -42,7 +77,8 @@ class StabilityVerdict:
         Smallest eigenvalue of the reduced Hessian (E0 per scaled variable²).
     direction : ndarray, shape (nx,)
         Its eigenvector mapped back to the decision variables (unit norm): the direction of
-        most negative curvature along the constraints.
+        most negative curvature along the constraints. NaN and zeros for a verdict of
+        :func:`certify_stable` (stable, eigenvalue not computed).
     active : ndarray of bool, shape (ng,)
         Which constraints were taken as active.
     """
@@ -72,7 +108,8 @@ def active_set(
     return active
 
 
-def _null_space(a: NDArray[np.float64], nx: int) -> NDArray[np.float64]:
+def null_space(a: NDArray[np.float64], nx: int) -> NDArray[np.float64]:
+    """An orthonormal basis (nx, nx − rank) of the null space of the rows ``a`` (na, nx)."""
     na = a.shape[0]
     if na == 0:
         return np.eye(nx)
@@ -90,6 +127,54 @@ def _null_space(a: NDArray[np.float64], nx: int) -> NDArray[np.float64]:
     return q[:, na:]
 
 
+def _positive_definite(m: scipy.sparse.csr_array) -> bool:
+    """Whether the Cholesky factorization of the symmetric ``m`` succeeds: banded, after a
+    reverse Cuthill–McKee ordering, when that makes it narrow (``kN`` rungs of long chains),
+    else dense."""
+    nx = m.shape[0]
+    if m.nnz <= BANDED_MAX_DENSITY * nx * nx:
+        perm = reverse_cuthill_mckee(m, symmetric_mode=True)
+        coo = m[perm][:, perm].tocoo()
+        upper = coo.row <= coo.col
+        rows, cols, vals = coo.row[upper], coo.col[upper], coo.data[upper]
+        width = int(np.max(cols - rows, initial=0))
+        if width <= nx // 8:
+            ab = np.zeros((width + 1, nx), order="F")
+            ab[width + rows - cols, cols] = vals
+            _, info = lapack.dpbtrf(ab, lower=0, overwrite_ab=1)
+            return info == 0
+    _, info = lapack.dpotrf(m.toarray(), lower=0, clean=0, overwrite_a=1)
+    return info == 0
+
+
+def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
+    """True when the Cholesky certificate (module doc) proves the reduced Hessian of ``hess``
+    (nx, nx) on the null space of the rows ``a`` (na, nx) positive definite; False proves
+    nothing."""
+    nx = hess.shape[0]
+    h = scipy.sparse.csr_array(hess)
+    if not np.all(np.isfinite(h.data)):
+        return False
+    h = 0.5 * (h + h.T)
+    if a.shape[0]:
+        rows = scipy.sparse.csr_array(a)
+        ata = rows.T @ rows
+        row_sq = float(np.min(ata.diagonal()[ata.diagonal() > 0.0], initial=np.inf))
+        row_sq = min(row_sq, float(np.min(np.einsum("ij,ij->i", a, a))))
+    else:
+        ata, row_sq = scipy.sparse.csr_array((nx, nx)), 1.0
+    if row_sq <= 0.0 or not np.isfinite(row_sq):
+        return False
+    scale = max(float(np.max(np.abs(h.diagonal()))), 1.0)
+    eye = scipy.sparse.eye_array(nx, format="csr")
+    for rho in (10.0 * scale / row_sq, 1000.0 * scale / row_sq):
+        m = h + rho * ata
+        tau = max(10.0 * STABLE_EIGENVALUE, CERTIFY_MARGIN * float(np.max(m.diagonal())))
+        if _positive_definite((m - tau * eye).tocsr()):
+            return True
+    return False
+
+
 def _lowest_eigenpair(h: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
     w, v, _, _, info = lapack.dsyevr(h, compute_v=1, range="I", il=1, iu=1, overwrite_a=1)
     if info != 0:
@@ -103,6 +188,7 @@ def reduced_hessian(
     a: NDArray[np.float64],
     symmetry: NDArray[np.float64] | None = None,
     active: NDArray[np.bool_] | None = None,
+    certify: bool = False,
 ) -> StabilityVerdict:
     """Second-order test given the active constraint rows directly.
 
@@ -117,12 +203,17 @@ def reduced_hessian(
         :func:`reduced_hessian_test`).
     active : ndarray of bool or None
         Stored in the verdict as is.
+    certify : bool
+        Only the verdict is needed: try :func:`certify_stable` first when there are at least
+        ``CERTIFY_MIN_NX`` variables (module doc).
     """
     nx = hess.shape[0]
     if symmetry is not None and np.linalg.norm(symmetry) > 1e-9:
         a = np.vstack([a, symmetry / np.linalg.norm(symmetry)])
-    z = _null_space(a, nx)
     act = np.zeros(0, dtype=bool) if active is None else active
+    if certify and nx >= CERTIFY_MIN_NX and certify_stable(hess, a):
+        return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
+    z = null_space(a, nx)
     if z.shape[1] == 0:
         return StabilityVerdict(True, np.inf, np.zeros(nx), act)
     hz = z.T @ (0.5 * (hess + hess.T)) @ z
@@ -140,6 +231,7 @@ def reduced_hessian_test(
     lam_g: NDArray[np.float64],
     n_eq: int,
     symmetry: NDArray[np.float64] | None = None,
+    certify: bool = False,
 ) -> StabilityVerdict:
     """Reduced-Hessian test at a KKT point.
 
@@ -156,6 +248,8 @@ def reduced_hessian_test(
         Generator of a continuous symmetry of the problem at x (a rotation of the whole robot
         about an axis of symmetry of its loads). Moving along it changes no energy, so it is
         removed from the test space: the equilibrium is judged modulo the symmetry.
+    certify : bool
+        Only the verdict is needed (:func:`reduced_hessian`).
     """
     active = active_set(g, lbg, lam_g, n_eq)
-    return reduced_hessian(hess, jac[active], symmetry, active)
+    return reduced_hessian(hess, jac[active], symmetry, active, certify)

@@ -1,0 +1,111 @@
+"""Linear algebra on the KKT matrix of an equilibrium's active constraints.
+
+At a KKT point with Hessian of the Lagrangian H (nx, nx) and active constraint rows A (na, nx),
+the matrix [[H, Aᵀ], [A, 0]] is what Newton's method on the equilibrium solves with
+(:mod:`magchain.solve.newton`) and what the linear response of the equilibrium to a small extra
+load r is made of:
+
+    δx = −Z (Zᵀ H Z)⁻¹ Zᵀ r  =  the x-part of the solution of [[H, Aᵀ], [A, 0]] [δx; μ] = [−r; 0],
+
+Z a basis of the null space of A (the two are equal when A has full row rank and Zᵀ H Z is
+nonsingular). The left side costs a null space and a product of nx × nx matrices, the right one
+factorization of a matrix that is sparse for the ``kN`` rungs of long chains; both are here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+from numpy.typing import NDArray
+from scipy.linalg import lapack
+
+from .stability import certify_stable, null_space
+
+__all__ = ["SPARSE_MAX_DENSITY", "SPARSE_MIN_NX", "constrained_response", "kkt_factor"]
+
+
+SPARSE_MIN_NX = 400
+"""Fewest variables for which :func:`kkt_factor` tries a sparse LU (at 294 variables, 50 spheres,
+the dense LU is still faster; at 594 SuperLU is 2–3× faster: ``bench/kkt.md``)."""
+SPARSE_MAX_DENSITY = 0.25
+"""Largest fraction of nonzero Hessian entries for which it does (the ``kN`` rungs of long
+chains: a banded Hessian)."""
+
+
+def _sparse(hess: NDArray[np.float64]) -> bool:
+    nx = hess.shape[0]
+    return nx >= SPARSE_MIN_NX and np.count_nonzero(hess) <= SPARSE_MAX_DENSITY * nx * nx
+
+
+def kkt_factor(
+    hess: NDArray[np.float64], a: NDArray[np.float64]
+) -> Callable[[NDArray[np.float64]], NDArray[np.float64]] | None:
+    """A solver of the KKT system [[H, Aᵀ], [A, 0]] (``hess`` (nx, nx), active rows ``a``
+    (na, nx)), or None when the matrix is numerically singular.
+
+    Dense LU (LAPACK), or SuperLU when the Hessian is large (``SPARSE_MIN_NX``) and sparse
+    (``SPARSE_MAX_DENSITY``): for a ``k3`` chain of 100 spheres, 594 variables and 198 active
+    rows with 3.8 % of the Hessian nonzero, SuperLU factors it 2.9× faster than the dense LU
+    (``bench/kkt.md``, from ``scripts/bench_kkt.py``).
+    """
+    nx, na = hess.shape[0], a.shape[0]
+    if _sparse(hess):
+        h = scipy.sparse.csc_array(hess)
+        rows = scipy.sparse.csc_array(a)
+        k_s = scipy.sparse.block_array([[h, rows.T], [rows, None]], format="csc")
+        try:
+            lu_s = scipy.sparse.linalg.splu(k_s)
+        except RuntimeError:  # "Factor is exactly singular"
+            return None
+        d = np.abs(lu_s.U.diagonal())
+        if not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0):
+            return None
+        return lu_s.solve
+    k = np.zeros((nx + na, nx + na), order="F")
+    k[:nx, :nx] = hess
+    k[:nx, nx:] = a.T
+    k[nx:, :nx] = a
+    lu, piv, info = lapack.dgetrf(k, overwrite_a=1)
+    d = np.abs(np.diag(lu))
+    if info != 0 or not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0):
+        return None
+
+    def solve(rhs: NDArray[np.float64]) -> NDArray[np.float64]:
+        return lapack.dgetrs(lu, piv, rhs)[0]
+
+    return solve
+
+
+def constrained_response(
+    hess: NDArray[np.float64], a: NDArray[np.float64], r: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """δx = −Z (Zᵀ H Z)⁻¹ Zᵀ r for each column of ``r`` (nx, k): the first-order move of the
+    equilibrium under the extra load gradient r, constrained to the rows ``a`` (na, nx); None
+    when Zᵀ H Z (``hess`` reduced to the null space of ``a``) is not positive definite.
+
+    Long chains with a sparse Hessian (those :func:`kkt_factor` factors sparse) solve the KKT
+    system once the certificate of :func:`magchain.solve.stability.certify_stable` holds; the
+    others, and those the certificate or the factorization fails on, take the null-space route.
+    """
+    nx = hess.shape[0]
+    h = 0.5 * (hess + hess.T)
+    if _sparse(h) and certify_stable(h, a):
+        solve = kkt_factor(h, a)
+        if solve is not None:
+            rhs = np.zeros((nx + a.shape[0], r.shape[1]))
+            rhs[:nx] = -r
+            out = solve(rhs)[:nx]
+            if np.all(np.isfinite(out)):
+                return out
+    z = null_space(a, nx) if a.shape[0] else np.eye(nx)
+    if z.shape[1] == 0:
+        return np.zeros_like(r)
+    try:
+        chol = scipy.linalg.cho_factor(z.T @ h @ z)
+    except scipy.linalg.LinAlgError:
+        return None
+    return -z @ scipy.linalg.cho_solve(chol, z.T @ r)

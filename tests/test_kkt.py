@@ -1,0 +1,114 @@
+"""The KKT linear algebra of long chains: the stability certificate, the sparse KKT solve, the
+constrained response, and continuation with them against the dense tests they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg
+
+import magchain.solve.stability as stability
+from magchain.solve.continuation import solve_path
+from magchain.solve.kkt import SPARSE_MIN_NX, constrained_response, kkt_factor
+from magchain.solve.speed import uniform_path
+from magchain.solve.stability import CERTIFY_MIN_NX, certify_stable, null_space, reduced_hessian
+
+
+def _banded_problem(rng, nx: int, na: int, width: int, lowest: float):
+    """A banded symmetric H (half-bandwidth ``width``) and banded rows A (na, nx) whose reduced
+    Hessian has smallest eigenvalue ``lowest``, and whose H itself is indefinite."""
+    a = np.zeros((na, nx))
+    for i in range(na):
+        j = (i * (nx - 4)) // na
+        a[i, j : j + 4] = rng.normal(size=4)
+    h = np.zeros((nx, nx))
+    for k in range(width + 1):
+        v = rng.normal(size=nx - k) * (0.3 if k else 1.0)
+        h += np.diag(v, k) + (np.diag(v, -k) if k else 0.0)
+    z = null_space(a, nx)
+    w = np.linalg.eigvalsh(z.T @ h @ z)
+    # Zᵀ(H + sI − c AᵀA)Z = ZᵀHZ + sI: the reduced spectrum moves, H stays banded and is
+    # indefinite across the constraints
+    h = h + (lowest - w[0]) * np.eye(nx) - 5.0 * (a.T @ a)
+    return h, a
+
+
+@pytest.mark.parametrize("lowest", [-1.0, -1e-3, 1e-3, 1.0])
+@pytest.mark.parametrize("nx", [40, 240])
+def test_certificate_never_certifies_a_saddle_and_certifies_clear_minima(rng, nx, lowest):
+    h, a = _banded_problem(rng, nx, nx // 4, 3, lowest)
+    dense = reduced_hessian(h, a)
+    assert dense.min_eigenvalue == pytest.approx(lowest, rel=1e-6, abs=1e-9)
+    certified = certify_stable(h, a)
+    assert certified == (lowest > 0.0)  # sound for saddles, and found for these minima
+    verdict = reduced_hessian(h, a, certify=True)
+    assert verdict.stable == dense.stable
+    if nx >= CERTIFY_MIN_NX and lowest > 0:
+        assert np.isnan(verdict.min_eigenvalue)  # certified: the eigenvalue was not computed
+    else:
+        assert verdict.min_eigenvalue == pytest.approx(dense.min_eigenvalue)
+
+
+def test_banded_and_dense_factorizations_agree(rng, monkeypatch):
+    h, a = _banded_problem(rng, 240, 60, 3, 0.5)
+    assert np.linalg.eigvalsh(h)[0] < -1.0  # only the constraints make it a minimum
+    calls = []
+    dpbtrf = stability.lapack.dpbtrf
+    monkeypatch.setattr(
+        stability.lapack, "dpbtrf", lambda *a, **k: calls.append(1) or dpbtrf(*a, **k)
+    )
+    banded = certify_stable(h, a)
+    assert calls  # the banded factorization was the one used
+    monkeypatch.setattr(stability, "BANDED_MAX_DENSITY", -1.0)  # force the dense path
+    assert certify_stable(h, a) == banded is True
+    h2, a2 = _banded_problem(rng, 240, 60, 3, -0.5)
+    assert certify_stable(h2, a2) is False
+
+
+@pytest.mark.parametrize("nx", [40, 480])
+def test_kkt_solve_matches_the_dense_solution_and_the_null_space_response(rng, nx):
+    h, a = _banded_problem(rng, nx, nx // 4, 3, 0.7)
+    k = np.block([[h, a.T], [a, np.zeros((a.shape[0], a.shape[0]))]])
+    rhs = rng.normal(size=(k.shape[0], 3))
+    solve = kkt_factor(h, a)
+    assert solve is not None
+    superlu = isinstance(getattr(solve, "__self__", None), scipy.sparse.linalg.SuperLU)
+    assert superlu == (nx >= SPARSE_MIN_NX)
+    np.testing.assert_allclose(solve(rhs), np.linalg.solve(k, rhs), rtol=1e-8, atol=1e-10)
+    r = rng.normal(size=(nx, 2))
+    z = null_space(a, nx)
+    by_null_space = -z @ np.linalg.solve(z.T @ h @ z, z.T @ r)
+    np.testing.assert_allclose(constrained_response(h, a, r), by_null_space, atol=1e-9)
+
+
+@pytest.mark.parametrize("nx", [40, 480])
+def test_constrained_response_refuses_a_saddle(rng, nx):
+    h, a = _banded_problem(rng, nx, nx // 4, 3, -0.2)
+    assert constrained_response(h, a, rng.normal(size=(nx, 1))) is None
+
+
+@pytest.mark.parametrize("nx", [40, 480])
+def test_singular_kkt_matrix_is_reported(rng, nx):
+    h, a = _banded_problem(rng, nx, nx // 4, 3, 0.5)
+    a = np.vstack([a, a[:1]])  # a repeated constraint row
+    assert kkt_factor(h, a) is None
+
+
+def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monkeypatch):
+    """25 spheres (144 variables, above CERTIFY_MIN_NX) at k3: every leg certified, then the same
+    path with the certificate off; same shapes, verdicts and reported eigenvalues."""
+    from magchain.models.factory import build_model
+    from magchain.solve.methods import make_method
+
+    path = uniform_path(25)
+    model = build_model(path.robot, "k3")
+    assert model.nx >= CERTIFY_MIN_NX
+    params = [path.params(a) for a in (30.0, 45.0, 60.0)]
+    fast = solve_path(make_method("newton", model), params)
+    monkeypatch.setattr(stability, "CERTIFY_MIN_NX", 10**9)
+    slow = solve_path(make_method("newton", model), params)
+    for f, s in zip(fast, slow, strict=True):
+        assert f.success and s.success and f.stable and s.stable
+        np.testing.assert_allclose(f.positions, s.positions, atol=1e-9)
+        assert np.isfinite(f.min_eigenvalue)
+        assert f.min_eigenvalue == pytest.approx(s.min_eigenvalue, rel=1e-6)
