@@ -38,9 +38,11 @@ from scipy.linalg import lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 __all__ = [
+    "CERTIFY_DENSE_MIN_NX",
     "CERTIFY_MIN_NX",
     "StabilityVerdict",
     "active_set",
+    "certificate_pays",
     "certify_stable",
     "null_space",
     "reduced_hessian",
@@ -56,8 +58,11 @@ STABLE_EIGENVALUE = 1e-9
 _RANK_TOL = 1e-10
 """Relative size of a diagonal entry of R below which the active rows count as dependent."""
 CERTIFY_MIN_NX = 120
-"""Fewest variables for which :func:`certify_stable` is tried before the full test (below it the
-full test costs well under a millisecond)."""
+"""Fewest variables for which :func:`certify_stable` is tried before the full test when the
+Hessian is sparse (below it the full test costs well under a millisecond)."""
+CERTIFY_DENSE_MIN_NX = 400
+"""The same for a dense Hessian (all pairs): at 294 variables (50 spheres) the dense certificate
+saves too little to pay for the full test that still runs on each step's result."""
 BANDED_MAX_DENSITY = 0.2
 """Largest fraction of nonzeros of M for which the certificate tries a banded factorization."""
 CERTIFY_MARGIN = 1e-11
@@ -147,30 +152,48 @@ def _positive_definite(m: scipy.sparse.csr_array) -> bool:
     return info == 0
 
 
+def _sparse(hess: NDArray[np.float64]) -> bool:
+    nx = hess.shape[0]
+    return np.count_nonzero(hess) <= BANDED_MAX_DENSITY * nx * nx
+
+
+def certificate_pays(hess: NDArray[np.float64]) -> bool:
+    """Whether :func:`certify_stable` is cheaper than the full test for this Hessian: at least
+    ``CERTIFY_MIN_NX`` variables when it is sparse, ``CERTIFY_DENSE_MIN_NX`` when dense."""
+    nx = hess.shape[0]
+    return nx >= CERTIFY_DENSE_MIN_NX or (nx >= CERTIFY_MIN_NX and _sparse(hess))
+
+
 def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     """True when the Cholesky certificate (module doc) proves the reduced Hessian of ``hess``
     (nx, nx) on the null space of the rows ``a`` (na, nx) positive definite; False proves
     nothing."""
     nx = hess.shape[0]
-    h = scipy.sparse.csr_array(hess)
-    if not np.all(np.isfinite(h.data)):
+    if not np.all(np.isfinite(hess)):
         return False
-    h = 0.5 * (h + h.T)
-    if a.shape[0]:
-        rows = scipy.sparse.csr_array(a)
-        ata = rows.T @ rows
-        row_sq = float(np.min(ata.diagonal()[ata.diagonal() > 0.0], initial=np.inf))
-        row_sq = min(row_sq, float(np.min(np.einsum("ij,ij->i", a, a))))
+    row_sq = float(np.min(np.einsum("ij,ij->i", a, a))) if a.shape[0] else 1.0
+    if not row_sq > 0.0:
+        return False
+    rows = scipy.sparse.csr_array(a)
+    ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
+    scale = max(float(np.max(np.abs(np.diag(hess)))), 1.0)
+    sparse = _sparse(hess)
+    if sparse:
+        h = scipy.sparse.csr_array(hess)
+        h = 0.5 * (h + h.T)
+        eye = scipy.sparse.eye_array(nx, format="csr")
     else:
-        ata, row_sq = scipy.sparse.csr_array((nx, nx)), 1.0
-    if row_sq <= 0.0 or not np.isfinite(row_sq):
-        return False
-    scale = max(float(np.max(np.abs(h.diagonal()))), 1.0)
-    eye = scipy.sparse.eye_array(nx, format="csr")
+        h = 0.5 * (hess + hess.T)
+        ata = ata.toarray()
     for rho in (10.0 * scale / row_sq, 1000.0 * scale / row_sq):
         m = h + rho * ata
         tau = max(10.0 * STABLE_EIGENVALUE, CERTIFY_MARGIN * float(np.max(m.diagonal())))
-        if _positive_definite((m - tau * eye).tocsr()):
+        if sparse:
+            ok = _positive_definite((m - tau * eye).tocsr())
+        else:
+            m[np.diag_indices(nx)] -= tau
+            ok = lapack.dpotrf(m, lower=0, clean=0, overwrite_a=1)[1] == 0
+        if ok:
             return True
     return False
 
@@ -204,14 +227,14 @@ def reduced_hessian(
     active : ndarray of bool or None
         Stored in the verdict as is.
     certify : bool
-        Only the verdict is needed: try :func:`certify_stable` first when there are at least
-        ``CERTIFY_MIN_NX`` variables (module doc).
+        Only the verdict is needed: try :func:`certify_stable` first where it pays
+        (:func:`certificate_pays`; module doc).
     """
     nx = hess.shape[0]
     if symmetry is not None and np.linalg.norm(symmetry) > 1e-9:
         a = np.vstack([a, symmetry / np.linalg.norm(symmetry)])
     act = np.zeros(0, dtype=bool) if active is None else active
-    if certify and nx >= CERTIFY_MIN_NX and certify_stable(hess, a):
+    if certify and certificate_pays(hess) and certify_stable(hess, a):
         return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
     z = null_space(a, nx)
     if z.shape[1] == 0:
