@@ -41,10 +41,10 @@ for once, and a rung's δx is the sum of its pieces.
 3. Solve the scene with it by continuation (the pilot's first step is reused when the pilot is
    chosen; another rung's first solve starts from the pilot's shape, on its branch), and
    estimate its error again at every step's own equilibrium. If a step exceeds the
-   tolerance (the loads changed along the way), the pilot estimates are scaled by how far off
-   they were and the next rung that meets the scaled tolerance is tried; after
-   :data:`MAX_TRIES` rungs the scene is solved with the pilot's rung at all pairs, whose estimate
-   is the re-sampling tolerance.
+   tolerance (the loads changed along the way), the rung's path stops there, the pilot
+   estimates are scaled by how far off they were and the next rung that meets the scaled
+   tolerance is tried; after :data:`MAX_TRIES` rungs the scene is solved with the pilot's rung
+   at all pairs, whose estimate is the re-sampling tolerance.
 
 The result records ``{"name", "estimated_error", "requested", "tolerance", "dipole_error",
 "warnings"}``; explicit rungs get the same estimate (``full`` is the paper's dipole model, so its
@@ -128,9 +128,9 @@ NEIGHBOUR_LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
 PLANAR_FACTOR = 1.6
 """Cost of the planar rung relative to its 3-D twin. It has 2/3 of the variables, but its
 stability test runs in 3-D on top of the planar solve (the out-of-plane modes are the ones that
-fail, e.g. the validation chain's sideways buckling), so a warm Newton step costs more: 4.4 ms
-against 2.8 ms (``exact``) and 2.4 ms against 1.5 ms (``full``, 10 spheres) in
-``bench/results.csv``."""
+fail, e.g. the validation chain's sideways buckling), so a warm Newton step costs more: in
+``bench/results.csv`` (10 spheres) 3.4 ms against 2.7 ms (``exact``, ×1.24) and 2.1 ms against
+1.4 ms (``full``, ×1.57); the factor is the larger ratio."""
 PAYOFF = 0.5
 """``auto`` leaves the pilot's rung (whose first step is solved and whose solver is built) only for
 a rung of at most this fraction of its cost: a rung that saves less costs more than it saves."""

@@ -1,9 +1,10 @@
 """``fidelity = "auto"`` against ``fidelity = "full"``: time, choice, estimated and actual error.
 
 For each scene: :func:`magchain.solve.scene_solve.solve_scene` with ``auto`` and with ``full``,
-each run twice — the first run builds the solvers (``*_first_s``), the second reuses them
-(``*_s``, what a script solving many scenes of one robot pays) — and the reference (the exact
-field, all pairs, IPOPT at a tight tolerance, the same continuation). ``speedup`` is
+each run once to build the solvers (``*_first_s``) and then ``repeats`` times more, reusing them
+(``*_s``, the median: what a script solving many scenes of one robot pays per scene) — and the
+reference (the exact field, all pairs, IPOPT at a tight tolerance, the same continuation).
+``speedup`` is
 ``full_s / auto_s``; ``auto_error_m`` and ``full_error_m`` are the largest sphere position errors
 of all steps against the reference.
 """
@@ -11,6 +12,7 @@ of all steps against the reference.
 from __future__ import annotations
 
 import math
+import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
@@ -73,19 +75,27 @@ def _max_error(a, b) -> float:
     return max(shape_error(x, y) for x, y in zip(a, b, strict=True))
 
 
-def _timed(scene: Scene) -> tuple[float, float, object]:
+def _timed(scene: Scene, repeats: int) -> tuple[float, float, object]:
+    """(first run, median of ``repeats`` further runs, the last result)."""
     t0 = time.perf_counter()
     solve_scene(scene)
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = solve_scene(scene)
-    return first, time.perf_counter() - t0, res
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        res = solve_scene(scene)
+        times.append(time.perf_counter() - t0)
+    return first, statistics.median(times), res
 
 
 def run_auto(
-    scenes: Sequence[Scene], tolerance: float = 1e-5, progress: Callable[[str], None] | None = None
+    scenes: Sequence[Scene],
+    tolerance: float = 1e-5,
+    progress: Callable[[str], None] | None = None,
+    repeats: int = 3,
 ) -> list[AutoRow]:
-    """One :class:`AutoRow` per scene (module doc)."""
+    """One :class:`AutoRow` per scene (module doc); the repeated runs' time is the median of
+    ``repeats``."""
     rows = []
     for scene in scenes:
         tol = scene.model.tolerance if scene.model.fidelity == "auto" else tolerance
@@ -95,8 +105,8 @@ def run_auto(
         params = scene_params(scene)
         near = ladder_start(scene.robot, ref_rung, params[0], shape=shape)
         ref = solve_steps(ref_solver, params, near=near)
-        a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tol)))
-        f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tol)))
+        a_first, a_time, auto = _timed(replace(scene, model=ModelSettings("auto", tol)), repeats)
+        f_first, f_time, full = _timed(replace(scene, model=ModelSettings("full", tol)), repeats)
         est = auto.model["estimated_error"]
         rows.append(
             AutoRow(

@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         say(f"bench: {len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out / 'results.csv'}")
     if "auto" in parts:
         t1 = time.perf_counter()
-        auto_rows = run_auto(auto_scenes(args.quick), progress=say)
+        auto_rows = run_auto(auto_scenes(args.quick), progress=say, repeats=repeats)
         write_text(out / "auto.csv", auto_csv(auto_rows))
         write_text(out / "auto.md", auto_markdown(auto_rows))
         say(f"bench: auto against full in {time.perf_counter() - t1:.0f} s -> {out / 'auto.md'}")
