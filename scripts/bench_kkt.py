@@ -40,7 +40,7 @@ from magchain.solve.stability import active_set, certify_stable, null_space, red
 from magchain.solve.threads import single_threaded
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ((50, "k8"), (50, "full"), (100, "k3-noskin"), (100, "k8"))
+CASES = ((25, "k3"), (30, "k4"), (50, "k8"), (50, "full"), (100, "k3-noskin"), (100, "k8"))
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:

@@ -34,7 +34,7 @@ def _banded_problem(rng, nx: int, na: int, width: int, lowest: float):
 
 
 @pytest.mark.parametrize("lowest", [-1.0, -1e-3, 1e-3, 1.0])
-@pytest.mark.parametrize("nx", [40, 240])
+@pytest.mark.parametrize("nx", [40, 240, 480])
 def test_certificate_never_certifies_a_saddle_and_certifies_clear_minima(rng, nx, lowest):
     h, a = _banded_problem(rng, nx, nx // 4, 3, lowest)
     dense = reduced_hessian(h, a)
@@ -50,7 +50,7 @@ def test_certificate_never_certifies_a_saddle_and_certifies_clear_minima(rng, nx
 
 
 def test_banded_and_dense_factorizations_agree(rng, monkeypatch):
-    h, a = _banded_problem(rng, 240, 60, 3, 0.5)
+    h, a = _banded_problem(rng, 480, 120, 3, 0.5)
     assert np.linalg.eigvalsh(h)[0] < -1.0  # only the constraints make it a minimum
     calls = []
     dpbtrf = stability.lapack.dpbtrf
@@ -61,7 +61,7 @@ def test_banded_and_dense_factorizations_agree(rng, monkeypatch):
     assert calls  # the banded factorization was the one used
     monkeypatch.setattr(stability, "BANDED_MAX_DENSITY", -1.0)  # force the dense path
     assert certify_stable(h, a) == banded is True
-    h2, a2 = _banded_problem(rng, 240, 60, 3, -0.5)
+    h2, a2 = _banded_problem(rng, 480, 120, 3, -0.5)
     assert certify_stable(h2, a2) is False
 
 
@@ -95,16 +95,22 @@ def test_singular_kkt_matrix_is_reported(rng, nx):
 
 
 def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monkeypatch):
-    """25 spheres (144 variables, above CERTIFY_MIN_NX) at k3: every leg certified, then the same
+    """40 spheres (234 variables, above CERTIFY_MIN_NX) at k3: every leg certified, then the same
     path with the certificate off; same shapes, verdicts and reported eigenvalues."""
     from magchain.models.factory import build_model
     from magchain.solve.methods import make_method
 
-    path = uniform_path(25)
+    path = uniform_path(40)
     model = build_model(path.robot, "k3")
     assert model.nx >= CERTIFY_MIN_NX
     params = [path.params(a) for a in (30.0, 45.0, 60.0)]
+    verdicts = []
+    certify = stability.certify_stable
+    monkeypatch.setattr(
+        stability, "certify_stable", lambda h, a: verdicts.append(certify(h, a)) or verdicts[-1]
+    )
     fast = solve_path(make_method("newton", model), params)
+    assert len(verdicts) >= 4 and all(verdicts)  # the inner legs were certified
     monkeypatch.setattr(stability, "CERTIFY_MIN_NX", 10**9)
     slow = solve_path(make_method("newton", model), params)
     for f, s in zip(fast, slow, strict=True):

@@ -38,7 +38,7 @@ from scipy.linalg import lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 __all__ = [
-    "CERTIFY_DENSE_MIN_NX",
+    "BANDED_MIN_NX",
     "CERTIFY_MIN_NX",
     "StabilityVerdict",
     "active_set",
@@ -57,14 +57,16 @@ STABLE_EIGENVALUE = 1e-9
 """Smallest reduced-Hessian eigenvalue (E0 per scaled variable²) that counts as positive."""
 _RANK_TOL = 1e-10
 """Relative size of a diagonal entry of R below which the active rows count as dependent."""
-CERTIFY_MIN_NX = 120
-"""Fewest variables for which :func:`certify_stable` is tried before the full test when the
-Hessian is sparse (below it the full test costs well under a millisecond)."""
-CERTIFY_DENSE_MIN_NX = 400
-"""The same for a dense Hessian (all pairs): at 294 variables (50 spheres) the dense certificate
-saves too little to pay for the full test that still runs on each step's result."""
+CERTIFY_MIN_NX = 200
+"""Fewest variables for which :func:`certify_stable` is tried before the full test. Below it
+the full test is cheap (0.62 ms at 144 variables, 1.0 ms at 174, ``bench/kkt.md``) and the
+certificate, at 60–70 % of it, saves less than the full test that still runs on each step's
+result costs; at 294 variables it takes 1.2–1.3 ms against 3.5–3.7 ms."""
+BANDED_MIN_NX = 400
+"""Fewest variables for which the certificate of a sparse Hessian is factorized banded (below
+it the dense factorization is faster than the sparse bookkeeping)."""
 BANDED_MAX_DENSITY = 0.2
-"""Largest fraction of nonzeros of M for which the certificate tries a banded factorization."""
+"""Largest fraction of nonzeros of the Hessian for which the certificate goes banded."""
 CERTIFY_MARGIN = 1e-11
 """τ of the certificate relative to the largest diagonal entry of M (beyond the rounding error
 of a Cholesky factorization of a few hundred rows), and at least 10 ``STABLE_EIGENVALUE``."""
@@ -133,35 +135,28 @@ def null_space(a: NDArray[np.float64], nx: int) -> NDArray[np.float64]:
 
 
 def _positive_definite(m: scipy.sparse.csr_array) -> bool:
-    """Whether the Cholesky factorization of the symmetric ``m`` succeeds: banded, after a
-    reverse Cuthill–McKee ordering, when that makes it narrow (``kN`` rungs of long chains),
+    """Whether the Cholesky factorization of the sparse symmetric ``m`` succeeds: banded, after
+    a reverse Cuthill–McKee ordering, when that makes it narrow (``kN`` rungs of long chains),
     else dense."""
     nx = m.shape[0]
-    if m.nnz <= BANDED_MAX_DENSITY * nx * nx:
-        perm = reverse_cuthill_mckee(m, symmetric_mode=True)
-        coo = m[perm][:, perm].tocoo()
-        upper = coo.row <= coo.col
-        rows, cols, vals = coo.row[upper], coo.col[upper], coo.data[upper]
-        width = int(np.max(cols - rows, initial=0))
-        if width <= nx // 8:
-            ab = np.zeros((width + 1, nx), order="F")
-            ab[width + rows - cols, cols] = vals
-            _, info = lapack.dpbtrf(ab, lower=0, overwrite_ab=1)
-            return info == 0
+    perm = reverse_cuthill_mckee(m, symmetric_mode=True)
+    coo = m[perm][:, perm].tocoo()
+    upper = coo.row <= coo.col
+    rows, cols, vals = coo.row[upper], coo.col[upper], coo.data[upper]
+    width = int(np.max(cols - rows, initial=0))
+    if width <= nx // 8:
+        ab = np.zeros((width + 1, nx), order="F")
+        ab[width + rows - cols, cols] = vals
+        _, info = lapack.dpbtrf(ab, lower=0, overwrite_ab=1)
+        return info == 0
     _, info = lapack.dpotrf(m.toarray(), lower=0, clean=0, overwrite_a=1)
     return info == 0
 
 
-def _sparse(hess: NDArray[np.float64]) -> bool:
-    nx = hess.shape[0]
-    return np.count_nonzero(hess) <= BANDED_MAX_DENSITY * nx * nx
-
-
 def certificate_pays(hess: NDArray[np.float64]) -> bool:
-    """Whether :func:`certify_stable` is cheaper than the full test for this Hessian: at least
-    ``CERTIFY_MIN_NX`` variables when it is sparse, ``CERTIFY_DENSE_MIN_NX`` when dense."""
-    nx = hess.shape[0]
-    return nx >= CERTIFY_DENSE_MIN_NX or (nx >= CERTIFY_MIN_NX and _sparse(hess))
+    """Whether :func:`certify_stable` is worth trying before the full test for this Hessian
+    (``CERTIFY_MIN_NX``)."""
+    return hess.shape[0] >= CERTIFY_MIN_NX
 
 
 def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
@@ -177,7 +172,7 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     rows = scipy.sparse.csr_array(a)
     ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
     scale = max(float(np.max(np.abs(np.diag(hess)))), 1.0)
-    sparse = _sparse(hess)
+    sparse = nx >= BANDED_MIN_NX and np.count_nonzero(hess) <= BANDED_MAX_DENSITY * nx * nx
     if sparse:
         h = scipy.sparse.csr_array(hess)
         h = 0.5 * (h + h.T)
