@@ -8,8 +8,9 @@ load r is made of:
     δx = −Z (Zᵀ H Z)⁻¹ Zᵀ r  =  the x-part of the solution of [[H, Aᵀ], [A, 0]] [δx; μ] = [−r; 0],
 
 Z a basis of the null space of A (the two are equal when A has full row rank and Zᵀ H Z is
-nonsingular). The left side costs a null space and a product of nx × nx matrices, the right one
-factorization of a matrix that is sparse for the ``kN`` rungs of long chains; both are here.
+nonsingular). The left side costs a null space and a product of nx × nx matrices, the right
+one a factorization of a matrix that is sparse for the ``kN`` rungs of long chains; both are
+here.
 """
 
 from __future__ import annotations
