@@ -297,7 +297,8 @@ class ForwardSolver:
         self._shape_call = DenseCall(self._shape)
         self._kkt_call = DenseCall(self._kkt)
         self._last_kkt: tuple[NDArray[np.float64], ...] | None = None
-        """(x, hess, jac, g) of the last stability test, which a continuation step may reuse."""
+        """(x, p, λ, hess, jac, g) of the last :meth:`kkt_at`: a stability test of the same point
+        reuses it, and a continuation step takes it as its first Newton matrix."""
 
     def _nlpsol_options(self, warm: bool) -> dict[str, Any]:
         opts = self.options.ipopt(warm)
@@ -341,6 +342,19 @@ class ForwardSolver:
         gradient of the Lagrangian (nx,) at ``x`` (scaled units, Lagrangian f + λᵀg)."""
         return self._kkt_call(x, p, _ONE, lam_g)
 
+    def kkt_at(
+        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], ...]:
+        """Hessian of the Lagrangian, constraint Jacobian and g at (``x``, ``p``, ``lam_g``),
+        kept until the next call: evaluated again only at another point."""
+        c = self._last_kkt
+        at = (x, p, lam_g)
+        if c is not None and all(np.array_equal(u, v) for u, v in zip(c[:3], at, strict=True)):
+            return c[3:]
+        hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
+        self._last_kkt = (*(np.array(v, dtype=float) for v in at), hess, jac, g)
+        return hess, jac, g
+
     @single_threaded
     def stability(
         self,
@@ -351,8 +365,7 @@ class ForwardSolver:
     ) -> StabilityVerdict:
         """Reduced-Hessian test at ``x`` with multipliers ``lam_g`` (``certify``: only the
         verdict is needed, :func:`magchain.solve.stability.reduced_hessian`)."""
-        hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
-        self._last_kkt = (np.array(x, dtype=float), hess, jac, g)
+        hess, jac, g = self.kkt_at(x, p, lam_g)
         return reduced_hessian_test(
             hess,
             jac,

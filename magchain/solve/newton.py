@@ -99,8 +99,8 @@ class NewtonSolver(ForwardSolver):
         x = x.copy()
         lam = lam.copy()
         cached = self._last_kkt
-        if cached is not None and np.array_equal(cached[0], x):
-            _, hess, jac, g = cached
+        if cached is not None and np.array_equal(cached[0], x):  # the previous step's end
+            hess, jac, g = cached[3:]
         else:
             hess, jac, g, _ = self.kkt(x, p, lam)
         active = active_set(g, lbg, lam, n_eq)
@@ -137,8 +137,7 @@ class NewtonSolver(ForwardSolver):
             return None, "active set changed (a contact opens)"
         if self.violation(g) > o.feasibility_tol:
             return None, "active set changed (a constraint is violated)"
-        hess, jac, g, _ = self.kkt(x, p, lam)
-        self._last_kkt = (x.copy(), hess, jac, g)
+        hess, jac, g = self.kkt_at(x, p, lam)
         verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active, certify)
         if not verdict.stable:
             return None, "not a minimum"
