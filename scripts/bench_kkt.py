@@ -28,15 +28,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
 from magchain.bench.suite import design_chain, field_env
 from magchain.fidelity import scene_params
 from magchain.outputs import write_text
 from magchain.scene import Base, Scene
-from magchain.solve.kkt import constrained_response, kkt_factor
+from magchain.solve.kkt import (
+    constrained_response,
+    dense_kkt_factor,
+    kkt_factor,
+    null_space_response,
+)
 from magchain.solve.ladder import rung_solver
-from magchain.solve.stability import active_set, certify_stable, null_space, reduced_hessian
+from magchain.solve.stability import active_set, certify_stable, reduced_hessian
 from magchain.solve.threads import single_threaded
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,17 +54,6 @@ def _median_ms(fn: Callable[[], object], repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return 1e3 * statistics.median(times)
-
-
-def _dense_lu(hess, a):
-    na = a.shape[0]
-    k = np.block([[hess, a.T], [a, np.zeros((na, na))]])
-    return scipy.linalg.lu_factor(k)
-
-
-def _null_space_response(hess, a, r):
-    z = null_space(a, hess.shape[0])
-    return -z @ scipy.linalg.cho_solve(scipy.linalg.cho_factor(z.T @ hess @ z), z.T @ r)
 
 
 @single_threaded
@@ -80,11 +73,10 @@ def measure(spheres: int, rung: str, repeats: int) -> dict[str, object]:
     r = np.random.default_rng(1).normal(size=(h.shape[0], spheres + 4))
     dense = reduced_hessian(h, a)
     certified = certify_stable(h, a)
-    lu = _dense_lu(h, a)
     rhs = np.random.default_rng(2).normal(size=h.shape[0] + a.shape[0])
     solve = kkt_factor(h, a)
-    kkt_err = float(np.max(np.abs(solve(rhs) - scipy.linalg.lu_solve(lu, rhs))))
-    resp_ref = _null_space_response(h, a, r)
+    kkt_err = float(np.max(np.abs(solve(rhs) - dense_kkt_factor(h, a)(rhs))))
+    resp_ref = null_space_response(h, a, r)
     resp = constrained_response(h, a, r)
     resp_err = float(np.max(np.abs(resp - resp_ref)) / np.max(np.abs(resp_ref)))
     return {
@@ -97,10 +89,10 @@ def measure(spheres: int, rung: str, repeats: int) -> dict[str, object]:
         "agree": certified == dense.stable,
         "test_dense": _median_ms(lambda: reduced_hessian(h, a), repeats),
         "test_cert": _median_ms(lambda: certify_stable(h, a), repeats),
-        "lu_dense": _median_ms(lambda: _dense_lu(h, a), repeats),
+        "lu_dense": _median_ms(lambda: dense_kkt_factor(h, a), repeats),
         "lu_kkt": _median_ms(lambda: kkt_factor(h, a), repeats),
         "kkt_err": kkt_err,
-        "resp_dense": _median_ms(lambda: _null_space_response(h, a, r), repeats),
+        "resp_dense": _median_ms(lambda: null_space_response(h, a, r), repeats),
         "resp_kkt": _median_ms(lambda: constrained_response(h, a, r), repeats),
         "resp_err": resp_err,
     }

@@ -9,9 +9,15 @@ import scipy.sparse.linalg
 
 import magchain.solve.stability as stability
 from magchain.solve.continuation import solve_path
-from magchain.solve.kkt import SPARSE_MIN_NX, constrained_response, kkt_factor
+from magchain.solve.kkt import constrained_response, kkt_factor
 from magchain.solve.speed import uniform_path
-from magchain.solve.stability import CERTIFY_MIN_NX, certify_stable, null_space, reduced_hessian
+from magchain.solve.stability import (
+    CERTIFY_MIN_NX,
+    SPARSE_MIN_NX,
+    certify_stable,
+    null_space,
+    reduced_hessian,
+)
 
 
 def _banded_problem(rng, nx: int, na: int, width: int, lowest: float):
@@ -59,7 +65,7 @@ def test_banded_and_dense_factorizations_agree(rng, monkeypatch):
     )
     banded = certify_stable(h, a)
     assert calls  # the banded factorization was the one used
-    monkeypatch.setattr(stability, "BANDED_MAX_DENSITY", -1.0)  # force the dense path
+    monkeypatch.setattr(stability, "SPARSE_MAX_DENSITY", -1.0)  # force the dense path
     assert certify_stable(h, a) == banded is True
     h2, a2 = _banded_problem(rng, 480, 120, 3, -0.5)
     assert certify_stable(h2, a2) is False

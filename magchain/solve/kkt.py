@@ -24,22 +24,15 @@ import scipy.sparse.linalg
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-from .stability import certify_stable, null_space
+from .stability import certify_stable, null_space, sparse_hessian
 
-__all__ = ["SPARSE_MAX_DENSITY", "SPARSE_MIN_NX", "constrained_response", "kkt_factor"]
-
-
-SPARSE_MIN_NX = 400
-"""Fewest variables for which :func:`kkt_factor` tries a sparse LU (at 294 variables, 50 spheres,
-the dense LU is still faster; at 594 SuperLU is 2–3× faster: ``bench/kkt.md``)."""
-SPARSE_MAX_DENSITY = 0.25
-"""Largest fraction of nonzero Hessian entries for which it does (the ``kN`` rungs of long
-chains: a banded Hessian)."""
+__all__ = ["constrained_response", "dense_kkt_factor", "kkt_factor", "null_space_response"]
 
 
-def _sparse(hess: NDArray[np.float64]) -> bool:
-    nx = hess.shape[0]
-    return nx >= SPARSE_MIN_NX and np.count_nonzero(hess) <= SPARSE_MAX_DENSITY * nx * nx
+def _singular(pivots: NDArray[np.float64]) -> bool:
+    """Whether the pivots of an LU factorization say the matrix is numerically singular."""
+    d = np.abs(pivots)
+    return not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0)
 
 
 def kkt_factor(
@@ -48,13 +41,12 @@ def kkt_factor(
     """A solver of the KKT system [[H, Aᵀ], [A, 0]] (``hess`` (nx, nx), active rows ``a``
     (na, nx)), or None when the matrix is numerically singular.
 
-    Dense LU (LAPACK), or SuperLU when the Hessian is large (``SPARSE_MIN_NX``) and sparse
-    (``SPARSE_MAX_DENSITY``): for a ``k3`` chain of 100 spheres, 594 variables and 198 active
-    rows with 3.8 % of the Hessian nonzero, SuperLU factors it 2.9× faster than the dense LU
-    (``bench/kkt.md``, from ``scripts/bench_kkt.py``).
+    Dense LU (LAPACK, :func:`dense_kkt_factor`), or SuperLU when the Hessian is large and
+    sparse (:func:`magchain.solve.stability.sparse_hessian`): for a ``k3`` chain of 100 spheres,
+    594 variables and 198 active rows with 3.8 % of the Hessian nonzero, SuperLU factors it
+    several times faster than the dense LU (``bench/kkt.md``, from ``scripts/bench_kkt.py``).
     """
-    nx, na = hess.shape[0], a.shape[0]
-    if _sparse(hess):
+    if sparse_hessian(hess):
         h = scipy.sparse.csc_array(hess)
         rows = scipy.sparse.csc_array(a)
         k_s = scipy.sparse.block_array([[h, rows.T], [rows, None]], format="csc")
@@ -62,17 +54,21 @@ def kkt_factor(
             lu_s = scipy.sparse.linalg.splu(k_s)
         except RuntimeError:  # "Factor is exactly singular"
             return None
-        d = np.abs(lu_s.U.diagonal())
-        if not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0):
-            return None
-        return lu_s.solve
+        return None if _singular(lu_s.U.diagonal()) else lu_s.solve
+    return dense_kkt_factor(hess, a)
+
+
+def dense_kkt_factor(
+    hess: NDArray[np.float64], a: NDArray[np.float64]
+) -> Callable[[NDArray[np.float64]], NDArray[np.float64]] | None:
+    """:func:`kkt_factor` by dense LU (LAPACK), whatever the sparsity."""
+    nx, na = hess.shape[0], a.shape[0]
     k = np.zeros((nx + na, nx + na), order="F")
     k[:nx, :nx] = hess
     k[:nx, nx:] = a.T
     k[nx:, :nx] = a
     lu, piv, info = lapack.dgetrf(k, overwrite_a=1)
-    d = np.abs(np.diag(lu))
-    if info != 0 or not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0):
+    if info != 0 or _singular(np.diag(lu)):
         return None
 
     def solve(rhs: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -94,7 +90,7 @@ def constrained_response(
     """
     nx = hess.shape[0]
     h = 0.5 * (hess + hess.T)
-    if _sparse(h) and certify_stable(h, a):
+    if sparse_hessian(h) and certify_stable(h, a):
         solve = kkt_factor(h, a)
         if solve is not None:
             rhs = np.zeros((nx + a.shape[0], r.shape[1]))
@@ -102,11 +98,20 @@ def constrained_response(
             out = solve(rhs)[:nx]
             if np.all(np.isfinite(out)):
                 return out
+    return null_space_response(h, a, r)
+
+
+def null_space_response(
+    hess: NDArray[np.float64], a: NDArray[np.float64], r: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """:func:`constrained_response` by the null-space route, whatever the size: a basis Z, the
+    Cholesky factorization of Zᵀ H Z (None when it fails) and two products."""
+    nx = hess.shape[0]
     z = null_space(a, nx) if a.shape[0] else np.eye(nx)
     if z.shape[1] == 0:
         return np.zeros_like(r)
     try:
-        chol = scipy.linalg.cho_factor(z.T @ h @ z)
+        chol = scipy.linalg.cho_factor(z.T @ (0.5 * (hess + hess.T)) @ z)
     except scipy.linalg.LinAlgError:
         return None
     return -z @ scipy.linalg.cho_solve(chol, z.T @ r)

@@ -38,15 +38,16 @@ from scipy.linalg import lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 __all__ = [
-    "BANDED_MIN_NX",
     "CERTIFY_MIN_NX",
+    "SPARSE_MAX_DENSITY",
+    "SPARSE_MIN_NX",
     "StabilityVerdict",
     "active_set",
-    "certificate_pays",
     "certify_stable",
     "null_space",
     "reduced_hessian",
     "reduced_hessian_test",
+    "sparse_hessian",
 ]
 
 ACTIVE_MULTIPLIER = 1e-8
@@ -62,11 +63,14 @@ CERTIFY_MIN_NX = 200
 the full test is cheap (0.62 ms at 144 variables, 1.0 ms at 174, ``bench/kkt.md``) and the
 certificate, at 60–70 % of it, saves less than the full test that still runs on each step's
 result costs; at 294 variables it takes 1.2–1.3 ms against 3.5–3.7 ms."""
-BANDED_MIN_NX = 400
-"""Fewest variables for which the certificate of a sparse Hessian is factorized banded (below
-it the dense factorization is faster than the sparse bookkeeping)."""
-BANDED_MAX_DENSITY = 0.2
-"""Largest fraction of nonzeros of the Hessian for which the certificate goes banded."""
+SPARSE_MIN_NX = 400
+"""Fewest variables for which a sparse Hessian is worth sparse linear algebra: the certificate's
+banded factorization here, the KKT factorization of :mod:`magchain.solve.kkt` (at 294
+variables, 50 spheres, the dense factorizations are still faster; at 594 the sparse ones are
+2–8× faster: ``bench/kkt.md``)."""
+SPARSE_MAX_DENSITY = 0.25
+"""Largest fraction of nonzero Hessian entries that counts as sparse (the ``kN`` rungs of long
+chains: a banded Hessian)."""
 CERTIFY_MARGIN = 1e-11
 """τ of the certificate relative to the largest diagonal entry of M (beyond the rounding error
 of a Cholesky factorization of a few hundred rows), and at least 10 ``STABLE_EIGENVALUE``."""
@@ -153,10 +157,11 @@ def _positive_definite(m: scipy.sparse.csr_array) -> bool:
     return info == 0
 
 
-def certificate_pays(hess: NDArray[np.float64]) -> bool:
-    """Whether :func:`certify_stable` is worth trying before the full test for this Hessian
-    (``CERTIFY_MIN_NX``)."""
-    return hess.shape[0] >= CERTIFY_MIN_NX
+def sparse_hessian(hess: NDArray[np.float64]) -> bool:
+    """Whether ``hess`` is large and sparse enough for sparse linear algebra
+    (``SPARSE_MIN_NX``, ``SPARSE_MAX_DENSITY``)."""
+    nx = hess.shape[0]
+    return nx >= SPARSE_MIN_NX and np.count_nonzero(hess) <= SPARSE_MAX_DENSITY * nx * nx
 
 
 def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
@@ -172,7 +177,7 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     rows = scipy.sparse.csr_array(a)
     ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
     scale = max(float(np.max(np.abs(np.diag(hess)))), 1.0)
-    sparse = nx >= BANDED_MIN_NX and np.count_nonzero(hess) <= BANDED_MAX_DENSITY * nx * nx
+    sparse = sparse_hessian(hess)
     if sparse:
         h = scipy.sparse.csr_array(hess)
         h = 0.5 * (h + h.T)
@@ -222,14 +227,14 @@ def reduced_hessian(
     active : ndarray of bool or None
         Stored in the verdict as is.
     certify : bool
-        Only the verdict is needed: try :func:`certify_stable` first where it pays
-        (:func:`certificate_pays`; module doc).
+        Only the verdict is needed: try :func:`certify_stable` first from ``CERTIFY_MIN_NX``
+        variables (module doc).
     """
     nx = hess.shape[0]
     if symmetry is not None and np.linalg.norm(symmetry) > 1e-9:
         a = np.vstack([a, symmetry / np.linalg.norm(symmetry)])
     act = np.zeros(0, dtype=bool) if active is None else active
-    if certify and certificate_pays(hess) and certify_stable(hess, a):
+    if certify and nx >= CERTIFY_MIN_NX and certify_stable(hess, a):
         return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
     z = null_space(a, nx)
     if z.shape[1] == 0:
