@@ -60,14 +60,14 @@ _RANK_TOL = 1e-10
 """Relative size of a diagonal entry of R below which the active rows count as dependent."""
 CERTIFY_MIN_NX = 200
 """Fewest variables for which :func:`certify_stable` is tried before the full test. Below it
-the full test is cheap (0.62 ms at 144 variables, 1.0 ms at 174, ``bench/kkt.md``) and the
-certificate, at 60–70 % of it, saves less than the full test that still runs on each step's
-result costs; at 294 variables it takes 1.2–1.3 ms against 3.5–3.7 ms."""
+the full test is cheap (0.66 ms at 144 variables, 0.96 ms at 174, ``bench/kkt.md``) and the
+certificate, at 58–67 % of it, saves less than the full test that still runs on each step's
+result costs; at 294 variables it takes 1.2–1.3 ms against 3.6 ms."""
 SPARSE_MIN_NX = 400
 """Fewest variables for which a sparse Hessian is worth sparse linear algebra: the certificate's
-banded factorization here, the KKT factorization of :mod:`magchain.solve.kkt` (at 294
-variables, 50 spheres, the dense factorizations are still faster; at 594 the sparse ones are
-2–8× faster: ``bench/kkt.md``)."""
+banded factorization here, the KKT factorization of :mod:`magchain.solve.kkt`. At 294
+variables (50 spheres, ``k8``) SuperLU took 3.7 ms against 2.3 ms for the dense LU when this
+was chosen; at 594 the sparse routes are 1.6–8× faster (``bench/kkt.md``)."""
 SPARSE_MAX_DENSITY = 0.25
 """Largest fraction of nonzero Hessian entries that counts as sparse (the ``kN`` rungs of long
 chains: a banded Hessian)."""
