@@ -217,7 +217,9 @@ def test_non_converging_solve_exits_1_with_failure_json(tmp_path, monkeypatch, c
     scene = tmp_path / "hard.toml"
     scene.write_text(SMALL_SCENE.replace("[0.0, 1.0, 0.0]", "[-1.0, 0.3, 0.0]"))
     # an iteration limit no solve can meet
-    limited = functools.partial(scene_solve.solve_scene, options=SolverOptions(max_iter=1))
+    limited = functools.partial(
+        scene_solve.solve_scene, options=SolverOptions(max_iter=1, descent_max_iter=1)
+    )
     monkeypatch.setattr(solve_command, "solve_scene", limited)
     out = tmp_path / "out.json"
     assert main(["solve", str(scene), "--out", str(out)]) == 1

@@ -148,7 +148,12 @@ class CompiledMixin:
         self._so: Path | None = None
         model = self.model  # type: ignore[attr-defined]
         shared = model_functions(model)
-        names = ("_kkt", "_shape", "_residual")  # the same library for every compiled method
+        names = (
+            "_kkt",
+            "_shape",
+            "_residual",
+            "_first_order",
+        )  # the same library for every compiled method
         try:
             funcs = [shared[n[1:]] for n in names]
             size = sum(int(f.n_instructions()) for f in funcs)

@@ -9,6 +9,8 @@ escape and the result.
 
 Cold solves and the reach box
 -----------------------------
+(The default method, ``"newton"``, solves small problems from the straight chain by projected
+Newton descent, :mod:`magchain.solve.descent`, and reaches IPOPT only when that gives up.)
 From the straight chain the Newton steps of the first iterations are huge: the loads bend the
 chain by several sphere diameters, the Hessian there is indefinite, and an unguarded IPOPT
 step throws the spheres tens of diameters away, then spends hundreds of iterations untangling
@@ -87,6 +89,12 @@ class SolverOptions:
     newton_max_step : float
         Newton method: largest change of a scaled variable in one iteration before the step
         is handed to IPOPT (a step that long is not a local correction).
+    descent_max_iter : int
+        Newton method, solves without multipliers (:mod:`magchain.solve.descent`): iterations
+        before the solve is handed to IPOPT.
+    descent_max_step : float
+        Newton method, solves without multipliers: largest change of a scaled variable in one
+        iteration (longer steps are shortened, not refused).
     """
 
     tol: float = 1e-10
@@ -100,6 +108,8 @@ class SolverOptions:
     newton_tol: float = 1e-10
     newton_max_iter: int = 10
     newton_max_step: float = 0.5
+    descent_max_iter: int = 60
+    descent_max_step: float = 4.0
 
     def ipopt(self, warm: bool) -> dict[str, Any]:
         """The nlpsol options dictionary."""
@@ -221,7 +231,8 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     ``shape(x, p) -> (positions, dipoles, tip, terms, g)``; ``hess_lag(x, p, σ, λ)``, the upper
     triangle of the Hessian of σ·f + λᵀg in IPOPT's convention (given to every IPOPT instance,
     which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g,
-    gradient of the Lagrangian)``, dense; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``. Generating
+    gradient of the Lagrangian)``, dense; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
+    ``first_order(x, p) -> (f, g, ∂c/∂x, ∇f)``, c the equalities (dense). Generating
     the Hessian is most of the cost of building a solver for a long chain, so the methods of one
     model share them (the cache lives as long as the model).
     """
@@ -251,7 +262,19 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     )
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
-    funcs = {"shape": shape, "hess_lag": hess_lag, "kkt": kkt, "residual": residual}
+    c = g[: model.n_eq]
+    first_order = ca.Function(
+        "first_order",
+        [x, p],
+        [model.objective, g, ca.densify(ca.jacobian(c, x)), ca.gradient(model.objective, x)],
+    )
+    funcs = {
+        "shape": shape,
+        "hess_lag": hess_lag,
+        "kkt": kkt,
+        "residual": residual,
+        "first_order": first_order,
+    }
     with _FUNCTIONS_LOCK:
         _FUNCTIONS.setdefault(key, funcs)
         funcs = _FUNCTIONS[key]
@@ -492,12 +515,13 @@ class ForwardSolver:
         if x0 is None:
             x0, lam_g0 = self.initial(p), None
         x0 = np.asarray(x0, dtype=float)
-        extra = None
         if warm and lam_g0 is not None:
             found, extra = self._warm_step(p, x0, np.asarray(lam_g0, dtype=float), certify)
-            if found is not None:
-                out, verdict, shape = found
-                return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
+        else:
+            found, extra = self._cold_step(p, x0, certify)
+        if found is not None:
+            out, verdict, shape = found
+            return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
         out = self._nlp_solve(p, x0, lam_g0, warm)
         return self._finish(p, out, t0, stability, escape, extra=extra, certify=certify)
 
@@ -512,6 +536,13 @@ class ForwardSolver:
         ``((outcome, verdict of a stable point, evaluated shape), None)``, or ``(None, extra)``
         with what the NLP solve's result then carries in ``Equilibrium.extra`` (``certify``: as
         in :meth:`solve`). Here: none."""
+        return None, None
+
+    def _cold_step(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
+    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
+        """A solve from ``x0`` without multipliers that does not need the NLP solver, tried
+        first by :meth:`solve`; returns as :meth:`_warm_step`. Here: none."""
         return None, None
 
     def _finish(

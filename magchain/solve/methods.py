@@ -8,7 +8,8 @@ point, applies the same second-order stability test and returns the same
 name                what it is
 ==================  ==============================================================================
 newton              (default) Newton steps on the KKT system of the previous solution's active set
-                    for continuation steps, IPOPT for cold solves and as the fallback
+                    for continuation steps, projected Newton descent for cold solves
+                    (:mod:`~magchain.solve.descent`), IPOPT as the fallback of both
                     (:class:`~magchain.solve.newton.NewtonSolver`)
 ipopt               IPOPT, exact Hessian, tuned warm starts
                     (:class:`~magchain.solve.forward.ForwardSolver`)

@@ -24,22 +24,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, NlpOutcome, model_functions
 from .kkt import kkt_factor
 from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
 
-__all__ = ["NEWTON_STATUS", "NewtonSolver"]
+__all__ = ["DESCENT_STATUS", "NEWTON_STATUS", "NewtonSolver"]
 
 NEWTON_STATUS = "Newton_Converged"
 """``Equilibrium.status`` of a step solved by Newton's method."""
+DESCENT_STATUS = "Descent_Converged"
+"""``Equilibrium.status`` of a solve without multipliers solved by projected Newton descent."""
 
 
 class NewtonSolver(ForwardSolver):
-    """Continuation steps by Newton's method on the KKT system; cold solves and fallback by IPOPT.
+    """Continuation steps by Newton's method on the KKT system, cold solves by projected Newton
+    descent, IPOPT as the fallback of both.
 
-    :meth:`solve` tries Newton from (``x0``, ``lam_g0``) when both are given and ``warm``;
-    otherwise, and when Newton gives up, IPOPT solves as in :class:`ForwardSolver`.
+    :meth:`solve` tries Newton from (``x0``, ``lam_g0``) when both are given and ``warm``, and
+    the descent (:meth:`descend`) from ``x0`` otherwise; when either gives up, IPOPT solves as
+    in :class:`ForwardSolver`.
 
     Parameters
     ----------
@@ -49,8 +54,8 @@ class NewtonSolver(ForwardSolver):
 
     Notes
     -----
-    A result that IPOPT produced after Newton gave up carries ``extra["fallback"]``, the reason
-    Newton gave up.
+    A result that IPOPT produced after Newton or the descent gave up carries
+    ``extra["fallback"]``, the reason (``"descent: ..."`` for the descent).
     """
 
     method = "newton"
@@ -66,10 +71,74 @@ class NewtonSolver(ForwardSolver):
         found, reason = self.newton(p, x0, lam_g0, certify)
         return (found, None) if found is not None else (None, {"fallback": reason})
 
+    def _cold_step(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
+    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
+        """Projected Newton descent from ``x0`` when it pays (:func:`descent_pays`) and the
+        constraints are equalities followed by ``g >= lbg``; when it gives up, IPOPT's result
+        says why."""
+        model = self.model
+        n_eq = model.n_eq
+        equalities_first = np.array_equal(model.lbg[:n_eq], model.ubg[:n_eq]) and np.all(
+            model.ubg[n_eq:] == np.inf
+        )
+        if not (equalities_first and descent_pays(model.nx, n_eq)):
+            return None, None
+        found, reason = self.descend(p, x0, certify)
+        return (found, None) if found is not None else (None, {"fallback": reason})
+
     def _build_functions(self) -> None:
         super()._build_functions()
-        self._residual = model_functions(self.model)["residual"]
+        funcs = model_functions(self.model)
+        self._residual = funcs["residual"]
         self._residual_call = DenseCall(self._residual)
+        self._first_order = funcs["first_order"]
+        self._first_order_call = DenseCall(self._first_order)
+
+    def descend(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
+    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, str]:
+        """Projected Newton descent (:mod:`magchain.solve.descent`) from ``x0``, for a solve
+        without multipliers; returns as :meth:`newton`.
+
+        The result must satisfy every inequality and pass the stability test (a certificate
+        when ``certify``); otherwise the reason is returned, and :meth:`solve` hands the solve
+        to IPOPT, with its saddle escape.
+        """
+        o, model = self.options, self.model
+        n_eq, lbg = model.n_eq, model.lbg
+        lam = np.zeros(lbg.shape[0])
+
+        def first_order(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+            f, g, a, gf = self._first_order_call(x, p)
+            gap = g - lbg
+            return f, gap[:n_eq], a, gf, gap[n_eq:]
+
+        def hessian(x: NDArray[np.float64], lam_eq: NDArray[np.float64]) -> NDArray[np.float64]:
+            lam[:n_eq] = lam_eq
+            return self.kkt(x, p, lam)[0]
+
+        d = descend(
+            x0,
+            first_order,
+            hessian,
+            tol=o.newton_tol,
+            max_iter=o.descent_max_iter,
+            max_step=o.descent_max_step,
+            slack_tol=o.feasibility_tol,
+        )
+        if not d.converged:
+            return None, f"descent: {d.reason}"
+        lam = np.zeros(lbg.shape[0])
+        lam[:n_eq] = d.lam
+        shape = self.evaluate(d.x, p)
+        if self.violation(shape["g"]) > o.feasibility_tol:
+            return None, "descent: an inequality is violated (a contact closes)"
+        verdict = self.stability(d.x, p, lam, certify)
+        if not verdict.stable:
+            return None, "descent: not a minimum"
+        f = shape["energy"]["total"] / model.energy_scale
+        return (NlpOutcome(d.x, lam, f, True, DESCENT_STATUS, d.iterations), verdict, shape), ""
 
     def newton(
         self,

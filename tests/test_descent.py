@@ -1,0 +1,153 @@
+"""Projected Newton descent, the Newton method's cold solve: it finds the minima IPOPT finds, on
+closed-form problems and on the chain, and hands every case it does not model to IPOPT."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from magchain.models.base import pack_params
+from magchain.robots import BallChain
+from magchain.scene import Base, Environment, UniformField
+from magchain.solve.descent import PROJECTION_TOL, descend, descent_pays
+from magchain.solve.forward import ForwardSolver, SolverOptions
+from magchain.solve.methods import make_method
+from magchain.solve.newton import DESCENT_STATUS
+from magchain.solve.scene_solve import solver_for
+from magchain.solve.speed import uniform_path, validation_path
+
+D, BR = 3.175e-3, 1.32
+
+
+def _sphere_quadratic(q: np.ndarray, b: np.ndarray | None = None):
+    """f = ½xᵀQx + bᵀx on |x|² = 1 (the problem's first-order and Hessian callables)."""
+    b = np.zeros(q.shape[0]) if b is None else b
+
+    def first_order(x):
+        c = np.array([x @ x - 1.0])
+        return np.array([0.5 * x @ q @ x + b @ x]), c, 2.0 * x[None, :], q @ x + b, np.zeros(0)
+
+    def hessian(x, lam):
+        return q + 2.0 * lam[0] * np.eye(q.shape[0])
+
+    return first_order, hessian
+
+
+def _run(first_order, hessian, x0, **kw):
+    opts = {"tol": 1e-12, "max_iter": 100, "max_step": 4.0, "slack_tol": 1e-7} | kw
+    return descend(np.asarray(x0, dtype=float), first_order, hessian, **opts)
+
+
+def test_quadratic_on_the_sphere_reaches_the_lowest_eigenvector(rng):
+    """The minimum of xᵀQx on the unit sphere is the eigenvector of the smallest eigenvalue,
+    with multiplier −λ_min/2; the start is infeasible and Q indefinite, so the projection and the
+    regularization both work."""
+    m = rng.normal(size=(6, 6))
+    q = m + m.T
+    w, v = np.linalg.eigh(q)
+    d = _run(*_sphere_quadratic(q), 3.0 * rng.normal(size=6))
+    assert d.converged
+    assert abs(abs(d.x @ v[:, 0]) - 1.0) < 1e-10
+    assert d.f == pytest.approx(0.5 * w[0], abs=1e-12)
+    assert d.lam[0] == pytest.approx(-0.5 * w[0], rel=1e-9)
+    assert abs(d.x @ d.x - 1.0) <= PROJECTION_TOL
+
+
+def test_descent_starting_on_a_saddle_leaves_only_with_a_gradient(rng):
+    """Started exactly on a stationary point that is not the minimum, the gradient is zero and
+    the descent stops there (the caller's stability test must judge it); a linear term breaks the
+    tie and the descent then finds the minimum a brute-force scan of the circle finds."""
+    q = np.diag([1.0, -2.0])
+    d = _run(*_sphere_quadratic(q), [1.0, 0.0])
+    assert d.converged and d.iterations == 0 and np.allclose(d.x, [1.0, 0.0])
+    b = np.array([0.3, 0.1])
+    d = _run(*_sphere_quadratic(q, b), [1.0, 0.0])
+    t = np.linspace(0.0, 2.0 * np.pi, 200_001)
+    pts = np.stack([np.cos(t), np.sin(t)], axis=1)
+    f = 0.5 * np.einsum("ij,jk,ik->i", pts, q, pts) + pts @ b
+    assert d.converged and d.f == pytest.approx(f.min(), abs=1e-9)
+    assert np.linalg.norm(d.x - pts[np.argmin(f)]) < 1e-4
+
+
+def test_descent_reports_an_inequality_it_runs_into():
+    """A slack that goes negative on the way ends the descent with its reason."""
+    q = np.diag([1.0, -2.0])
+    fo, h = _sphere_quadratic(q, np.array([0.0, 0.1]))
+
+    def first_order(x):
+        f, c, a, gf, _ = fo(x)
+        return f, c, a, gf, np.array([x[1] + 0.5])  # y >= -0.5, but the minimum has y = -1
+
+    d = _run(first_order, h, [1.0, 0.0])
+    assert not d.converged and d.reason == "an inequality becomes active"
+
+
+def test_iteration_limit_is_reported(rng):
+    m = rng.normal(size=(5, 5))
+    d = _run(*_sphere_quadratic(m + m.T), rng.normal(size=5), max_iter=1)
+    assert not d.converged and d.reason == "no convergence"
+
+
+# -- on the chain -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("angle", [0.0, 45.0, 90.0])
+def test_cold_solves_of_the_validation_path_equal_ipopt(angle):
+    """Along the gimbal path the cold Newton solve is the descent, and lands on IPOPT's tight
+    solution (1e-12) with the same eigenvalue, in fewer iterations."""
+    path = validation_path(10)
+    newton = solver_for(path.robot)
+    ref = ForwardSolver(newton.model, SolverOptions(tol=1e-12))
+    p = path.params(angle)
+    eq, want = newton.solve(p), ref.solve(p)
+    assert eq.status == DESCENT_STATUS and "fallback" not in eq.extra
+    assert eq.success and eq.stable and want.stable
+    np.testing.assert_allclose(eq.positions, want.positions, atol=1e-10)
+    assert eq.min_eigenvalue == pytest.approx(want.min_eigenvalue, rel=1e-6)
+    assert eq.iterations < want.iterations
+    assert eq.energy["total"] == pytest.approx(want.energy["total"], rel=1e-12)
+
+
+def test_problems_where_the_descent_does_not_pay_go_to_ipopt_directly():
+    """A 30-sphere chain (174 variables, 58 equalities) is past the descent's size: the cold
+    solve is IPOPT's own, with no fallback recorded, and equals the ``ipopt`` method's."""
+    path = uniform_path(30)
+    newton = solver_for(path.robot)
+    assert not descent_pays(newton.model.nx, newton.model.n_eq)
+    assert descent_pays(54, 18)  # the validation chain
+    p = path.params(30.0)
+    eq = newton.solve(p)
+    want = make_method("ipopt", newton.model).solve(p)
+    assert eq.status == "Solve_Succeeded" and "fallback" not in eq.extra
+    np.testing.assert_array_equal(eq.positions, want.positions)
+
+
+def test_saddle_by_symmetry_is_handed_to_ipopt():
+    """The straight chain in a field against it is stationary: the descent stops on it, the test
+    calls it a saddle, and IPOPT (with the escape) takes over."""
+    robot = BallChain.from_remanence(4, D, BR)
+    newton = solver_for(robot)
+    field = UniformField(0.05, (-1.0, 0.0, 0.0))
+    p = pack_params(Base(), Environment(field=field))
+    kept = newton.solve(p, escape=False)
+    assert kept.extra["fallback"] == "descent: not a minimum"
+    assert kept.success and not kept.stable
+    out = newton.solve(p)
+    assert out.stable and out.escaped_saddle and out.energy["total"] < kept.energy["total"]
+
+
+def test_cold_solve_onto_a_contact_is_handed_to_ipopt():
+    """Three bare spheres in 50 mT at 170° in the xy plane rest on the catheter behind the base:
+    the descent runs into the catheter's inequality and IPOPT solves with the contact."""
+    robot = BallChain.from_remanence(3, D, BR)
+    newton, ipopt = solver_for(robot), solver_for(robot, method="ipopt")
+    a = math.radians(170.0)
+    p = pack_params(Base(), Environment(field=UniformField(0.05, (math.cos(a), math.sin(a), 0.0))))
+    eq = newton.solve(p)
+    assert eq.success and eq.stable
+    assert eq.extra["fallback"] == "descent: an inequality becomes active"
+    want = ipopt.solve(p)
+    np.testing.assert_allclose(eq.positions, want.positions, atol=1e-9)
+    assert abs(newton.evaluate(eq.x, p)["g"][-1]) < 1e-7  # on the catheter
