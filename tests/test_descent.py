@@ -25,19 +25,21 @@ def _sphere_quadratic(q: np.ndarray, b: np.ndarray | None = None):
     """f = ½xᵀQx + bᵀx on |x|² = 1 (the problem's first-order and Hessian callables)."""
     b = np.zeros(q.shape[0]) if b is None else b
 
-    def first_order(x):
-        c = np.array([x @ x - 1.0])
-        return np.array([0.5 * x @ q @ x + b @ x]), c, 2.0 * x[None, :], q @ x + b, np.zeros(0)
+    def constraints(x):
+        return np.array([x @ x - 1.0]), 2.0 * x[None, :], np.zeros(0)
+
+    def objective(x):
+        return np.array([0.5 * x @ q @ x + b @ x]), q @ x + b
 
     def hessian(x, lam):
         return q + 2.0 * lam[0] * np.eye(q.shape[0])
 
-    return first_order, hessian
+    return constraints, objective, hessian
 
 
-def _run(first_order, hessian, x0, **kw):
+def _run(constraints, objective, hessian, x0, **kw):
     opts = {"tol": 1e-12, "max_iter": 100, "max_step": 4.0, "slack_tol": 1e-7} | kw
-    return descend(np.asarray(x0, dtype=float), first_order, hessian, **opts)
+    return descend(np.asarray(x0, dtype=float), constraints, objective, hessian, **opts)
 
 
 def test_quadratic_on_the_sphere_reaches_the_lowest_eigenvector(rng):
@@ -74,13 +76,13 @@ def test_descent_starting_on_a_saddle_leaves_only_with_a_gradient(rng):
 def test_descent_reports_an_inequality_it_runs_into():
     """A slack that goes negative on the way ends the descent with its reason."""
     q = np.diag([1.0, -2.0])
-    fo, h = _sphere_quadratic(q, np.array([0.0, 0.1]))
+    cons, obj, h = _sphere_quadratic(q, np.array([0.0, 0.1]))
 
-    def first_order(x):
-        f, c, a, gf, _ = fo(x)
-        return f, c, a, gf, np.array([x[1] + 0.5])  # y >= -0.5, but the minimum has y = -1
+    def constraints(x):
+        c, a, _ = cons(x)
+        return c, a, np.array([x[1] + 0.5])  # y >= -0.5, but the minimum has y = -1
 
-    d = _run(first_order, h, [1.0, 0.0])
+    d = _run(constraints, obj, h, [1.0, 0.0])
     assert not d.converged and d.reason == "an inequality becomes active"
 
 

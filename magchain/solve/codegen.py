@@ -152,7 +152,8 @@ class CompiledMixin:
             "_kkt",
             "_shape",
             "_residual",
-            "_first_order",
+            "_constraints",
+            "_objective",
         )  # the same library for every compiled method
         try:
             funcs = [shared[n[1:]] for n in names]

@@ -4,8 +4,8 @@ The forward NLP minimizes the energy f(x) on the manifold of the equality constr
 (contacts and unit dipoles), with inequalities (no interpenetration, the catheter) that are
 inactive at most equilibria. From the straight chain, IPOPT needs 10–25 iterations of an
 interior-point method whose bookkeeping costs as much as the model's Hessian; this iteration
-needs about as many Newton steps, each one Hessian, one dense factorization and a few cheap
-first-order evaluations:
+needs about as many Newton steps, each one Hessian, one dense factorization, an evaluation of
+the energy and its gradient, and a few cheap evaluations of the constraints:
 
 1. Project the point onto c = 0 by Gauss–Newton steps x ← x − Aᵀ(AAᵀ)⁻¹c (A = ∂c/∂x), so
    every iterate is feasible and the energy alone decides a line search (no merit function and
@@ -34,7 +34,17 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-__all__ = ["DELTA_MIN", "DESCENT_MAX_WORK", "PROJECTION_TOL", "Descent", "descend", "descent_pays"]
+__all__ = [
+    "DELTA_MIN",
+    "DESCENT_MAX_WORK",
+    "PROJECTION_TOL",
+    "Constraints",
+    "Descent",
+    "Hessian",
+    "Objective",
+    "descend",
+    "descent_pays",
+]
 
 PROJECTION_TOL = 1e-12
 """Largest equality violation (scaled) of a projected point."""
@@ -47,10 +57,11 @@ LINE_SEARCH_MAX = 30
 DESCENT_MAX_WORK = 8000
 """Largest nx · n_eq for which the descent is used (:func:`descent_pays`)."""
 
-FirstOrder = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], ...]]
-"""``first_order(x) -> (f, c, A, ∇f, s)``: objective (shape (1,)), equality values (n_eq,),
-their Jacobian (n_eq, nx), the objective's gradient (nx,) and the slacks of the inequalities
-(``g − lbg``, which must stay >= 0)."""
+Constraints = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], ...]]
+"""``constraints(x) -> (c, A, s)``: the equality values (n_eq,), their Jacobian (n_eq, nx) and
+the slacks of the inequalities (``g − lbg``, which must stay >= 0)."""
+Objective = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
+"""``objective(x) -> (f, ∇f)``: the objective (shape (1,)) and its gradient (nx,)."""
 Hessian = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 """``hessian(x, λ) -> H``: the Hessian (nx, nx) of f + λᵀc."""
 
@@ -100,18 +111,17 @@ def descent_pays(nx: int, n_eq: int) -> bool:
 
 
 def _project(
-    x: NDArray[np.float64], first_order: FirstOrder
-) -> tuple[NDArray[np.float64], tuple[NDArray[np.float64], ...]] | None:
-    """``x`` moved onto c = 0 (Gauss–Newton, minimum-norm steps) and ``first_order`` there; None
-    when it does not get within ``PROJECTION_TOL``."""
+    x: NDArray[np.float64], constraints: Constraints
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """``x`` moved onto c = 0 (Gauss–Newton, minimum-norm steps), with A and the slacks there;
+    None when it does not get within ``PROJECTION_TOL``."""
     for _ in range(PROJECTION_MAX_ITER):
-        vals = first_order(x)
-        c, a = vals[1], vals[2]
+        c, a, slack = constraints(x)
         if not c.size:
-            return x, vals
+            return x, a, slack
         viol = float(np.abs(c).max())
         if viol <= PROJECTION_TOL:
-            return x, vals
+            return x, a, slack
         if not np.isfinite(viol):
             return None
         _, y, info = lapack.dposv(a @ a.T, c, lower=0, overwrite_a=1)
@@ -185,7 +195,8 @@ def _tangent_step(
 
 def descend(
     x0: NDArray[np.float64],
-    first_order: FirstOrder,
+    constraints: Constraints,
+    objective: Objective,
     hessian: Hessian,
     *,
     tol: float,
@@ -199,8 +210,9 @@ def descend(
     ----------
     x0 : ndarray, shape (nx,)
         Start point (scaled); need not be feasible.
-    first_order, hessian : callable
-        The problem (:data:`FirstOrder`, :data:`Hessian`).
+    constraints, objective, hessian : callable
+        The problem (:data:`Constraints`, :data:`Objective`, :data:`Hessian`); the objective
+        is evaluated only at projected points.
     tol : float
         Stop when the largest component of ∇L is at most this.
     max_iter : int
@@ -211,17 +223,18 @@ def descend(
         A step to a point where an inequality's slack is below −``slack_tol`` ends the descent
         (the equilibrium may have a contact, which this iteration does not model).
     """
-    x = np.array(x0, dtype=float)
-    found = _project(x, first_order)
+    found = _project(np.array(x0, dtype=float), constraints)
     if found is None:
+        x = np.array(x0, dtype=float)
         return Descent(x, np.zeros(0), float("nan"), 0, "start point cannot be made feasible")
-    x, (f_arr, _, a, gf, _) = found
+    x, a, _ = found
+    f_arr, gf = objective(x)
     f = float(f_arr[0])
     delta = 0.0
     for it in range(max_iter + 1):
         lam = _multipliers(a, gf)
         grad_l = gf + a.T @ lam
-        res = float(np.max(np.abs(grad_l)))
+        res = float(np.abs(grad_l).max())
         if not np.isfinite(res):
             return Descent(x, lam, f, it, "non-finite gradient")
         if res <= tol:
@@ -233,25 +246,24 @@ def descend(
         if step is None:
             return Descent(x, lam, f, it, "Hessian cannot be regularized")
         dx, delta = step
-        longest = float(np.max(np.abs(dx)))
+        longest = float(np.abs(dx).max())
         if not np.isfinite(longest):
             return Descent(x, lam, f, it, "non-finite step")
         if longest > max_step:
             dx *= max_step / longest
-        slope = float(grad_l @ dx)
+        slope = min(float(grad_l @ dx), 0.0)
         alpha, accepted = 1.0, None
         for _ in range(LINE_SEARCH_MAX):
-            trial = _project(x + alpha * dx, first_order)
+            trial = _project(x + alpha * dx, constraints)
             if trial is not None:
-                f_t, slack = float(trial[1][0][0]), trial[1][4]
-                if slack.size and float(slack.min()) < -slack_tol:
+                if trial[2].size and float(trial[2].min()) < -slack_tol:
                     return Descent(x, lam, f, it, "an inequality becomes active")
-                if f_t <= f + ARMIJO * alpha * min(slope, 0.0) + 1e-14 * abs(f):
-                    accepted = trial
+                f_t, gf_t = objective(trial[0])
+                if float(f_t[0]) <= f + ARMIJO * alpha * slope + 1e-14 * abs(f):
+                    accepted = (trial[0], trial[1], float(f_t[0]), gf_t)
                     break
             alpha *= 0.5
         if accepted is None:
             return Descent(x, lam, f, it, "line search failed")
-        x, (f_arr, _, a, gf, _) = accepted
-        f = float(f_arr[0])
+        x, a, f, gf = accepted
     return Descent(x, lam, f, max_iter, "no convergence")

@@ -232,9 +232,9 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     triangle of the Hessian of σ·f + λᵀg in IPOPT's convention (given to every IPOPT instance,
     which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g,
     gradient of the Lagrangian)``, dense; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
-    ``first_order(x, p) -> (f, g, ∂c/∂x, ∇f)``, c the equalities (dense). Generating
-    the Hessian is most of the cost of building a solver for a long chain, so the methods of one
-    model share them (the cache lives as long as the model).
+    ``constraints(x, p) -> (g, ∂c/∂x)``, c the equalities (dense); ``objective(x, p) -> (f,
+    ∇f)``. Generating the Hessian is most of the cost of building a solver for a long chain,
+    so the methods of one model share them (the cache lives as long as the model).
     """
     key = id(model)
     with _FUNCTIONS_LOCK:
@@ -263,17 +263,15 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
     c = g[: model.n_eq]
-    first_order = ca.Function(
-        "first_order",
-        [x, p],
-        [model.objective, g, ca.densify(ca.jacobian(c, x)), ca.gradient(model.objective, x)],
-    )
+    constraints = ca.Function("constraints", [x, p], [g, ca.densify(ca.jacobian(c, x))])
+    objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
     funcs = {
         "shape": shape,
         "hess_lag": hess_lag,
         "kkt": kkt,
         "residual": residual,
-        "first_order": first_order,
+        "constraints": constraints,
+        "objective": objective,
     }
     with _FUNCTIONS_LOCK:
         _FUNCTIONS.setdefault(key, funcs)

@@ -92,8 +92,10 @@ class NewtonSolver(ForwardSolver):
         funcs = model_functions(self.model)
         self._residual = funcs["residual"]
         self._residual_call = DenseCall(self._residual)
-        self._first_order = funcs["first_order"]
-        self._first_order_call = DenseCall(self._first_order)
+        self._constraints = funcs["constraints"]
+        self._constraints_call = DenseCall(self._constraints)
+        self._objective = funcs["objective"]
+        self._objective_call = DenseCall(self._objective)
 
     def descend(
         self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
@@ -109,10 +111,13 @@ class NewtonSolver(ForwardSolver):
         n_eq, lbg = model.n_eq, model.lbg
         lam = np.zeros(lbg.shape[0])
 
-        def first_order(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-            f, g, a, gf = self._first_order_call(x, p)
+        def constraints(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+            g, a = self._constraints_call(x, p)
             gap = g - lbg
-            return f, gap[:n_eq], a, gf, gap[n_eq:]
+            return gap[:n_eq], a, gap[n_eq:]
+
+        def objective(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+            return self._objective_call(x, p)
 
         def hessian(x: NDArray[np.float64], lam_eq: NDArray[np.float64]) -> NDArray[np.float64]:
             lam[:n_eq] = lam_eq
@@ -120,7 +125,8 @@ class NewtonSolver(ForwardSolver):
 
         d = descend(
             x0,
-            first_order,
+            constraints,
+            objective,
             hessian,
             tol=o.newton_tol,
             max_iter=o.descent_max_iter,
