@@ -102,10 +102,10 @@ def descent_pays(nx: int, n_eq: int) -> bool:
 
     Its algebra is dense: a step costs O(nx² · n_eq) (the range-space solve with n_eq right-hand
     sides, the Gram matrices AAᵀ of the projection), where IPOPT factors the sparse KKT matrix.
-    In the bench suite (cold solves, ``magchain bench``) the descent was 1.5–4× faster than IPOPT
-    up to nx · n_eq = 4332 (the 20-sphere chain, all pairs: 22 against 80 ms), even at 2904 (the
-    tip-magnet rod of 10 segments), and 2× slower from 10584 (20 segments, 15 against 7.4 ms) and
-    18252 (40 spheres, ``k4``, 114 against 60 ms) up.
+    In the bench suite (``magchain bench``, cold solves, the descent on every problem) it took
+    0.23–0.71× IPOPT's time on the validation chain and up to 10 spheres, 0.28–1.06× at 20
+    spheres (nx · n_eq = 4332), 0.81–1.05× on the 10-segment rods (2904), and 1.4–8.9× on
+    everything larger (from 10584, the 20-segment rods).
     """
     return nx * n_eq <= DESCENT_MAX_WORK
 
