@@ -148,13 +148,8 @@ class CompiledMixin:
         self._so: Path | None = None
         model = self.model  # type: ignore[attr-defined]
         shared = model_functions(model)
-        names = (
-            "_kkt",
-            "_shape",
-            "_residual",
-            "_constraints",
-            "_objective",
-        )  # the same library for every compiled method
+        # the same library for every compiled method
+        names = ("_kkt", "_shape", "_residual", "_constraints", "_objective")
         try:
             funcs = [shared[n[1:]] for n in names]
             size = sum(int(f.n_instructions()) for f in funcs)

@@ -34,6 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from .stability import penalty_scales
+
 __all__ = [
     "DELTA_MIN",
     "DESCENT_MAX_WORK",
@@ -164,18 +166,17 @@ def _tangent_step(
     ``a`` (n_eq, nx) and its δ; None when H cannot be regularized or the system is singular.
 
     Adding ρAᵀA to H changes no step along the tangent space (A dx = 0), and makes H + ρAᵀA
-    positive definite exactly when the reduced Hessian is, for ρ large enough: one Cholesky
+    positive definite exactly when the reduced Hessian is, for ρ large enough (the first ρ of
+    :func:`~magchain.solve.stability.certify_stable`, the same test): one Cholesky
     factorization M = H + δI + ρAᵀA is then both the inertia test and the solver, by
     dx = y − Wμ with My = −∇L, MW = Aᵀ, (AW)μ = Ay.
     """
     nx, na = h.shape[0], a.shape[0]
-    scale = max(float(np.abs(np.diag(h)).max()), 1.0)
-    m = h
-    if na:
-        row_sq = float(np.einsum("ij,ij->i", a, a).min())
-        if not row_sq > 0.0:
-            return None
-        m = h + (10.0 * scale / row_sq) * (a.T @ a)
+    scales = penalty_scales(h, a)
+    if scales is None:
+        return None
+    scale, row_sq = scales
+    m = h + (10.0 * scale / row_sq) * (a.T @ a) if na else h
     found = _cholesky_shift(m, scale, last)
     if found is None:
         return None

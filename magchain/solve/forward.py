@@ -3,8 +3,8 @@
 :class:`ForwardSolver` builds the NLP graph and the IPOPT solvers once for a model; every solve
 after that only changes the parameter vector, the start point and the multipliers. It is the
 ``"ipopt"`` method of :mod:`magchain.solve.methods`; the other methods subclass it and replace
-how the NLP itself is solved (:meth:`ForwardSolver._nlpsol_call`) or try a step of their own
-first (:meth:`ForwardSolver._warm_step`), keeping the start point, the stability test, the saddle
+how the NLP itself is solved (:meth:`ForwardSolver._nlpsol_call`) or try a solve of their own
+first (:meth:`ForwardSolver._own_solve`), keeping the start point, the stability test, the saddle
 escape and the result.
 
 Cold solves and the reach box
@@ -44,6 +44,7 @@ from .threads import single_threaded
 __all__ = [
     "REACH_MARGIN",
     "ForwardSolver",
+    "Found",
     "NlpOutcome",
     "SolverOptions",
     "axial_generator",
@@ -163,6 +164,11 @@ class NlpOutcome:
     ok: bool
     status: str
     iterations: int
+
+
+Found = tuple[NlpOutcome, StabilityVerdict, dict[str, Any]]
+"""What a method's own solve found (:meth:`ForwardSolver._own_solve`): the outcome, the
+verdict of a stable point, and the shape evaluated there (:meth:`ForwardSolver.evaluate`)."""
 
 
 def reach_box(model: SymbolicModel, p: NDArray[np.float64]) -> NDArray[np.float64] | None:
@@ -496,7 +502,7 @@ class ForwardSolver:
             Start point (scaled); None: the straight robot.
         lam_g0 : ndarray or None
             Constraint multipliers of a previous solution; with ``warm`` they warm-start IPOPT
-            (after a method's own continuation step, :meth:`_warm_step`, when it has one).
+            (after a method's own solve, :meth:`_own_solve`, when it has one).
         warm : bool
             Use IPOPT's warm start when ``lam_g0`` is given.
         stability : bool
@@ -513,34 +519,26 @@ class ForwardSolver:
         if x0 is None:
             x0, lam_g0 = self.initial(p), None
         x0 = np.asarray(x0, dtype=float)
-        if warm and lam_g0 is not None:
-            found, extra = self._warm_step(p, x0, np.asarray(lam_g0, dtype=float), certify)
-        else:
-            found, extra = self._cold_step(p, x0, certify)
+        lam = np.asarray(lam_g0, dtype=float) if warm and lam_g0 is not None else None
+        found, extra = self._own_solve(p, x0, lam, certify)
         if found is not None:
             out, verdict, shape = found
             return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
         out = self._nlp_solve(p, x0, lam_g0, warm)
         return self._finish(p, out, t0, stability, escape, extra=extra, certify=certify)
 
-    def _warm_step(
+    def _own_solve(
         self,
         p: NDArray[np.float64],
         x0: NDArray[np.float64],
-        lam_g0: NDArray[np.float64],
+        lam_g0: NDArray[np.float64] | None,
         certify: bool = False,
-    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
-        """A warm-started step solved without the NLP solver, tried first by :meth:`solve`:
-        ``((outcome, verdict of a stable point, evaluated shape), None)``, or ``(None, extra)``
-        with what the NLP solve's result then carries in ``Equilibrium.extra`` (``certify``: as
-        in :meth:`solve`). Here: none."""
-        return None, None
-
-    def _cold_step(
-        self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
-    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
-        """A solve from ``x0`` without multipliers that does not need the NLP solver, tried
-        first by :meth:`solve`; returns as :meth:`_warm_step`. Here: none."""
+    ) -> tuple[Found | None, dict[str, Any] | None]:
+        """A solve without the NLP solver, tried first by :meth:`solve`: a continuation step
+        from (``x0``, ``lam_g0``), or with ``lam_g0`` None a solve from ``x0`` alone. Returns
+        ``(found, None)`` for a stable point, or ``(None, extra)`` with what the NLP solve's
+        result then carries in ``Equilibrium.extra`` (``certify``: as in :meth:`solve`).
+        Here: none."""
         return None, None
 
     def _finish(

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
-from .forward import ForwardSolver, NlpOutcome, model_functions
+from .forward import ForwardSolver, Found, NlpOutcome, model_functions
 from .kkt import kkt_factor
 from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
 
@@ -60,31 +60,21 @@ class NewtonSolver(ForwardSolver):
 
     method = "newton"
 
-    def _warm_step(
+    def _own_solve(
         self,
         p: NDArray[np.float64],
         x0: NDArray[np.float64],
-        lam_g0: NDArray[np.float64],
+        lam_g0: NDArray[np.float64] | None,
         certify: bool = False,
-    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
-        """Newton from (``x0``, ``lam_g0``); when it gives up, IPOPT's result says why."""
-        found, reason = self.newton(p, x0, lam_g0, certify)
-        return (found, None) if found is not None else (None, {"fallback": reason})
-
-    def _cold_step(
-        self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
-    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, dict[str, Any] | None]:
-        """Projected Newton descent from ``x0`` when it pays (:func:`descent_pays`) and the
-        constraints are equalities followed by ``g >= lbg``; when it gives up, IPOPT's result
-        says why."""
-        model = self.model
-        n_eq = model.n_eq
-        equalities_first = np.array_equal(model.lbg[:n_eq], model.ubg[:n_eq]) and np.all(
-            model.ubg[n_eq:] == np.inf
-        )
-        if not (equalities_first and descent_pays(model.nx, n_eq)):
+    ) -> tuple[Found | None, dict[str, Any] | None]:
+        """Newton from (``x0``, ``lam_g0``), or without multipliers the descent from ``x0`` where
+        it applies (:attr:`descent_applies`); when either gives up, IPOPT's result says why."""
+        if lam_g0 is not None:
+            found, reason = self.newton(p, x0, lam_g0, certify)
+        elif self.descent_applies:
+            found, reason = self.descend(p, x0, certify)
+        else:
             return None, None
-        found, reason = self.descend(p, x0, certify)
         return (found, None) if found is not None else (None, {"fallback": reason})
 
     def _build_functions(self) -> None:
@@ -96,10 +86,34 @@ class NewtonSolver(ForwardSolver):
         self._constraints_call = DenseCall(self._constraints)
         self._objective = funcs["objective"]
         self._objective_call = DenseCall(self._objective)
+        model, n_eq = self.model, self.model.n_eq
+        self.descent_applies = bool(
+            np.array_equal(model.lbg[:n_eq], model.ubg[:n_eq])
+            and np.all(model.ubg[n_eq:] == np.inf)
+            and descent_pays(model.nx, n_eq)
+        )
+        """Whether solves without multipliers try the descent: the constraints are equalities
+        followed by ``g >= lbg``, and the problem is small enough (:func:`descent_pays`)."""
+
+    def _found(
+        self,
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        p: NDArray[np.float64],
+        verdict: StabilityVerdict,
+        status: str,
+        iterations: int,
+        shape: dict[str, Any] | None = None,
+    ) -> Found:
+        """A stable point of Newton or the descent as :meth:`_own_solve` returns it (``shape``:
+        :meth:`evaluate` at ``x``, evaluated here when not given)."""
+        shape = self.evaluate(x, p) if shape is None else shape
+        f = shape["energy"]["total"] / self.model.energy_scale
+        return NlpOutcome(x, lam, f, True, status, iterations), verdict, shape
 
     def descend(
         self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
-    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, str]:
+    ) -> tuple[Found | None, str]:
         """Projected Newton descent (:mod:`magchain.solve.descent`) from ``x0``, for a solve
         without multipliers; returns as :meth:`newton`.
 
@@ -143,8 +157,7 @@ class NewtonSolver(ForwardSolver):
         verdict = self.stability(d.x, p, lam, certify)
         if not verdict.stable:
             return None, "descent: not a minimum"
-        f = shape["energy"]["total"] / model.energy_scale
-        return (NlpOutcome(d.x, lam, f, True, DESCENT_STATUS, d.iterations), verdict, shape), ""
+        return self._found(d.x, lam, p, verdict, DESCENT_STATUS, d.iterations, shape), ""
 
     def newton(
         self,
@@ -152,7 +165,7 @@ class NewtonSolver(ForwardSolver):
         x: NDArray[np.float64],
         lam: NDArray[np.float64],
         certify: bool = False,
-    ) -> tuple[tuple[NlpOutcome, StabilityVerdict, dict[str, Any]] | None, str]:
+    ) -> tuple[Found | None, str]:
         """Newton's method on the KKT system of the active set at (``x``, ``lam``); the result's
         stability verdict may be a certificate when ``certify`` (:meth:`ForwardSolver.solve`).
 
@@ -216,6 +229,4 @@ class NewtonSolver(ForwardSolver):
         verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active, certify)
         if not verdict.stable:
             return None, "not a minimum"
-        shape = self.evaluate(x, p)
-        f = shape["energy"]["total"] / model.energy_scale
-        return (NlpOutcome(x, lam, f, True, NEWTON_STATUS, it), verdict, shape), ""
+        return self._found(x, lam, p, verdict, NEWTON_STATUS, it), ""

@@ -45,6 +45,7 @@ __all__ = [
     "active_set",
     "certify_stable",
     "null_space",
+    "penalty_scales",
     "reduced_hessian",
     "reduced_hessian_test",
     "sparse_hessian",
@@ -164,6 +165,16 @@ def sparse_hessian(hess: NDArray[np.float64]) -> bool:
     return nx >= SPARSE_MIN_NX and np.count_nonzero(hess) <= SPARSE_MAX_DENSITY * nx * nx
 
 
+def penalty_scales(hess: NDArray[np.float64], a: NDArray[np.float64]) -> tuple[float, float] | None:
+    """What ρ in H + ρAᵀA is measured in (``hess`` (nx, nx), rows ``a`` (na, nx)): the
+    Hessian's scale (its largest diagonal entry in magnitude, at least 1) and the smallest
+    squared row norm of ``a`` (1 without rows); ρ = c · scale / row² dominates H across the rows
+    from c of about 10. None when a row is zero."""
+    row_sq = float(np.einsum("ij,ij->i", a, a).min()) if a.shape[0] else 1.0
+    scale = max(float(np.abs(np.diagonal(hess)).max()), 1.0)
+    return (scale, row_sq) if row_sq > 0.0 else None
+
+
 def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     """True when the Cholesky certificate (module doc) proves the reduced Hessian of ``hess``
     (nx, nx) on the null space of the rows ``a`` (na, nx) positive definite; False proves
@@ -171,12 +182,12 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     nx = hess.shape[0]
     if not np.all(np.isfinite(hess)):
         return False
-    row_sq = float(np.min(np.einsum("ij,ij->i", a, a))) if a.shape[0] else 1.0
-    if not row_sq > 0.0:
+    scales = penalty_scales(hess, a)
+    if scales is None:
         return False
+    scale, row_sq = scales
     rows = scipy.sparse.csr_array(a)
     ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
-    scale = max(float(np.max(np.abs(np.diag(hess)))), 1.0)
     sparse = sparse_hessian(hess)
     if sparse:
         h = scipy.sparse.csr_array(hess)
