@@ -461,15 +461,17 @@ def solve_steps(
     first: Equilibrium | None = None,
     near: Equilibrium | None = None,
     until: Callable[[int, Equilibrium], bool] | None = None,
+    restart: Sequence[bool] | None = None,
 ) -> list[Equilibrium]:
     """Every step's equilibrium: the first one ``first`` (already solved), or solved from
     ``near`` (an equilibrium of another rung at the same loads), or cold; then continuation
-    (stopping early when ``until``, :func:`magchain.solve.continuation.solve_path`)."""
+    (stopping early when ``until``, :func:`magchain.solve.continuation.solve_path`), a step
+    with ``restart`` True solved cold from the straight robot."""
     if first is None and near is not None and near.success:
         first = solver.solve(params[0], near.x, None)
         if not first.success:
             first = None
-    return solve_path(solver, params, continuation, first, until)
+    return solve_path(solver, params, continuation, first, until, restart)
 
 
 def ladder_start(
@@ -508,6 +510,7 @@ def _solve_estimated(
     first: Equilibrium | None = None,
     near: Equilibrium | None = None,
     stop_over: float | None = None,
+    restart: Sequence[bool] | None = None,
 ) -> tuple[list[Equilibrium], float]:
     """The steps solved at ``rung`` (:func:`solve_steps`) and the largest estimated error of
     ``rung`` over them; with ``stop_over``, the path stops at the first step whose estimate
@@ -518,7 +521,7 @@ def _solve_estimated(
         errs.append(_step_estimate(robot, solver, eq, params[i], rung, shape))
         return stop_over is not None and SAFETY * errs[-1] > stop_over
 
-    steps = solve_steps(solver, params, continuation, first, near, until=over)
+    steps = solve_steps(solver, params, continuation, first, near, until=over, restart=restart)
     return steps, max(errs)
 
 
@@ -584,11 +587,12 @@ def solve_with_fidelity(
     params = scene_params(scene)
     shape = magnet_shape(scene)
     requested, tol = scene.model.fidelity, scene.model.tolerance
+    restart = scene.restarts
 
     if robot.design != "ball_chain":
         rung = "full" if requested == "auto" else requested
         solver = rung_solver(robot, rung, method, shape, options)
-        steps = solve_steps(solver, params, continuation)
+        steps = solve_steps(solver, params, continuation, restart=restart)
         dip, notes = _dipole_check(scene, steps, rung)
         return steps, ModelChoice(rung, requested, tol, None, dip, notes)
 
@@ -596,7 +600,9 @@ def solve_with_fidelity(
         spec = ChainRung.parse(requested)
         solver = rung_solver(robot, spec.name, method, shape, options)
         near = ladder_start(robot, spec.name, params[0], method, shape, options)
-        steps, est = _solve_estimated(robot, solver, params, spec, shape, continuation, near=near)
+        steps, est = _solve_estimated(
+            robot, solver, params, spec, shape, continuation, near=near, restart=restart
+        )
         dip, notes = _dipole_check(scene, steps, spec.name)
         return steps, ModelChoice(spec.name, requested, tol, est, dip, notes)
 
@@ -610,7 +616,16 @@ def solve_with_fidelity(
         trial = pick is not None and chosen != safe
         start = first if chosen == pilot else None
         steps, err = _solve_estimated(
-            robot, solver, params, chosen, shape, continuation, start, first, tol if trial else None
+            robot,
+            solver,
+            params,
+            chosen,
+            shape,
+            continuation,
+            start,
+            first,
+            tol if trial else None,
+            restart,
         )
         if not trial or SAFETY * err <= tol:
             break

@@ -17,6 +17,7 @@ from .validate import non_negative, positive, string, unit_vector, vector3
 
 __all__ = [
     "PLAN_METHODS",
+    "STEP_STARTS",
     "Base",
     "Environment",
     "Gravity",
@@ -142,17 +143,31 @@ class Gravity:
         _set(self, "acceleration", vector3("acceleration", self.acceleration))
 
 
+STEP_STARTS = ("previous", "straight")
+"""Where a step of a scene begins (:attr:`Environment.start`)."""
+
+
 @dataclass(frozen=True)
 class Environment:
     """Everything that loads the robot in one step: optional uniform field, magnet and gravity.
 
-    ``label`` names the step in plots and reports (e.g. ``"psi = 30 deg"``).
+    ``label`` names the step in plots and reports (e.g. ``"psi = 30 deg"``). ``start`` is where a
+    scene's step begins: ``"previous"`` (default) from the previous step's shape, ``"straight"``
+    a new sequence from the straight robot (the first step always starts straight).
     """
 
     field: UniformField | None = None
     magnet: Magnet | None = None
     gravity: Gravity | None = None
     label: str = ""
+    start: str = "previous"
+
+    def __post_init__(self) -> None:
+        if self.start not in STEP_STARTS:
+            raise InputError(
+                "start",
+                f"must be one of {', '.join(STEP_STARTS)}; instead received {self.start!r}",
+            )
 
     @property
     def gravity_vector(self) -> NDArray[np.float64]:
@@ -252,7 +267,8 @@ class Scene:
     robot : a robot design (e.g. :class:`magchain.robots.BallChain`)
     base : Base
     steps : tuple of Environment
-        At least one; solved in order, each from the previous shape.
+        At least one; solved in order, each from the previous shape (or from the straight
+        robot where a step's ``start`` is ``"straight"``).
     name, description : str
     plan : PlanSettings
     model : ModelSettings
@@ -270,3 +286,8 @@ class Scene:
         _set(self, "steps", tuple(self.steps))
         if not self.steps:
             raise InputError("steps", "must hold at least one step")
+
+    @property
+    def restarts(self) -> tuple[bool, ...]:
+        """Per step: True where it starts from the straight robot (always the first)."""
+        return tuple(i == 0 or env.start == "straight" for i, env in enumerate(self.steps))

@@ -181,8 +181,8 @@ def _gravity(t: Mapping[str, Any]) -> Gravity:
 
 
 def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Environment:
-    _check_keys(t, {"magnet", "field", "gravity", "label"}, "")
-    env = replace(prev, label=_string(t, "label", ""))
+    _check_keys(t, {"magnet", "field", "gravity", "label", "start"}, "")
+    env = replace(prev, label=_string(t, "label", ""), start=_string(t, "start", "previous"))
     if "field" in t:
         ft = _table(t["field"], "field")
         env = replace(env, field=_within("field", lambda: _field(ft, prev.field)))

@@ -182,19 +182,24 @@ def solve_path(
     options: ContinuationOptions | None = None,
     first: Equilibrium | None = None,
     until: Callable[[int, Equilibrium], bool] | None = None,
+    restart: Sequence[bool] | None = None,
 ) -> list[Equilibrium]:
     """Solve loads ``params`` in order: the first cold from straight (or ``first``, its
     equilibrium already solved), each next one by :func:`continue_to` from the previous.
 
     ``until(i, eq)`` is called with each step's index and equilibrium; when it returns True the
-    path stops there, and the list is shorter than ``params``.
+    path stops there, and the list is shorter than ``params``. ``restart[i]`` True: step ``i``
+    (> 0) begins a new sequence, solved cold from the straight robot.
     """
     params = [np.asarray(p, dtype=float) for p in params]
     out = [solver.solve(params[0]) if first is None else first]
     if until is not None and until(0, out[0]):
         return out
     for i, (a, b) in enumerate(itertools.pairwise(params), start=1):
-        out.append(continue_to(solver, a, out[-1], b, options))
+        if restart is not None and restart[i]:
+            out.append(solver.solve(b))
+        else:
+            out.append(continue_to(solver, a, out[-1], b, options))
         if until is not None and until(i, out[-1]):
             break
     return out
