@@ -18,7 +18,6 @@ thresholds at which magchain warns that a solve used the dipole model where it i
 from __future__ import annotations
 
 import numpy as np
-from magpylib.core import magnet_cylinder_axial_Bfield
 from numpy.typing import ArrayLike, NDArray
 
 from .dipole import KM, cylinder_moment, cylinder_remanence, dipole_field
@@ -70,6 +69,9 @@ def cylinder_field(
     ndarray, shape (k, 3)
         B in T.
     """
+    # imported here: magpylib takes most of a second to import, and most solves never need it
+    from magpylib.core import magnet_cylinder_axial_Bfield
+
     q = np.atleast_2d(np.asarray(points, dtype=float)) - np.asarray(position, dtype=float)
     a = np.asarray(direction, dtype=float)
     a = a / np.linalg.norm(a)

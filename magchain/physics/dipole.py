@@ -12,10 +12,10 @@ import math
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.constants import mu_0
 
 __all__ = [
     "KM",
+    "MU_0",
     "cylinder_moment",
     "cylinder_remanence",
     "dipole_energy",
@@ -26,23 +26,26 @@ __all__ = [
     "sphere_moment",
 ]
 
-KM = mu_0 / (4.0 * math.pi)
+MU_0 = 1.25663706127e-06
+"""Vacuum permeability μ0 in T m/A (CODATA 2022, the value of ``scipy.constants.mu_0``; written
+out because importing scipy.constants costs a sixth of a second)."""
+KM = MU_0 / (4.0 * math.pi)
 """μ0/(4π) in T m/A."""
 
 
 def sphere_moment(diameter: float, remanence: float) -> float:
     """Moment of a uniformly magnetized sphere, |m| = Br·(πd³/6)/μ0, in A m² (d in m, Br in T)."""
-    return remanence * math.pi * diameter**3 / 6.0 / mu_0
+    return remanence * math.pi * diameter**3 / 6.0 / MU_0
 
 
 def cylinder_moment(diameter: float, length: float, remanence: float) -> float:
     """Moment of a uniformly magnetized cylinder, |m| = Br·(πD²L/4)/μ0, in A m² (m, m, T)."""
-    return remanence * math.pi * diameter**2 * length / 4.0 / mu_0
+    return remanence * math.pi * diameter**2 * length / 4.0 / MU_0
 
 
 def cylinder_remanence(diameter: float, length: float, moment: float) -> float:
     """The remanence Br = μ0·|m|/V in T of a cylinder (m, m) with moment ``moment`` (A m²)."""
-    return mu_0 * moment / (math.pi * diameter**2 * length / 4.0)
+    return MU_0 * moment / (math.pi * diameter**2 * length / 4.0)
 
 
 def dipole_field(r: ArrayLike, m: ArrayLike) -> NDArray[np.float64]:

@@ -16,7 +16,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import scipy.optimize
 from numpy.typing import NDArray
 
 from ..models.base import SymbolicModel
@@ -76,6 +75,8 @@ class ScipySolver(ForwardSolver):
         box: NDArray[np.float64] | None,
         escape: bool = False,
     ) -> NlpOutcome:
+        import scipy.optimize  # only the baselines need it (import time of the CLI)
+
         m, o = self.model, self.options
         n_eq = m.n_eq
         lbg = m.lbg
