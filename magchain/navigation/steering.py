@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.constants import mu_0
 
 from ..errors import InputError
+from ..physics.dipole import MU_0
 
 __all__ = [
     "Path",
@@ -319,5 +319,5 @@ def magnet_pose_for_field(
     bh = b / strength
     v = 1.5 * (n @ bh) * n - bh
     nv = float(np.linalg.norm(v))
-    h = (mu_0 * moment / (4.0 * np.pi * strength * nv)) ** (1.0 / 3.0)
+    h = (MU_0 * moment / (4.0 * np.pi * strength * nv)) ** (1.0 / 3.0)
     return np.asarray(tip, dtype=float) - h * n, v / nv
