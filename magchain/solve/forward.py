@@ -212,9 +212,10 @@ def axial_generator(
     (:func:`axisymmetric_loads`; gravity counts if the model keeps it).
 
     Models stack x as 3-vectors in the base-centred frame, so the generator is u × block.
-    A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane.
+    A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane, nor has
+    a model whose ``meta["axisymmetric"]`` is False (e.g. one with walls).
     """
-    if "to_spatial" in model.meta:
+    if "to_spatial" in model.meta or not model.meta.get("axisymmetric", True):
         return None
     if not axisymmetric_loads(p, model.meta.get("gravity", True)):
         return None
