@@ -787,7 +787,7 @@ def _study_from_scene(data: Mapping[str, Any], name: str) -> WorkspaceStudy:
 def parse_workspace(data: Mapping[str, Any], name: str = "workspace") -> WorkspaceStudy:
     """A :class:`WorkspaceStudy` from a parsed TOML mapping (raises InputError with the key).
 
-    Either a workspace file (``[workspace]`` and ``[[designs]]``, see the README) or an ordinary
+    Either a workspace file (``[workspace]`` and ``[[designs]]``, see docs/scenes.md) or an ordinary
     scene with one robot and a uniform ``[field]``: the strongest field of its steps (their
     directions are ignored: the workspace turns the field itself), the robot's length in 20
     steps (a ball chain sphere by sphere) and the default angle steps.

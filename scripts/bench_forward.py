@@ -4,7 +4,7 @@
     .venv/bin/python scripts/bench_forward.py --quick    # about 1 minute
 
 Writes ``bench/forward.csv`` (one row per method and load path), ``bench/forward.md`` (the tables
-of the README's speed section) and ``figures/forward_scaling.png`` (time against chain length
+of docs/methods.md) and ``figures/forward_scaling.png`` (time against chain length
 per method, log-log). Everything of one table comes from the same run, so its ratios are
 meaningful even on a busy machine; the absolute times are not (the script prints the load
 average it started with).

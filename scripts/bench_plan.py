@@ -16,8 +16,8 @@ the plan assumed), median and worst wall time of a cold plan (from the starting 
 is solved once and timed separately) and of a trajectory point. Method "kkt" is timed as shipped
 (its failures repaired by outer iterations) and reported raw (reached without repair).
 
-Writes ``bench/plan.json`` (every number) and ``bench/plan.md`` (the README table). Times depend
-on the machine's load: the script prints the load average it started with.
+Writes ``bench/plan.json`` (every number) and ``bench/plan.md`` (the table in docs/planning.md).
+Times depend on the machine's load: the script prints the load average it started with.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The design comparison's figures, numbers and CLI timing (README, "Design comparison").
+"""The design comparison's figures, numbers and CLI timing (docs/designs.md).
 
 - figures/workspace.png: the workspaces A → B → C of the three designs (paper, Fig. comparison)
 - figures/shapes.png: sampled shapes of each design

@@ -342,7 +342,7 @@ def test_magchain_solve_on_a_rod_scene(problems_dir, tmp_path):
     assert np.array(data["steps"][-1]["tip"])[[0, 2]] == pytest.approx(ref, abs=2e-5)
 
 
-# -- what sets each design's turning radius (README, "Design comparison") -----------------------
+# -- what sets each design's turning radius (docs/designs.md) -----------------------
 def test_particle_rod_clamp_curvature_is_set_by_the_material_not_the_length():
     """First integral at ψ = 180° with the free end aligned (θ(L) → π): θ'(0)² = 4M|B|/(E·I),
     so the tightest turn, at the clamp, has radius ½·√(E·I/(M|B|)) = 0.327 mm whatever the

@@ -14,7 +14,7 @@ the energy and its gradient, and a few cheap evaluations of the constraints:
    (zero at a KKT point) and the Hessian H of the Lagrangian at (x, λ).
 3. Make H positive definite on the tangent space: the smallest δ ≥ 0 (0, else from
    ``DELTA_MIN`` up by 8×) for which the Cholesky factorization of H + δI + ρAᵀA succeeds.
-4. Step along the tangent: [[H + δI, Aᵀ], [A, 0]] [dx; μ] = [−∇L; 0], a descent direction
+4. Step along the tangent: ``[[H + δI, Aᵀ], [A, 0]] [dx; μ] = [−∇L; 0]``, a descent direction
    (∇L·dx < 0) once the reduced Hessian is positive definite; its largest component is cut to
    ``max_step``. All of it is dense linear algebra, used where it pays (:func:`descent_pays`).
 5. Backtrack (halving) from the full step until the projected point lowers f by the Armijo rule.
