@@ -12,7 +12,7 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["check_writable", "save_figure", "write_json", "write_text"]
+__all__ = ["check_writable", "save_figure", "write_animation", "write_json", "write_text"]
 
 
 def _temp_in(path: Path, suffix: str, key: str | None = None) -> tuple[int, str]:
@@ -83,3 +83,17 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 150, close: bool = True) 
             import matplotlib.pyplot as plt
 
             plt.close(fig)
+
+
+def write_animation(path: str | Path, write: Any) -> None:
+    """Call ``write(tmp)`` to write a file (e.g. a GIF) at a temporary path beside ``path``,
+    then move it over ``path``: a failed run never leaves half a file."""
+    path = Path(path)
+    fd, tmp = _temp_in(path, path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

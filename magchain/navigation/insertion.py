@@ -1,0 +1,355 @@
+"""Quasi-static insertion through a lumen, on a passive tube, steered step by step.
+
+The robot (on its tube, :mod:`magchain.models.tube`) is pushed into the lumen's entrance: the
+tube's proximal clamp sits on the entrance axis, ``inserted − L_robot − L_tube`` past the
+entrance point, so that ``inserted`` is the arc length of robot (then tube) past the entrance.
+Every sphere, rod node and tube node stays inside the lumen (:mod:`magchain.lumen.walls`; the
+part of the tube behind the entrance lies in the straight guide behind it). Each inserted
+length is solved from the previous shape by continuation (:mod:`magchain.solve.continuation`,
+the snap flags and stability test of ``magchain solve``), with the wall pieces re-assigned
+after each solve (:class:`magchain.lumen.contact.LumenStepper`).
+
+The insertion force
+-------------------
+The force the hand must apply at the entrance to hold an insertion is F = dE*/ds, the
+derivative of the minimum energy with respect to the inserted length. By the envelope theorem
+it is the partial derivative of the Lagrangian L = f + λᵀg with respect to the parameter that
+fixes s, at the solution: here the clamp position, F = ∂L/∂p_clamp · u_entrance. It needs no
+extra solve. It is positive while the walls (or the field) resist the insertion and climbs
+steeply at a jam; a step is ``stuck`` when the force has risen over the last
+:data:`STUCK_WINDOW` steps while the tip advanced less than :data:`STUCK_ADVANCE` of the
+inserted length, and the insertion stops there.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from ..models.base import PARAM_SLICES, SymbolicModel, pack_params
+from ..models.factory import build_model
+from ..models.tube import mount_on_tube
+from ..results import Equilibrium
+from ..scene import Base, Environment, Magnet, UniformField
+from ..solve.continuation import ContinuationOptions
+from ..solve.forward import SolverOptions
+from ..solve.methods import DEFAULT_METHOD, make_method
+from .settings import DEFAULT_STEER_STRENGTH, NavigationScene
+from .steering import PathPolicy, branch_path, magnet_pose_for_field
+
+__all__ = [
+    "STUCK_ADVANCE",
+    "STUCK_WINDOW",
+    "InsertionRun",
+    "InsertionStep",
+    "insert",
+    "robot_length",
+]
+
+STUCK_WINDOW = 4
+"""Steps over which a jam is judged."""
+STUCK_ADVANCE = 0.2
+"""Largest tip advance, as a fraction of the inserted length over the window, of a jam."""
+TUBE_MARGIN = 2
+"""Tube segments modelled beyond the longest insertion (the clamp stays behind the entrance)."""
+
+
+def robot_length(robot: Any) -> float:
+    """Arc length from the robot's base node to its tip when straight, m."""
+    return float(robot.length)
+
+
+def robot_diameter(robot: Any) -> float:
+    """The robot's diameter, m (sphere or rod)."""
+    return float(robot.sphere_diameter if robot.design == "ball_chain" else robot.outer_diameter)
+
+
+@dataclass(frozen=True)
+class InsertionStep:
+    """One solved inserted length.
+
+    Attributes
+    ----------
+    inserted : float
+        Arc length of robot (then tube) past the entrance, m.
+    equilibrium : Equilibrium
+        The solved shape of the whole model (robot rows first, then the tube's).
+    env : Environment
+        The loads applied.
+    insertion_force : float
+        dE*/ds, N.
+    tip_branch : str or None
+        The branch holding the tip.
+    tip_arc : float
+        The tip's arc length along that branch from its first point, m.
+    clearance : float
+        Smallest distance from a node's surface to the wall, m (negative: penetration).
+    energy : dict of str to float
+        The equilibrium's energy terms, J, with the tube's bending (``tube``) apart from the
+        robot's ``skin``.
+    stuck : bool
+        This step is judged a jam.
+    """
+
+    inserted: float
+    equilibrium: Equilibrium
+    env: Environment
+    insertion_force: float
+    tip_branch: str | None
+    tip_arc: float
+    clearance: float
+    energy: dict[str, float] = field(default_factory=dict)
+    stuck: bool = False
+
+
+@dataclass(frozen=True)
+class InsertionRun:
+    """A whole insertion: its steps and its verdict.
+
+    Attributes
+    ----------
+    scene : NavigationScene
+    steps : tuple of InsertionStep
+    status : str
+        ``entered``, ``missed``, ``stuck`` or ``failed`` (CONTRACT: see the module doc).
+    n_robot : int
+        Rows of each equilibrium's positions that are the robot's.
+    tube_rows : slice
+        Rows that are the tube's nodes, clamp first (empty without a tube).
+    solve_time_s : float
+        Wall time of the whole insertion, s.
+    build_time_s : float
+        Wall time spent building the model and its solver, s.
+    tube_length : float
+        Length of the modelled tube, m (0 without a tube).
+    """
+
+    scene: NavigationScene
+    steps: tuple[InsertionStep, ...]
+    status: str
+    n_robot: int
+    tube_rows: slice
+    solve_time_s: float
+    build_time_s: float = 0.0
+    tube_length: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class _Built:
+    model: SymbolicModel
+    solver: Any
+    walls: Any
+    n_robot: int
+    tube_rows: slice
+    tube_length: float
+    dlag_dp: ca.Function
+    tube_energy: ca.Function | None
+
+
+def _build(nav: NavigationScene, method: str, options: SolverOptions | None) -> _Built:
+    from ..lumen.walls import node_radii, with_walls
+
+    scene = nav.scene
+    robot = scene.robot
+    lumen = scene.lumen
+    rung = scene.model.fidelity if scene.model.fidelity not in ("auto",) else "full"
+    base_model = build_model(robot, rung)
+    n_robot = int(base_model.positions.shape[0])
+    radii_robot = np.asarray(node_radii(robot, base_model), dtype=float)
+    l_rob = robot_length(robot)
+    if nav.tube is None:
+        seg0 = float(lumen.branch(lumen.entrance).lengths[0])
+        if nav.insertion.stop - l_rob > seg0:
+            raise InputError(
+                "insertion.stop",
+                f"without a [tube] the robot's base is pushed straight along the entrance's first "
+                f"segment ({seg0:.4g} m); stop may be at most {l_rob + seg0:.4g} m",
+            )
+        model = base_model
+        radii = radii_robot
+        nodes = list(range(1, n_robot))
+        tube_rows = slice(n_robot, n_robot)
+        tube_length = 0.0
+    else:
+        h = nav.tube.segment_length or base_model.length_scale
+        inside = max(nav.insertion.stop - l_rob, 0.0)
+        n_seg = math.ceil(inside / h - 1e-9) + TUBE_MARGIN
+        lengths = np.full(n_seg, h)
+        model = mount_on_tube(base_model, lengths, nav.tube.bending_stiffness, nav.tube.radius)
+        radii = np.concatenate([radii_robot, np.full(n_seg + 1, nav.tube.radius)])
+        # the robot's base node is the tube's end: constrained once, with the robot's radius;
+        # the clamp is fixed by the parameters
+        nodes = list(range(n_robot)) + list(range(n_robot + 1, n_robot + n_seg))
+        tube_rows = slice(n_robot, n_robot + n_seg + 1)
+        tube_length = float(lengths.sum())
+    walled = with_walls(model, lumen, radii=radii, nodes=nodes)
+    solver = make_method(method, walled, options)
+    lam = ca.SX.sym("lam", walled.g.numel())
+    lag = walled.objective + ca.dot(lam, walled.g)
+    dlag_dp = ca.Function("dlag_dp", [walled.x, walled.p, lam], [ca.gradient(lag, walled.p)])
+    tube_energy = None
+    if nav.tube is not None:
+        tube_energy = ca.Function(
+            "tube_energy", [walled.x, walled.p], [model.meta["tube_energy"]]
+        )
+    return _Built(
+        walled, solver, walled.meta["walls"], n_robot, tube_rows, tube_length, dlag_dp, tube_energy
+    )
+
+
+class _Loads:
+    """The environment of each step: the steering policy or the scene's schedule."""
+
+    def __init__(self, nav: NavigationScene) -> None:
+        self.nav = nav
+        lumen = nav.scene.lumen
+        branches = {b.name: np.asarray(b.points, dtype=float) for b in lumen.branches}
+        self.path = branch_path(branches, lumen.entrance, nav.steer.target)
+        first = nav.scene.steps[0]
+        strength = nav.steer.strength
+        if strength is None:
+            strength = first.field.strength if first.field is not None else DEFAULT_STEER_STRENGTH
+        self.policy = PathPolicy(self.path, branches, strength, nav.steer.lead, nav.steer.turn)
+        side = nav.steer.magnet_side
+        if side is None:
+            side = (
+                tuple(-np.asarray(lumen.normal, dtype=float))
+                if lumen.cross_section == "rectangle"
+                else (0.0, 0.0, -1.0)
+            )
+        self.side = np.asarray(side, dtype=float)
+
+    def at(self, inserted: float, tip: NDArray[np.float64], tip_branch: str | None) -> Environment:
+        nav = self.nav
+        if nav.steer.policy == "fixed":
+            return nav.loads_at(inserted)
+        cmd = self.policy.command(tip, tip_branch)
+        env = nav.scene.steps[0]
+        if nav.source == "field":
+            return replace(env, field=UniformField(cmd.strength, tuple(cmd.direction)))
+        magnet: Magnet = env.magnet
+        pos, direction = magnet_pose_for_field(
+            tip, cmd.strength * cmd.direction, magnet.moment, self.side
+        )
+        return replace(env, magnet=magnet.moved(tuple(pos), tuple(direction)))
+
+
+def _clamp(nav: NavigationScene, inserted: float, l_rob: float, l_tube: float) -> Base:
+    lumen = nav.scene.lumen
+    e = np.asarray(lumen.entrance_point, dtype=float)
+    u = np.asarray(lumen.entrance_direction, dtype=float)
+    return Base(tuple(e + (inserted - l_rob - l_tube) * u), tuple(u))
+
+
+def _stuck(steps: list[InsertionStep]) -> bool:
+    if len(steps) <= STUCK_WINDOW:
+        return False
+    win = steps[-STUCK_WINDOW - 1 :]
+    ds = win[-1].inserted - win[0].inserted
+    tips = np.array([s.equilibrium.tip for s in win])
+    advance = float(np.sum(np.linalg.norm(np.diff(tips, axis=0), axis=1)))
+    forces = np.array([s.insertion_force for s in win])
+    rising = bool(np.all(np.diff(forces) > 0.0)) and forces[-1] > 0.0
+    return rising and advance < STUCK_ADVANCE * ds
+
+
+def insert(
+    nav: NavigationScene,
+    method: str = DEFAULT_METHOD,
+    options: SolverOptions | None = None,
+    continuation: ContinuationOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> InsertionRun:
+    """Insert the robot step by step (module doc).
+
+    Parameters
+    ----------
+    nav : NavigationScene
+    method : str
+        Forward method (:mod:`magchain.solve.methods`).
+    options, continuation :
+        Solver and continuation options.
+    progress : callable or None
+        ``progress(done, total)`` after each step.
+    """
+    from ..lumen.contact import LumenStepper
+
+    t0 = time.perf_counter()
+    built = _build(nav, method, options)
+    build_time = time.perf_counter() - t0
+    stepper = LumenStepper(built.solver, built.walls, continuation)
+    loads = _Loads(nav)
+    lumen = nav.scene.lumen
+    robot = nav.scene.robot
+    l_rob = robot_length(robot)
+    u = np.asarray(lumen.entrance_direction, dtype=float)
+    e = np.asarray(lumen.entrance_point, dtype=float)
+    lengths = nav.insertion.lengths
+    e0 = built.model.energy_scale
+    clamp_sl = PARAM_SLICES["base_pos"]
+    radii = np.asarray(built.walls.radii, dtype=float)
+    nodes = list(built.walls.nodes)
+
+    steps: list[InsertionStep] = []
+    status = "missed"
+    tip = e + (lengths[0]) * u
+    tip_branch: str | None = lumen.entrance
+    p_prev: NDArray[np.float64] | None = None
+    eq_prev: Equilibrium | None = None
+    for k, s in enumerate(lengths):
+        env = loads.at(s, tip, tip_branch)
+        p18 = pack_params(_clamp(nav, s, l_rob, built.tube_length), env)
+        if eq_prev is None:
+            eq = stepper.first(p18)
+        else:
+            eq = stepper.step(p_prev, eq_prev, p18)
+        p_full = built.walls.full(p18, stepper.assignment)
+        grad = np.asarray(built.dlag_dp(eq.x, p_full, eq.lam_g)).ravel()
+        force = float(e0 * grad[clamp_sl] @ u) if eq.success else float("nan")
+        tip = np.asarray(eq.tip, dtype=float)
+        loc = lumen.locate(tip)
+        tip_branch = loc.branch
+        pos = np.asarray(eq.positions, dtype=float)
+        clear = np.asarray(lumen.clearance(pos[nodes]), dtype=float) - radii
+        energy = dict(eq.energy)
+        if built.tube_energy is not None:
+            tube_e = e0 * float(built.tube_energy(eq.x, p_full))
+            energy["skin"] -= tube_e
+            energy["tube"] = tube_e
+        step = InsertionStep(
+            s, eq, env, force, tip_branch, float(loc.s), float(np.min(clear)), energy
+        )
+        steps.append(step)
+        if progress is not None:
+            progress(k + 1, len(lengths))
+        if not eq.success:
+            status = "failed"
+            break
+        if _stuck(steps):
+            steps[-1] = replace(step, stuck=True)
+            status = "stuck"
+            break
+        p_prev, eq_prev = p18, eq
+    if status not in ("failed", "stuck"):
+        last = steps[-1]
+        inside = last.tip_branch == nav.steer.target and last.tip_arc >= robot_diameter(robot)
+        status = "entered" if inside else "missed"
+    return InsertionRun(
+        nav,
+        tuple(steps),
+        status,
+        built.n_robot,
+        built.tube_rows,
+        time.perf_counter() - t0,
+        build_time,
+        built.tube_length,
+    )
