@@ -166,7 +166,7 @@ class Environment:
 
 
 PLAN_METHODS = ("outer", "kkt")
-"""Inverse-planning methods (:mod:`magchain.solve.inverse`)."""
+"""Inverse-planning methods (:mod:`magchain.plan`)."""
 
 
 @dataclass(frozen=True)
@@ -186,7 +186,7 @@ class PlanSettings:
     method : str or None
         Planning method, one of ``PLAN_METHODS``; None: the planner's default.
     regularization : float or None
-        Weight of the pull toward the starting pose (see :mod:`magchain.solve.inverse`);
+        Weight of the pull toward the starting pose (see :mod:`magchain.plan`);
         None: the planner's default.
     """
 

@@ -41,8 +41,8 @@ from .models.factory import build_model
 from .physics.bending import bend_angle
 from .scene import Base, Environment, UniformField
 from .scene_io import ROBOT_PARSERS, parse_scene, read_toml
+from .scenes.solvers import solver_for
 from .solve.continuation import ContinuationOptions, solve_path
-from .solve.scene_solve import solver_for
 from .validate import positive, string
 
 __all__ = [

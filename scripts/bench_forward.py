@@ -24,12 +24,12 @@ import time
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from magchain.bench.loads import SpeedRow, measure, reference_path, uniform_path, validation_path
 from magchain.bench.runner import csv_text
 from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
 from magchain.solve.forward import model_functions
 from magchain.solve.methods import METHODS
-from magchain.solve.speed import SpeedRow, measure, reference_path, uniform_path, validation_path
 
 ROOT = Path(__file__).resolve().parents[1]
 SLOW = {"scipy-slsqp", "scipy-trust-constr", "ipopt-lbfgs"}
@@ -85,7 +85,8 @@ def run(quick: bool, only: set[str] | None) -> tuple[list[SpeedRow], dict[tuple[
         cases = [c for c in cases if only is None or c.method in only]
         if not cases:
             continue
-        path = validation_path(n) if family == "validation" else uniform_path(n)
+        scene = ROOT / "problems" / "validation_down.toml"
+        path = validation_path(scene, n) if family == "validation" else uniform_path(scene, n)
         t0 = time.perf_counter()
         model = build_model(path.robot)
         model_functions(model)  # the Hessian and KKT functions every method shares

@@ -30,16 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from magchain.bench.suite import design_chain, field_env
-from magchain.fidelity import scene_params
 from magchain.outputs import write_text
 from magchain.scene import Base, Scene
+from magchain.scenes.fidelity import scene_params
+from magchain.scenes.ladder import rung_solver
 from magchain.solve.kkt import (
     constrained_response,
     dense_kkt_factor,
     kkt_factor,
     null_space_response,
 )
-from magchain.solve.ladder import rung_solver
 from magchain.solve.stability import active_set, certify_stable, reduced_hessian
 from magchain.solve.threads import single_threaded
 

@@ -32,11 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from magchain.outputs import write_json, write_text
+from magchain.plan.exact import ExactFieldPlanner, ExactStart
+from magchain.plan.planner import Planner
+from magchain.plan.problem import PlanConstraints, PlanOptions, Pose
 from magchain.scene_io import load_scene
-from magchain.solve.inverse import PlanConstraints, Planner, PlanOptions, Pose
-from magchain.solve.ladder import rung_solver
-from magchain.solve.plan_exact import ExactFieldPlanner, ExactStart
-from magchain.solve.scene_solve import solver_for
+from magchain.scenes.ladder import rung_solver
+from magchain.scenes.solvers import solver_for
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "plan_validation.toml"

@@ -26,7 +26,7 @@ import numpy as np
 
 from magchain.executor import make_executor
 from magchain.outputs import save_figure, write_json
-from magchain.plot_workspace import convergence_figure
+from magchain.plots.workspace import convergence_figure
 from magchain.references import particle_rod_bvp, tip_magnet_arc
 from magchain.workspace import (
     WorkspaceSettings,

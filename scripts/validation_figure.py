@@ -18,9 +18,9 @@ import numpy as np
 
 from magchain.errors import InputError
 from magchain.outputs import save_figure, write_json
-from magchain.plotting import draw_robot
+from magchain.plots.scene import draw_robot
 from magchain.scene_io import load_scene
-from magchain.solve.scene_solve import scene_json, solve_scene
+from magchain.scenes.solve import scene_json, solve_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from magchain.executor import make_executor
 from magchain.outputs import save_figure, write_json
-from magchain.plot_workspace import shapes_figure, workspace_figure
+from magchain.plots.workspace import shapes_figure, workspace_figure
 from magchain.workspace import WorkspaceStudy, load_workspace, run_workspace, workspace_json
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ import pytest
 from magchain.cli import main
 from magchain.commands import solve as solve_command
 from magchain.scene_io import load_scene
-from magchain.solve import scene_solve
+from magchain.scenes import solve as scene_solve
 from magchain.solve.forward import SolverOptions
 
 CONTRACT_STEP_KEYS = {

@@ -4,19 +4,23 @@ closed-form problems and on the chain, and hands every case it does not model to
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from magchain.bench.loads import uniform_path, validation_path
 from magchain.models.base import pack_params
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, UniformField
+from magchain.scenes.solvers import solver_for
 from magchain.solve.descent import PROJECTION_TOL, descend, descent_pays
 from magchain.solve.forward import ForwardSolver, SolverOptions
 from magchain.solve.methods import make_method
 from magchain.solve.newton import DESCENT_STATUS
-from magchain.solve.scene_solve import solver_for
-from magchain.solve.speed import uniform_path, validation_path
+
+VALIDATION = Path(__file__).resolve().parents[1] / "problems" / "validation_down.toml"
+"""The shipped validation scene (robot, base, magnet of the load paths)."""
 
 D, BR = 3.175e-3, 1.32
 
@@ -99,7 +103,7 @@ def test_iteration_limit_is_reported(rng):
 def test_cold_solves_of_the_validation_path_equal_ipopt(angle):
     """Along the gimbal path the cold Newton solve is the descent, and lands on IPOPT's tight
     solution (1e-12) with the same eigenvalue, in fewer iterations."""
-    path = validation_path(10)
+    path = validation_path(VALIDATION, 10)
     newton = solver_for(path.robot)
     ref = ForwardSolver(newton.model, SolverOptions(tol=1e-12))
     p = path.params(angle)
@@ -115,7 +119,7 @@ def test_cold_solves_of_the_validation_path_equal_ipopt(angle):
 def test_problems_where_the_descent_does_not_pay_go_to_ipopt_directly():
     """A 30-sphere chain (174 variables, 58 equalities) is past the descent's size: the cold
     solve is IPOPT's own, with no fallback recorded, and equals the ``ipopt`` method's."""
-    path = uniform_path(30)
+    path = uniform_path(VALIDATION, 30)
     newton = solver_for(path.robot)
     assert not descent_pays(newton.model.nx, newton.model.n_eq)
     assert descent_pays(54, 18)  # the validation chain

@@ -14,19 +14,19 @@ import pytest
 
 from magchain.cli import main
 from magchain.errors import InputError
-from magchain.fidelity import (
+from magchain.models.ball_chain import ChainRung
+from magchain.robots import BallChain
+from magchain.scene import Base, Environment, Gravity, Magnet, ModelSettings, Scene, UniformField
+from magchain.scene_io import load_scene
+from magchain.scenes.fidelity import (
     SAFETY,
     candidate_rungs,
     estimate_rungs,
     planar_scene,
     solve_with_fidelity,
 )
-from magchain.models.ball_chain import ChainRung
-from magchain.robots import BallChain
-from magchain.scene import Base, Environment, Gravity, Magnet, ModelSettings, Scene, UniformField
-from magchain.scene_io import load_scene
-from magchain.solve.ladder import rung_solver
-from magchain.solve.scene_solve import scene_json, solve_scene
+from magchain.scenes.ladder import rung_solver
+from magchain.scenes.solve import scene_json, solve_scene
 
 D_MAG, L_MAG = 76.2e-3, 38.1e-3
 
@@ -45,8 +45,8 @@ def validation(problems_dir):
 def reference(validation):
     """The validation steps by the reference: exact field, all pairs, tight re-sampling."""
     scene = replace(validation, model=ModelSettings("exact"))
-    from magchain.fidelity import scene_params as _params
-    from magchain.fidelity import solve_steps as _run  # the same continuation as solve_scene
+    from magchain.scenes.fidelity import scene_params as _params
+    from magchain.scenes.fidelity import solve_steps as _run  # the same continuation as solve_scene
 
     solver = rung_solver(scene.robot, "exact", "ipopt", (D_MAG, L_MAG), resample_tol=1e-11)
     return _run(solver, _params(scene), None)
@@ -60,8 +60,8 @@ def test_estimate_holds_for_each_rung(validation, reference, rung):
     a tenth of a diameter) it is within 25 % of the actual one, never far below it."""
     robot = validation.robot
     solver = rung_solver(robot, rung, "ipopt", (D_MAG, L_MAG))
-    from magchain.fidelity import scene_params as _params
-    from magchain.fidelity import solve_steps as _run
+    from magchain.scenes.fidelity import scene_params as _params
+    from magchain.scenes.fidelity import solve_steps as _run
 
     params = _params(validation)
     steps = _run(solver, params, None)
@@ -78,8 +78,8 @@ def test_estimate_holds_for_each_rung(validation, reference, rung):
 def test_reference_rungs_estimate_zero_and_candidates_sorted(validation):
     robot = validation.robot
     solver = rung_solver(robot, "planar-exact", "ipopt", (D_MAG, L_MAG))
-    from magchain.fidelity import rung_cost
-    from magchain.fidelity import scene_params as _params
+    from magchain.scenes.fidelity import rung_cost
+    from magchain.scenes.fidelity import scene_params as _params
 
     p0 = _params(validation)[0]
     eq = solver.solve(p0)
@@ -280,7 +280,7 @@ def test_long_chains_start_from_their_k8_twin(monkeypatch):
     neighbours, gets its k8 twin's equilibrium; the all-pairs solve from it converges to the
     same equilibrium as the cold solve from straight (where that one converges), in fewer
     iterations. Shorter chains and rungs with <= 8 neighbours get no start."""
-    import magchain.fidelity as fidelity
+    import magchain.scenes.fidelity as fidelity
     from magchain.models.base import pack_params
 
     robot = BallChain.from_remanence(12, 1e-3, 1.3)

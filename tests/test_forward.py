@@ -17,9 +17,9 @@ from magchain.models.factory import build_model
 from magchain.results import equilibrium_json
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
+from magchain.scenes.solvers import solver_for
 from magchain.solve.continuation import continue_to, solve_path
 from magchain.solve.forward import ForwardSolver, SolverOptions
-from magchain.solve.scene_solve import solver_for
 
 X = np.array([1.0, 0.0, 0.0])
 

@@ -3,14 +3,16 @@ constrained response, and continuation with them against the dense tests they re
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse.linalg
 
 import magchain.solve.stability as stability
+from magchain.bench.loads import uniform_path
 from magchain.solve.continuation import solve_path
 from magchain.solve.kkt import constrained_response, kkt_factor
-from magchain.solve.speed import uniform_path
 from magchain.solve.stability import (
     CERTIFY_MIN_NX,
     SPARSE_MIN_NX,
@@ -18,6 +20,9 @@ from magchain.solve.stability import (
     null_space,
     reduced_hessian,
 )
+
+VALIDATION = Path(__file__).resolve().parents[1] / "problems" / "validation_down.toml"
+"""The shipped validation scene (robot, base, magnet of the load paths)."""
 
 
 def _banded_problem(rng, nx: int, na: int, width: int, lowest: float):
@@ -106,7 +111,7 @@ def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monke
     from magchain.models.factory import build_model
     from magchain.solve.methods import make_method
 
-    path = uniform_path(40)
+    path = uniform_path(VALIDATION, 40)
     model = build_model(path.robot, "k3")
     assert model.nx >= CERTIFY_MIN_NX
     params = [path.params(a) for a in (30.0, 45.0, 60.0)]

@@ -5,25 +5,29 @@ from __future__ import annotations
 
 import math
 import threading
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from magchain.bench.loads import validation_path
 from magchain.errors import InputError
 from magchain.models.base import pack_params
 from magchain.models.factory import build_model
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, UniformField
+from magchain.scenes.solvers import solver_for
 from magchain.solve import codegen
 from magchain.solve.continuation import continue_to, solve_path
 from magchain.solve.fastcall import DenseCall
 from magchain.solve.forward import ForwardSolver, SolverOptions, reach_box
 from magchain.solve.methods import DEFAULT_METHOD, METHODS, Method, check_method, make_method
 from magchain.solve.newton import NEWTON_STATUS
-from magchain.solve.scene_solve import solver_for
-from magchain.solve.speed import validation_path
 from magchain.solve.stability import reduced_hessian
+
+VALIDATION = Path(__file__).resolve().parents[1] / "problems" / "validation_down.toml"
+"""The shipped validation scene (robot, base, magnet of the load paths)."""
 
 D, BR = 3.175e-3, 1.32
 
@@ -244,7 +248,7 @@ def test_cold_solves_of_the_validation_path_match_continuation():
     """From the straight chain each load of the gimbal path reaches the equilibrium that the
     continuation reaches (it is unique there), in tens of IPOPT iterations, not hundreds (the
     reach box keeps the first steps physical)."""
-    path = validation_path(10)
+    path = validation_path(VALIDATION, 10)
     solver = solver_for(path.robot, method="ipopt")
     angles = [0.0, 30.0, 45.0, 60.0, 75.0, 90.0]
     along = solve_path(solver, [path.params(a) for a in angles])
@@ -257,7 +261,7 @@ def test_cold_solves_of_the_validation_path_match_continuation():
 
 
 def test_validation_continuation_steps_take_the_newton_path():
-    path = validation_path(10)
+    path = validation_path(VALIDATION, 10)
     solver = solver_for(path.robot)  # the default method
     assert solver.name == DEFAULT_METHOD
     eq = solver.solve(path.params(0.0))

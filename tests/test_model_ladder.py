@@ -32,8 +32,8 @@ from magchain.physics.cylinder import (
 from magchain.physics.dipole import cylinder_moment, dipole_field
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
+from magchain.scenes.ladder import exact_sampler, rung_solver
 from magchain.solve.continuation import continue_to
-from magchain.solve.ladder import exact_sampler, rung_solver
 
 D_MAG, L_MAG, BR_MAG = 76.2e-3, 38.1e-3, 1.48  # the validation experiment's N52 magnet
 

@@ -14,11 +14,12 @@ import pytest
 from magchain.cli import main
 from magchain.errors import InputError
 from magchain.models.base import PARAM_SLICES
-from magchain.plot_plan import magnet_outline
+from magchain.plan.planner import Planner
+from magchain.plan.problem import PlanConstraints, PlanOptions, Pose
+from magchain.plots.plan import magnet_outline
 from magchain.scene import PlanSettings
 from magchain.scene_io import load_scene, parse_scene
-from magchain.solve.inverse import PlanConstraints, Planner, PlanOptions, Pose
-from magchain.solve.scene_solve import solver_for
+from magchain.scenes.solvers import solver_for
 
 SCENE = Path(__file__).resolve().parents[1] / "problems" / "plan_validation.toml"
 D = 3.175e-3  # sphere diameter of the validation chain (m)
@@ -370,8 +371,8 @@ def test_magnet_outline_is_to_scale(scene):
 # -- planning for the exact field -----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def exact_planner(scene, solver):
-    from magchain.solve.ladder import rung_solver
-    from magchain.solve.plan_exact import ExactFieldPlanner
+    from magchain.plan.exact import ExactFieldPlanner
+    from magchain.scenes.ladder import rung_solver
 
     mag = scene.steps[0].magnet
     exact = rung_solver(scene.robot, "exact", magnet=(mag.diameter, mag.length))
@@ -381,9 +382,9 @@ def exact_planner(scene, solver):
 def _exact_walk(scene, planner, path):
     """An independent exact-field realization of ``path``: a fresh IPOPT solver at a tight
     tolerance, continuation pose by pose from the start."""
+    from magchain.scenes.ladder import rung_solver
     from magchain.solve.continuation import continue_to
     from magchain.solve.forward import SolverOptions
-    from magchain.solve.ladder import rung_solver
 
     mag = scene.steps[0].magnet
     ref = rung_solver(

@@ -25,8 +25,8 @@ from magchain.references import particle_rod_bvp, tip_magnet_arc
 from magchain.robots import ParticleRod, TipMagnetRod, rod_second_moment
 from magchain.scene import Base, Environment, Gravity, UniformField
 from magchain.scene_io import load_scene
+from magchain.scenes.solvers import solver_for
 from magchain.solve.continuation import solve_path
-from magchain.solve.scene_solve import solver_for
 from magchain.workspace import turning_radii
 
 B = 0.04

@@ -1,6 +1,6 @@
 """``fidelity = "auto"`` against ``fidelity = "full"``: time, choice, estimated and actual error.
 
-For each scene: :func:`magchain.solve.scene_solve.solve_scene` with ``auto`` and with ``full``,
+For each scene: :func:`magchain.scenes.solve.solve_scene` with ``auto`` and with ``full``,
 each run once to build the solvers (``*_first_s``) and then ``repeats`` times more, reusing them
 (``*_s``, the median: what a script solving many scenes of one robot pays per scene) — and the
 reference (the exact field, all pairs, IPOPT at a tight tolerance, the same continuation).
@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
 
-from ..fidelity import ladder_start, magnet_shape, scene_params, solve_steps
 from ..scene import Base, ModelSettings, Scene
-from ..solve.scene_solve import solve_scene
+from ..scenes.fidelity import ladder_start, magnet_shape, scene_params, solve_steps
+from ..scenes.solve import solve_scene
 from .runner import csv_text, reference_solver, shape_error
 from .suite import design_chain, field_env, validation_env, validation_robot
 

@@ -53,14 +53,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..fidelity import dipole_range
 from ..models.base import PARAM_SLICES, pack_params
 from ..physics.cylinder import DIPOLE_ERROR_LIMIT, NEAR_FACTOR
 from ..results import Equilibrium
 from ..scene import Base, Environment, Magnet
+from ..scenes.fidelity import dipole_range
+from ..scenes.ladder import MagnetShape, rung_solver
 from ..solve.continuation import ContinuationOptions, continue_to
 from ..solve.forward import axisymmetric_loads
-from ..solve.ladder import MagnetShape, rung_solver
 from ..solve.methods import BASELINES, METHODS
 from .runner import REFERENCE_OPTIONS, csv_text
 from .suite import COMPILED_METHODS, MAGNET, design_chain, field_env, validation_robot

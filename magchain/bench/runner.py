@@ -10,7 +10,7 @@ For each case of :func:`magchain.bench.suite.bench_suite`:
    position error of the cold solution against the reference (for rods, against the reference
    centerline at the same arclength, :func:`shape_error`), ``stable_ok`` whether its
    stability verdict matches the reference's, ``estimated_error`` the model ladder's estimate at
-   the solution (:func:`magchain.fidelity.estimate_rungs`; ball chains only).
+   the solution (:func:`magchain.scenes.fidelity.estimate_rungs`; ball chains only).
 
 Timings depend on the machine and its load; the CSV records them as measured.
 """
@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from ..fidelity import estimate_rungs
 from ..models.ball_chain import ChainRung
 from ..results import Equilibrium
+from ..scenes.fidelity import estimate_rungs
+from ..scenes.ladder import MagnetShape, rung_solver
 from ..solve.forward import SolverOptions
-from ..solve.ladder import MagnetShape, rung_solver
 from ..solve.methods import BASELINES, METHODS
 from .suite import COMPILED_METHODS, EXPENSIVE_METHODS, BenchCase
 

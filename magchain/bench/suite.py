@@ -30,7 +30,7 @@ from ..models.base import pack_params
 from ..models.factory import MODEL_BUILDERS
 from ..robots import BallChain
 from ..scene import Base, Environment, Gravity, Magnet, UniformField
-from ..solve.ladder import MagnetShape
+from ..scenes.ladder import MagnetShape
 
 __all__ = [
     "COMPILED_METHODS",

@@ -111,16 +111,17 @@ def read_targets(path: str | Path) -> NDArray[np.float64]:
 
 PLAN_FIDELITIES = ("full", "exact", "auto")
 """``[model] fidelity`` values planning supports: the dipole model, or (``exact``, ``auto``)
-planning on it with the realized shape on the exact field (:mod:`magchain.solve.plan_exact`)."""
+planning on it with the realized shape on the exact field (:mod:`magchain.plan.exact`)."""
 
 
 def _planner(scene: Scene, path: str, method: str | None) -> Any:
     """The planner for ``scene``: a :class:`Planner` on the dipole model (``fidelity =
     "full"``), or an :class:`ExactFieldPlanner` around it (``"exact"``, ``"auto"``)."""
-    from ..solve.inverse import DEFAULT_METHOD, PlanConstraints, Planner, PlanOptions
-    from ..solve.ladder import rung_solver
-    from ..solve.plan_exact import ExactFieldPlanner
-    from ..solve.scene_solve import solver_for
+    from ..plan.exact import ExactFieldPlanner
+    from ..plan.planner import Planner
+    from ..plan.problem import DEFAULT_METHOD, PlanConstraints, PlanOptions
+    from ..scenes.ladder import rung_solver
+    from ..scenes.solvers import solver_for
 
     env = scene.steps[0]
     if env.magnet is None:
@@ -156,8 +157,8 @@ def _planner(scene: Scene, path: str, method: str | None) -> Any:
 def _model_json(scene: Scene, results: list[Any], corrections: list[int] | None) -> dict:
     """The ``"model"`` object of the plan JSON: which field the realized shapes used, and the
     dipole model's largest relative field error at them."""
-    from ..fidelity import dipole_range
     from ..physics.cylinder import DIPOLE_ERROR_LIMIT
+    from ..scenes.fidelity import dipole_range
 
     mag = scene.steps[0].magnet
     worst = 0.0
@@ -186,8 +187,8 @@ def _model_json(scene: Scene, results: list[Any], corrections: list[int] | None)
 
 def run(args: argparse.Namespace) -> int:
     """Plan, write JSON (and the figure); 0 if every target was reached, else 1."""
-    from ..solve.inverse import plan_json, trajectory_json
-    from ..solve.plan_exact import ExactFieldPlanner
+    from ..plan.exact import ExactFieldPlanner
+    from ..plan.output import plan_json, trajectory_json
 
     if args.target is not None and args.targets is not None:
         raise InputError("--targets", "give --target or --targets, not both")
@@ -229,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"magchain: warning: {args.scene}: {w}", file=sys.stderr)
     write_json(args.out, out)
     if args.plot:
-        from ..plot_plan import plan_figure
+        from ..plots.plan import plan_figure
 
         start_eq = start.exact if exact else start.eq
         save_figure(plan_figure(scene, results, start_eq), args.plot)

@@ -8,7 +8,7 @@ import sys
 from ..errors import InputError
 from ..outputs import check_writable, save_figure, write_json
 from ..scene_io import load_scene
-from ..solve.scene_solve import scene_json, solve_scene
+from ..scenes.solve import scene_json, solve_scene
 
 __all__ = ["register", "run"]
 
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
     if args.plot:
-        from ..plotting import solve_figure
+        from ..plots.scene import solve_figure
 
         save_figure(solve_figure(scene, result.steps), args.plot)
     return 0 if result.success else 1

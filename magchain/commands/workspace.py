@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     data = workspace_json(result)
     write_json(args.out, data)
     if args.plot:
-        from ..plot_workspace import workspace_figure
+        from ..plots.workspace import workspace_figure
 
         save_figure(workspace_figure(result), args.plot)
     if not args.quiet:

@@ -33,7 +33,7 @@ token         meaning
               every pair after the solve): a banded problem instead of a dense one.
 ``exact``     the external magnet's exact cylinder field (magpylib): the dipole field plus, at each
               sphere, an affine correction c + G·p re-sampled from the exact field and gradient at
-              the current shape until the shape stops moving (see :mod:`magchain.solve.ladder`).
+              the current shape until the shape stops moving (see :mod:`magchain.scenes.ladder`).
 ``dipole``    the magnet as a point dipole at its centre (the default, paper eq. (2)).
 ``uniform``   the magnet's exact field at the base, taken as uniform over the chain.
 ``gradient``  the magnet's exact field and gradient at the base: a field linear in position.
@@ -44,7 +44,7 @@ token         meaning
 Names are canonical in that order, e.g. ``planar-k3-uniform-noskin``; any order is accepted.
 Rungs that need numbers a scene's parameter vector does not hold (the plane, the sampled exact
 field) take them as extra parameters after the 18 of :mod:`magchain.models.base`; the model's
-``meta["augment"]`` computes them and :class:`magchain.solve.ladder.RungSolver` supplies them.
+``meta["augment"]`` computes them and :class:`magchain.scenes.ladder.RungSolver` supplies them.
 """
 
 from __future__ import annotations

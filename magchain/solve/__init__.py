@@ -1,1 +1,2 @@
-"""Solvers: forward statics (IPOPT), stability, continuation; inverse planning; sweeps."""
+"""The forward statics: the methods and their registry, the stability test, KKT responses,
+continuation and sensitivities."""

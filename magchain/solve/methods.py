@@ -116,7 +116,7 @@ METHODS: dict[str, Callable[..., Method]] = {
 :class:`~magchain.solve.forward.ForwardSolver`)."""
 
 DEFAULT_METHOD = "newton"
-"""The method ``magchain solve`` and :func:`magchain.solve.scene_solve.solver_for` use."""
+"""The method ``magchain solve`` and :func:`magchain.scenes.solvers.solver_for` use."""
 
 BASELINES = ("scipy-slsqp", "scipy-trust-constr")
 """Methods that are references for speed, not for use."""

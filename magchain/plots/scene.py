@@ -18,8 +18,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
-from .results import Equilibrium
-from .scene import Environment, Scene
+from ..results import Equilibrium
+from ..scene import Environment, Scene
 
 __all__ = ["VIEWS", "band", "draw_robot", "draw_source_arrow", "solve_figure"]
 
@@ -122,7 +122,7 @@ def draw_robot(
 
 def draw_source_arrow(ax: Axes, env: Environment, eq: Equilibrium, view: str = "side") -> None:
     """An arrow in the corner of ``ax`` along the external field at the base, labelled."""
-    from .physics.dipole import dipole_field
+    from ..physics.dipole import dipole_field
 
     i, j, _, _ = VIEWS[view]
     b = env.field_vector.copy()

@@ -3,8 +3,9 @@
 Two families of load paths, both solved by every method of :data:`magchain.solve.methods.METHODS`
 from the same start points:
 
-- :func:`validation_path`: the chain of ``problems/validation_down.toml`` (10 spheres unless asked
-  otherwise) with the N52 magnet moved along the gimbal path of the paper's Sec. IV.A,
+- :func:`validation_path`: the chain of the validation scene (``problems/validation_down.toml``,
+  passed by path; 10 spheres unless asked otherwise) with the N52 magnet moved along the gimbal
+  path of the paper's Sec. IV.A,
   p_e = (v₃ − v₁ sin ψ, 0, v₁ cos ψ − v₂), ψ from 0 to 90°.
 - :func:`uniform_path`: the same spheres, any number of them, in a uniform 10 mT field turned from
   the chain axis (+x) down to −z (ψ from 0 to 90°), with gravity: a load whose geometry does not
@@ -31,9 +32,9 @@ from ..results import Equilibrium
 from ..robots import BallChain
 from ..scene import Base, Environment, Gravity, UniformField
 from ..scene_io import load_scene
-from .continuation import continue_to, solve_path
-from .forward import ForwardSolver, SolverOptions
-from .methods import make_method
+from ..solve.continuation import continue_to, solve_path
+from ..solve.forward import ForwardSolver, SolverOptions
+from ..solve.methods import make_method
 
 __all__ = [
     "LoadPath",
@@ -44,7 +45,6 @@ __all__ = [
     "validation_path",
 ]
 
-VALIDATION_SCENE = Path(__file__).resolve().parents[2] / "problems" / "validation_down.toml"
 V1, V2, V3 = 0.15, 0.20, 0.35
 
 
@@ -71,8 +71,12 @@ class LoadPath:
         return int(self.robot.spheres)
 
 
-def validation_path(spheres: int = 10, scene: str | Path = VALIDATION_SCENE) -> LoadPath:
-    """The validation chain (``spheres`` of its spheres) and the magnet's gimbal path."""
+def validation_path(scene: str | Path, spheres: int = 10) -> LoadPath:
+    """The validation chain (``spheres`` of its spheres) and the magnet's gimbal path.
+
+    ``scene`` is the path of the validation scene (``problems/validation_down.toml`` in the
+    repository): its robot, base and magnet.
+    """
     sc = load_scene(scene)
     robot = replace(sc.robot, spheres=spheres)
     env0 = sc.steps[0]
@@ -85,11 +89,10 @@ def validation_path(spheres: int = 10, scene: str | Path = VALIDATION_SCENE) -> 
     return LoadPath("validation", robot, params)
 
 
-def uniform_path(
-    spheres: int, strength: float = 0.01, scene: str | Path = VALIDATION_SCENE
-) -> LoadPath:
+def uniform_path(scene: str | Path, spheres: int, strength: float = 0.01) -> LoadPath:
     """The validation chain's spheres, ``spheres`` of them, in a uniform field of ``strength``
-    T turned from +x toward −z, under gravity."""
+    T turned from +x toward −z, under gravity. ``scene``: the validation scene's path (its
+    robot)."""
     robot = replace(load_scene(scene).robot, spheres=spheres)
 
     def params(psi_deg: float) -> NDArray[np.float64]:

@@ -71,35 +71,28 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .models.ball_chain import (
+from ..models.ball_chain import (
     ChainRung,
     chain_state,
     energy_gradients,
     external_gradient,
     symmetry_plane,
 )
-from .models.base import N_PARAMS, PARAM_SLICES, pack_params
-from .physics.cylinder import (
+from ..models.base import N_PARAMS, PARAM_SLICES, pack_params
+from ..physics.cylinder import (
     DIPOLE_ERROR_LIMIT,
     NEAR_FACTOR,
     dipole_error,
     dipole_field_and_gradient,
 )
-from .results import Equilibrium
-from .scene import Magnet, Scene
-from .solve.continuation import ContinuationOptions, interpolate_params, solve_path
-from .solve.forward import SolverOptions, axial_generator
-from .solve.kkt import constrained_response
-from .solve.ladder import (
-    RESAMPLE_TOL,
-    MagnetShape,
-    RungSolver,
-    SpatialKKT,
-    exact_sampler,
-    rung_solver,
-)
-from .solve.methods import DEFAULT_METHOD
-from .solve.stability import active_set
+from ..results import Equilibrium
+from ..scene import Magnet, Scene
+from ..solve.continuation import ContinuationOptions, interpolate_params, solve_path
+from ..solve.forward import SolverOptions, axial_generator
+from ..solve.kkt import constrained_response
+from ..solve.methods import DEFAULT_METHOD
+from ..solve.stability import active_set
+from .ladder import RESAMPLE_TOL, MagnetShape, RungSolver, SpatialKKT, exact_sampler, rung_solver
 
 __all__ = [
     "PAYOFF",

@@ -1,41 +1,17 @@
-"""Solve a whole scene: pick the model, reuse a cached solver, run its steps by continuation."""
+"""Solve a whole scene: pick the model rung, run its steps by continuation; its JSON."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..fidelity import solve_with_fidelity
-from ..models.factory import build_model
 from ..results import Equilibrium, equilibrium_json
 from ..scene import Scene
-from .continuation import ContinuationOptions
-from .forward import ForwardSolver, SolverOptions
-from .methods import DEFAULT_METHOD, check_method, make_method
+from ..solve.continuation import ContinuationOptions
+from ..solve.forward import SolverOptions
+from .fidelity import solve_with_fidelity
 
-__all__ = ["SceneResult", "scene_json", "solve_scene", "solver_for"]
-
-_SOLVERS: dict[tuple[Any, str, SolverOptions, str], ForwardSolver] = {}
-
-
-def solver_for(
-    robot: Any,
-    rung: str = "full",
-    options: SolverOptions | None = None,
-    method: str = DEFAULT_METHOD,
-) -> ForwardSolver:
-    """The forward solver of ``robot`` at model rung ``rung``, built on first use and cached.
-
-    ``method`` names a method of :data:`magchain.solve.methods.METHODS` built on
-    :class:`ForwardSolver` (default: Newton steps for continuation, IPOPT for cold solves and
-    as the fallback); an unknown name raises :class:`~magchain.errors.InputError`.
-    """
-    opts = options or SolverOptions()
-    key = (robot, rung, opts, method)
-    if key not in _SOLVERS:
-        check_method(method)
-        _SOLVERS[key] = make_method(method, build_model(robot, rung), opts)
-    return _SOLVERS[key]
+__all__ = ["SceneResult", "scene_json", "solve_scene"]
 
 
 @dataclass(frozen=True)
@@ -49,7 +25,7 @@ class SceneResult:
     model : dict
         ``{"name": rung, "estimated_error": m, ...}``: the rung solved and its estimated largest
         sphere position error in m against the exact-field, all-pairs reference
-        (:class:`magchain.fidelity.ModelChoice`).
+        (:class:`magchain.scenes.fidelity.ModelChoice`).
     """
 
     scene: Scene

@@ -46,10 +46,11 @@ from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel
 from ..models.factory import build_model
 from ..physics.cylinder import cylinder_field_and_gradient, cylinder_remanence
 from ..results import Equilibrium
-from .fastcall import DenseCall
-from .forward import SolverOptions, axial_generator, model_functions
-from .methods import DEFAULT_METHOD, Method
-from .stability import StabilityVerdict, active_set, reduced_hessian
+from ..solve.fastcall import DenseCall
+from ..solve.forward import SolverOptions, axial_generator, model_functions
+from ..solve.methods import DEFAULT_METHOD, Method
+from ..solve.stability import StabilityVerdict, active_set, reduced_hessian
+from .solvers import solver_for
 
 _ONE = np.ones(1)
 
@@ -335,11 +336,10 @@ def rung_solver(
     """A solver (a :class:`~magchain.solve.methods.Method`) of ``robot`` at ``rung`` with
     ``method``, taking the 18 shared parameters; built on first use and cached.
 
-    The method itself comes from :func:`magchain.solve.scene_solve.solver_for` (shared cache).
+    The method itself comes from :func:`magchain.scenes.solvers.solver_for` (shared cache).
     Rungs that need no wrapper get it as is (their ``x`` is the 3-D layout); the others a
     :class:`RungSolver` around it. ``magnet`` is the magnet's (diameter, length) in m.
     """
-    from .scene_solve import solver_for  # scene_solve imports this module
 
     uses_magnet = robot.design == "ball_chain" and ChainRung.parse(rung).field in (
         "exact",

@@ -19,9 +19,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from .plotting import VIEWS, draw_robot
-from .results import Equilibrium
-from .scene import Magnet, Scene
+from ..results import Equilibrium
+from ..scene import Magnet, Scene
+from .scene import VIEWS, draw_robot
 
 __all__ = ["draw_magnet", "draw_targets", "magnet_outline", "plan_figure"]
 

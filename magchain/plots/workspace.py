@@ -18,8 +18,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
-from .plotting import band
-from .workspace import DesignWorkspace, WorkspaceResult, revolute_bound
+from ..workspace import DesignWorkspace, WorkspaceResult, revolute_bound
+from .scene import band
 
 __all__ = [
     "COLORS",
@@ -126,7 +126,7 @@ def shapes_figure(
 
 
 def _full_robot(template: Any, ws: DesignWorkspace) -> Any:
-    from .workspace import robot_at_length
+    from ..workspace import robot_at_length
 
     return robot_at_length(template, ws.sweeps[-1].length) or template
 

@@ -1,6 +1,6 @@
 """Planning for the exact field of the magnet: plan on the dipole model, correct on the exact one.
 
-The planner (:class:`magchain.solve.inverse.Planner`) needs the tip's derivatives with respect
+The planner (:class:`magchain.plan.planner.Planner`) needs the tip's derivatives with respect
 to the magnet pose, which the symbolic point-dipole model gives and the sampled exact cylinder
 field (rung ``exact``) does not. Near a large magnet the dipole model is off by a few per cent
 (2 % at the validation chain, which moves its tip by 0.2–0.3 mm, more than the 0.1 mm a plan must
@@ -36,9 +36,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..results import Equilibrium
+from ..solve.continuation import continue_to
 from ..validate import vector3
-from .continuation import continue_to
-from .inverse import Planner, PlanResult, PlanState, Pose
+from .planner import Planner
+from .problem import PlanResult, PlanState, Pose
 
 __all__ = ["MAX_CORRECTIONS", "ExactFieldPlanner", "ExactStart"]
 
@@ -72,9 +73,9 @@ def _decimate(path: Sequence[Pose], legs: int = MAX_LEGS) -> list[Pose]:
 
 class ExactFieldPlanner:
     """Plans with ``planner`` (dipole model) and realizes on ``exact`` (the exact-field solver of
-    the same robot, :func:`magchain.solve.ladder.rung_solver` at rung ``exact``).
+    the same robot, :func:`magchain.scenes.ladder.rung_solver` at rung ``exact``).
 
-    The interface is :class:`~magchain.solve.inverse.Planner`'s: :meth:`start_state`,
+    The interface is :class:`~magchain.plan.planner.Planner`'s: :meth:`start_state`,
     :meth:`plan`, :meth:`plan_trajectory`; the states passed between them are
     :class:`ExactStart`.
     """

@@ -1,0 +1,77 @@
+"""Cached building blocks of the planner: sensitivities, path-step solvers, the pose-step QP,
+and pose geometry (tangent basis, interpolation)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from ..solve.continuation import slerp
+from ..solve.forward import ForwardSolver
+from ..solve.sensitivity import KKTSensitivity
+from .problem import Pose
+
+__all__ = [
+    "STEP_MAX_ITER",
+    "interpolate_pose",
+    "qp_for",
+    "sensitivity_for",
+    "step_solver_for",
+    "tangent_basis",
+]
+
+_SENSITIVITIES: dict[int, tuple[Any, KKTSensitivity]] = {}
+_QPS: dict[int, Any] = {}
+
+
+def sensitivity_for(model: Any) -> KKTSensitivity:
+    key = id(model)
+    if key not in _SENSITIVITIES or _SENSITIVITIES[key][0] is not model:
+        _SENSITIVITIES[key] = (model, KKTSensitivity(model))
+    return _SENSITIVITIES[key][1]
+
+
+_STEP_SOLVERS: dict[int, tuple[ForwardSolver, ForwardSolver]] = {}
+STEP_MAX_ITER = 40
+"""IPOPT iteration limit of a path step's solve: a step that needs more is not continuous."""
+
+
+def step_solver_for(solver: ForwardSolver) -> ForwardSolver:
+    """``solver`` with the iteration limit of path steps (built once per solver)."""
+    key = id(solver)
+    if key not in _STEP_SOLVERS or _STEP_SOLVERS[key][0] is not solver:
+        fast = solver
+        if solver.options.max_iter > STEP_MAX_ITER:
+            fast = solver.with_options(max_iter=STEP_MAX_ITER)
+        _STEP_SOLVERS[key] = (solver, fast)
+    return _STEP_SOLVERS[key][1]
+
+
+def qp_for(n: int) -> Any:
+    """A dense 5-variable QP solver with n + 3(n − 1) constraint rows (daqp)."""
+    if n not in _QPS:
+        rows = n + 3 * (n - 1)
+        _QPS[n] = ca.conic(
+            "pose_step",
+            "daqp",
+            {"h": ca.Sparsity.dense(5, 5), "a": ca.Sparsity.dense(rows, 5)},
+            {"error_on_fail": False},
+        )
+    return _QPS[n]
+
+
+def tangent_basis(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Two unit vectors orthogonal to the unit vector ``u`` and to each other."""
+    a = np.eye(3)[int(np.argmin(np.abs(u)))]
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def interpolate_pose(a: Pose, b: Pose, s: float) -> Pose:
+    """The pose a fraction ``s`` from ``a`` to ``b``: centre linear, direction great circle."""
+    u = slerp(a.direction, b.direction, s)
+    return Pose((1.0 - s) * a.position + s * b.position, u / np.linalg.norm(u))

@@ -1,0 +1,1 @@
+"""Figures (matplotlib): a solved scene, a plan, a workspace. They draw results; none solves."""
