@@ -10,7 +10,7 @@ import pytest
 
 from magchain.errors import InputError
 from magchain.scene_io import parse_scene
-from magchain.solve.scene_solve import solve_scene
+from magchain.scenes.solve import solve_scene
 
 SCENE: dict[str, Any] = {
     "robot": {"spheres": 4, "sphere_diameter": 3.175e-3, "sphere_remanence": 1.32},
