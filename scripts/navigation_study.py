@@ -79,8 +79,13 @@ def run_case(design: str, angle: int, tube_modulus: float | None = None) -> dict
     nav = replace(nav, scene=scene, tube=tube)
     t0 = time.perf_counter()
     run = insert(nav)
-    wall = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
     forces = [s.insertion_force for s in run.steps if np.isfinite(s.insertion_force)]
+    wall = [
+        float(np.linalg.norm(c["force"]))
+        for s in run.steps
+        for c in s.equilibrium.extra.get("contacts", [])
+    ]
     last = run.steps[-1]
     pos = np.asarray(last.equilibrium.positions, dtype=float)
     return {
@@ -95,7 +100,13 @@ def run_case(design: str, angle: int, tube_modulus: float | None = None) -> dict
         "tip_branch": last.tip_branch,
         "tip_arc": last.tip_arc,
         "snaps": sum(bool(s.equilibrium.snap) for s in run.steps),
-        "time_s": wall,
+        "peak_wall_force": max(wall, default=0.0),
+        "entered_at": next(
+            (s.inserted for s in run.steps if s.tip_branch == nav.steer.target
+             and s.tip_arc >= (nav.steer.depth or 0.0)),
+            float("nan"),
+        ),
+        "time_s": elapsed,
         "robot": pos[: run.n_robot],
         "tube": pos[run.tube_rows],
     }
@@ -114,7 +125,8 @@ def _table(rows: list[dict[str, Any]], header: str) -> str:
                 cells.append("")
                 continue
             cells.append(
-                f"{r['status']}; {1e3 * r['peak_force']:.0f} mN; {1e3 * r['min_clearance']:.2f} mm"
+                f"{r['status']}; {1e3 * r['peak_force']:.0f} mN; "
+                f"{1e3 * r['min_clearance']:.2f} mm; {1e3 * r['peak_wall_force']:.0f} mN"
             )
         out.append(f"| {d} | " + " | ".join(cells) + " |")
     return "\n".join(out)
@@ -196,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{len(cases)} insertions in {wall:.1f} s wall time with {args.workers} workers "
         f"(load average {load[0]:.1f} at the end).",
         "",
-        "Each cell: status; peak insertion force; smallest wall clearance (node surface to wall).",
+        "Each cell: status; peak insertion force; smallest wall clearance (node surface to wall, "
+        "0: touching); peak wall force on one node.",
         "",
         _table(main_rows, "## Designs (tube E = 0.3 GPa)"),
     ]
@@ -204,8 +217,9 @@ def main(argv: list[str] | None = None) -> int:
         sub = [r for r in rows if r["tube_modulus"] == e]
         text += ["", _table(sub, f"## Ball chain, tube E = {e / 1e9:.1f} GPa")]
     write_text(Path(args.out).with_suffix(".md"), "\n".join(text) + "\n")
-    keys = ["design", "angle", "tube_modulus", "status", "steps", "inserted", "peak_force",
-            "min_clearance", "tip_branch", "tip_arc", "snaps", "time_s"]
+    keys = ["design", "angle", "tube_modulus", "status", "steps", "inserted", "entered_at",
+            "peak_force", "min_clearance", "peak_wall_force", "tip_branch", "tip_arc", "snaps",
+            "time_s"]
     import io
 
     buf = io.StringIO()

@@ -250,6 +250,21 @@ def _clamp(nav: NavigationScene, inserted: float, l_rob: float, l_tube: float) -
     return Base(tuple(e + (inserted - l_rob - l_tube) * u), tuple(u))
 
 
+def _clearance(lumen: Any, points: NDArray[np.float64], radii: NDArray[np.float64]) -> NDArray:
+    """Distance from each node's surface to the wall, m (``Lumen.clearance`` at its radius)."""
+    out = np.empty(len(points))
+    for r in np.unique(radii):
+        sel = radii == r
+        out[sel] = np.atleast_1d(lumen.clearance(points[sel], float(r)))
+    return out
+
+
+def _entered(nav: NavigationScene, step: InsertionStep) -> bool:
+    """The tip is in the target branch, ``depth`` (default one robot diameter) past its start."""
+    depth = nav.steer.depth or robot_diameter(nav.scene.robot)
+    return step.tip_branch == nav.steer.target and step.tip_arc >= depth
+
+
 def _stuck(steps: list[InsertionStep]) -> bool:
     if len(steps) <= STUCK_WINDOW:
         return False
@@ -319,7 +334,7 @@ def insert(
         loc = lumen.locate(tip)
         tip_branch = loc.branch
         pos = np.asarray(eq.positions, dtype=float)
-        clear = np.asarray(lumen.clearance(pos[nodes]), dtype=float) - radii
+        clear = _clearance(lumen, pos[nodes], radii)
         energy = dict(eq.energy)
         if built.tube_energy is not None:
             tube_e = e0 * float(built.tube_energy(eq.x, p_full))
@@ -338,11 +353,11 @@ def insert(
             steps[-1] = replace(step, stuck=True)
             status = "stuck"
             break
+        if nav.insertion.stop_when_entered and _entered(nav, step):
+            break
         p_prev, eq_prev = p18, eq
     if status not in ("failed", "stuck"):
-        last = steps[-1]
-        inside = last.tip_branch == nav.steer.target and last.tip_arc >= robot_diameter(robot)
-        status = "entered" if inside else "missed"
+        status = "entered" if _entered(nav, steps[-1]) else "missed"
     return InsertionRun(
         nav,
         tuple(steps),

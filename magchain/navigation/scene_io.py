@@ -25,9 +25,12 @@ NAVIGATION_TABLES = ("insertion", "tube", "steer")
 """Top-level tables a navigation scene adds to a scene."""
 
 _KEYS = {
-    "insertion": ({"start", "stop", "step"}, ("stop", "step")),
+    "insertion": ({"start", "stop", "step", "stop_when_entered"}, ("stop", "step")),
     "tube": ({"outer_diameter", "inner_diameter", "youngs_modulus", "segment_length"}, ()),
-    "steer": ({"target", "policy", "strength", "lead", "turn", "magnet_side"}, ("target",)),
+    "steer": (
+        {"target", "policy", "strength", "lead", "turn", "depth", "magnet_side"},
+        ("target",),
+    ),
 }
 
 

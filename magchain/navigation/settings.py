@@ -94,17 +94,25 @@ class Tube:
 class InsertionSettings:
     """Inserted lengths to solve: ``start``, ``start + step``, ... up to ``stop`` (m).
 
-    ``inserted`` is the arc length of robot (then tube) past the lumen entrance.
+    ``inserted`` is the arc length of robot (then tube) past the lumen entrance. With
+    ``stop_when_entered`` the insertion ends at the first step whose tip is in the target branch
+    (:attr:`SteerSettings.depth` past its first point), as an operator stops pushing once the
+    robot is in.
     """
 
     start: float = 0.0
     stop: float = 0.03
     step: float = 0.5e-3
+    stop_when_entered: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", non_negative("start", self.start))
         object.__setattr__(self, "stop", positive("stop", self.stop))
         object.__setattr__(self, "step", positive("step", self.step))
+        if not isinstance(self.stop_when_entered, bool):
+            raise InputError(
+                "stop_when_entered", f"must be true or false; instead {self.stop_when_entered!r}"
+            )
         if self.stop <= self.start:
             raise InputError(
                 "stop", f"must be > start ({self.start!r} m); instead received {self.stop!r}"
@@ -135,6 +143,9 @@ class SteerSettings:
         Path length over which the field turns from one branch's direction to the next as the
         read-out point passes their junction, m (> 0; default 2.5 mm, half the paper's channel
         width).
+    depth : float or None
+        How far past the target branch's first point the tip must be for the target to count
+        as entered, m (> 0); None: one robot diameter (sphere or rod).
     magnet_side : tuple of 3 floats or None
         Unit vector from the tip toward the magnet (the magnet is kept on that side);
         None: against the plate normal of a rectangular lumen, else −z.
@@ -146,6 +157,7 @@ class SteerSettings:
     strength: float | None = None
     lead: float = 0.0
     turn: float = 2.5e-3
+    depth: float | None = None
     magnet_side: tuple[float, float, float] | None = None
     policy: str = "path"
 
@@ -155,6 +167,8 @@ class SteerSettings:
             object.__setattr__(self, "strength", positive("strength", self.strength))
         object.__setattr__(self, "lead", non_negative("lead", self.lead))
         object.__setattr__(self, "turn", positive("turn", self.turn))
+        if self.depth is not None:
+            object.__setattr__(self, "depth", positive("depth", self.depth))
         if self.magnet_side is not None:
             object.__setattr__(self, "magnet_side", unit_vector("magnet_side", self.magnet_side))
         if self.policy not in STEER_POLICIES:
