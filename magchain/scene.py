@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .lumen.geometry import Lumen
 from .physics.dipole import cylinder_moment, cylinder_remanence
 from .validate import non_negative, positive, string, unit_vector, vector3
 
@@ -272,6 +273,9 @@ class Scene:
     name, description : str
     plan : PlanSettings
     model : ModelSettings
+    lumen : Lumen or None
+        The lumen the robot is in (wall contact), or None. It must be wider than the robot,
+        and the base must lie inside it.
     """
 
     robot: Any
@@ -281,11 +285,26 @@ class Scene:
     description: str = ""
     plan: PlanSettings = field(default_factory=PlanSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
+    lumen: Lumen | None = None
 
     def __post_init__(self) -> None:
         _set(self, "steps", tuple(self.steps))
         if not self.steps:
             raise InputError("steps", "must hold at least one step")
+        if self.lumen is not None:
+            self._check_lumen()
+
+    def _check_lumen(self) -> None:
+        """The robot fits the lumen and its base lies inside (a scene that inserts the robot
+        has no base of its own: then only the fit is checked)."""
+        lumen = self.lumen
+        if not isinstance(lumen, Lumen):
+            raise InputError("lumen", f"must be a Lumen; instead received {lumen!r}")
+        robot = self.robot
+        diameter = getattr(robot, "sphere_diameter", None) or robot.outer_diameter
+        lumen.check_robot(0.5 * diameter, "lumen")
+        if getattr(self, "insertion", None) is None:
+            lumen.check_inside(self.base.position, 0.5 * diameter, "base.position")
 
     @property
     def restarts(self) -> tuple[bool, ...]:

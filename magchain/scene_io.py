@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from .errors import InputError, SceneError
+from .lumen.parse import parse_lumen
 from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
     Base,
@@ -41,6 +42,7 @@ _TOP = {
     "steps",
     "plan",
     "model",
+    "lumen",
 }
 
 
@@ -226,8 +228,11 @@ def _model(t: Mapping[str, Any]) -> ModelSettings:
     return ModelSettings(**dict(t))
 
 
-def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
-    """A :class:`Scene` from a parsed TOML mapping; raises :class:`InputError` naming the key."""
+def parse_scene(
+    data: Mapping[str, Any], default_name: str = "scene", base_dir: Path | None = None
+) -> Scene:
+    """A :class:`Scene` from a parsed TOML mapping; raises :class:`InputError` naming the key
+    (``base_dir``: where files the scene names, e.g. a lumen branch's CSV, are looked for)."""
     if "workspace" in data or "designs" in data:
         raise InputError(
             "workspace", "this is a workspace file, not a scene: run `magchain workspace` on it"
@@ -268,6 +273,11 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         if "model" in data
         else ModelSettings()
     )
+    lumen = (
+        _within("lumen", lambda: parse_lumen(_table(data["lumen"], ""), base_dir))
+        if "lumen" in data
+        else None
+    )
     return Scene(
         robot=robot,
         base=base,
@@ -276,6 +286,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         description=description,
         plan=plan,
         model=model,
+        lumen=lumen,
     )
 
 
@@ -308,4 +319,5 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
 
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
-    return read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))
+    base_dir = Path(path).parent
+    return read_toml(path, lambda data, stem: parse_scene(data, stem, base_dir))

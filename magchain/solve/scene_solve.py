@@ -67,7 +67,13 @@ def solve_scene(
     options: SolverOptions | None = None,
     continuation: ContinuationOptions | None = None,
 ) -> SceneResult:
-    """Solve every step of ``scene`` in order, each from the previous shape."""
+    """Solve every step of ``scene`` in order, each from the previous shape (inside its lumen,
+    when it has one: :mod:`magchain.lumen.scene_solve`)."""
+    if scene.lumen is not None:
+        from ..lumen.scene_solve import solve_in_lumen  # it builds on this module's layer
+
+        steps, choice = solve_in_lumen(scene, options=options, continuation=continuation)
+        return SceneResult(scene, tuple(steps), choice.json())
     steps, choice = solve_with_fidelity(scene, options=options, continuation=continuation)
     return SceneResult(scene, tuple(steps), choice.json())
 
