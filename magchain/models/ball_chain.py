@@ -59,8 +59,10 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..physics.bending import bend_energy_sym, theta_over_sin
 from ..physics.cylinder import dipole_field_and_gradient
-from ..physics.dipole import KM, dipole_field_sym
+from ..physics.dipole import KM, dipole_coupling, dipole_coupling_sym, dipole_field_sym
+from ..physics.gravity import gravity_energy_sym
 from ..robots import BallChain
+from .assembly import Family, family_values, lagrangian_hessian
 from .base import N_PARAMS, PARAM_SLICES, SymbolicModel, split_params
 
 __all__ = [
@@ -252,9 +254,6 @@ def build_ball_chain(
     par = split_params(p)
     u1 = par["base_dir"]
     extra = p[N_PARAMS:]
-
-    lead = 3 if rung.planar else 0
-    field_extra = extra[lead : lead + n_field]
     if rung.planar:
         e2 = extra[0:3]
         x = ca.SX.sym("x", nx)
@@ -267,69 +266,36 @@ def build_ball_chain(
         off = 3 * (n - 1)
         dip = [u1] + [x[off + 3 * k : off + 3 * k + 3] for k in range(n - 1)]
 
-    # sphere-sphere: (u_i.u_j - 3 (u_i.r)(u_j.r)/r^2)/r^3 in units of E0
-    chain = ca.SX(0)
-    reach = n if rung.neighbours is None else rung.neighbours
-    for i in range(n):
-        for j in range(i + 1, min(n, i + reach + 1)):
-            r = pos[j] - pos[i]
-            r2 = ca.dot(r, r)
-            chain += (ca.dot(dip[i], dip[j]) - 3.0 * ca.dot(dip[i], r) * ca.dot(dip[j], r) / r2) / (
-                r2 * ca.sqrt(r2)
-            )
-
-    # external: -m u_i.(B + B_magnet(p_i)) in units of E0 (sphere 1's term is a constant, kept
-    # so that the reported energy is the model's)
-    external = ca.SX(0)
-    for i in range(n):
-        p_world = par["base_pos"] + d * pos[i]
-        b = par["field"]
-        if rung.field in ("dipole", "exact"):
-            b = b + dipole_field_sym(p_world - par["mag_pos"], par["mag_mom"])
-        if rung.field == "exact":
-            c = field_extra[12 * i : 12 * (i + 1)]
-            b = b + c[0:3] + ca.reshape(c[3:12], 3, 3).T @ p_world
-        elif rung.field == "uniform":
-            b = b + field_extra[0:3]
-        elif rung.field == "gradient":
-            grad = ca.reshape(field_extra[3:12], 3, 3).T
-            b = b + field_extra[0:3] + grad @ (p_world - par["base_pos"])
-        external += -(m / e0) * ca.dot(dip[i], b)
-
-    # skin: sphere 1 bends against the base direction, spheres 2..n-1 between their links
-    skin = ca.SX(0)
-    ei = robot.skin_bending_stiffness
-    if ei > 0.0 and rung.skin:
-        links = [u1] + [pos[k + 1] - pos[k] for k in range(n - 1)]
-        for k in range(n - 1):
-            skin += bend_energy_sym(links[k], links[k + 1])
-        skin = (ei / d / e0) * skin
-
+    # every term is a family of one small kernel of the spheres' blocks z_k = (X_k, u_k)
+    # (magchain.models.assembly); block n is a virtual sphere behind the base, X = -u1, so that
+    # the first skin joint bends between X_1 - X_0 and the base direction X_0 - X_n = u1
+    blocks = ca.horzcat(*[ca.vertcat(q, u) for q, u in zip(pos, dip, strict=True)])
+    blocks = ca.horzcat(blocks, ca.vertcat(-u1, ca.SX.zeros(3)))
+    fam = _families(robot, rung, p, n_field)
+    vals = {k: family_values(f, blocks, p) for k, f in fam.items()}
+    chain = ca.sum1(vals["chain"])
+    external = ca.sum1(vals["external"])
+    skin_scale = robot.skin_bending_stiffness / d / e0
+    skin = skin_scale * ca.sum1(vals["skin"]) if fam["skin"].size else ca.SX(0)
     has_gravity = robot.sphere_mass > 0.0 and rung.gravity
-    gravity = ca.SX(0)
-    if has_gravity:
-        for i in range(n):
-            p_world = par["base_pos"] + d * pos[i]
-            gravity += -(robot.sphere_mass / e0) * ca.dot(par["gravity"], p_world)
+    gravity = ca.sum1(vals["gravity"]) if has_gravity else ca.SX(0)
 
     # constraints: equalities first; the planar model has the same ones in the same order
-    eqs = [ca.dot(pos[k + 1] - pos[k], pos[k + 1] - pos[k]) - 1.0 for k in range(n - 1)]
-    eqs += [ca.dot(dip[k], dip[k]) - 1.0 for k in range(1, n)]
-    ineqs = []
-    window = n if rung.contact_window is None else rung.contact_window
-    for i in range(n):
-        for j in range(i + 2, min(n, i + window + 1)):
-            r = pos[j] - pos[i]
-            ineqs.append(ca.dot(r, r) - 1.0)
-    # catheter: sphere 2 in front of the base plane; the others outside a radius-d cylinder
-    ineqs.append(ca.dot(pos[1], u1))
-    for i in range(2, n):
-        s = ca.dot(pos[i], u1)
-        ineqs.append(ca.dot(pos[i], pos[i]) - ca.fmin(s, 0.0) ** 2 - 1.0)
-    g = ca.vertcat(*eqs, *ineqs)
-    n_eq = len(eqs)
+    order = ("contact", "unit", "apart", "catheter_first", "catheter")
+    g = ca.vertcat(*[vals[k] for k in order])
+    n_eq = fam["contact"].size + fam["unit"].size
     lbg = np.zeros(g.numel())
-    ubg = np.concatenate([np.zeros(n_eq), np.full(len(ineqs), np.inf)])
+    ubg = np.concatenate([np.zeros(n_eq), np.full(g.numel() - n_eq, np.inf)])
+
+    def hessian(sigma: ca.SX, lam: ca.SX) -> ca.SX:
+        """Hessian in x of σ·f + λᵀg, assembled from the kernels."""
+        weighted = [(fam["chain"], sigma), (fam["external"], sigma)]
+        weighted.append((fam["skin"], sigma * skin_scale))
+        start = 0
+        for k in order:
+            weighted.append((fam[k], lam[start : start + fam[k].size]))
+            start += fam[k].size
+        return lagrangian_hessian(weighted, blocks, p, x)
 
     positions = ca.horzcat(*[par["base_pos"] + d * q for q in pos]).T
     dipoles = ca.horzcat(*dip).T
@@ -358,6 +324,7 @@ def build_ball_chain(
             [np.repeat(np.arange(1, n) + 0.5, 2), np.full(2 * (n - 1), 1.5)]
         )
     return SymbolicModel(
+        lagrangian_hessian=hessian,
         name="ball_chain",
         rung=rung.name,
         x=x,
@@ -375,6 +342,81 @@ def build_ball_chain(
         initial=initial,
         meta=meta,
     )
+
+
+def _families(robot: BallChain, rung: ChainRung, p: ca.SX, n_field: int) -> dict[str, Family]:
+    """The ball chain's energy and constraint families (kernels of the blocks z = (X, u), the
+    scaled centre and unit dipole; block n is the virtual sphere behind the base), in E0 units.
+    """
+    n = robot.spheres
+    d, m = robot.sphere_diameter, robot.sphere_moment
+    e0 = KM * m * m / d**3
+    par = split_params(p)
+    lead = 3 if rung.planar else 0
+    za, zb, zc = (ca.SX.sym(name, 6) for name in ("za", "zb", "zc"))
+    none = ca.SX.sym("none", 0)
+
+    def kernel(name: str, zs: list[ca.SX], value: ca.SX, inst: ca.SX = none) -> ca.Function:
+        return ca.Function(name, [*zs, inst, p], [value])
+
+    def rows(pairs: list[tuple[int, ...]], k: int) -> NDArray[np.intp]:
+        return np.asarray(pairs, dtype=np.intp).reshape(-1, k)
+
+    reach = n if rung.neighbours is None else rung.neighbours
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, min(n, i + reach + 1))]
+    # sphere-sphere: the dipole coupling of unit dipoles at scaled distance, in units of E0
+    chain = kernel("pair", [za, zb], dipole_coupling_sym(zb[:3] - za[:3], za[3:], zb[3:]))
+
+    # external: -m u.(B + B_magnet(p)) in units of E0 (sphere 1's term is a constant, kept so
+    # that the reported energy is the model's)
+    p_world = par["base_pos"] + d * za[:3]
+    b = par["field"]
+    field_extra = p[N_PARAMS + lead : N_PARAMS + lead + n_field]
+    inst = none
+    if rung.field in ("dipole", "exact"):
+        b = b + dipole_field_sym(p_world - par["mag_pos"], par["mag_mom"])
+    if rung.field == "exact":
+        inst = ca.SX.sym("c", 12)
+        b = b + inst[0:3] + ca.reshape(inst[3:12], 3, 3).T @ p_world
+    elif rung.field == "uniform":
+        b = b + field_extra[0:3]
+    elif rung.field == "gradient":
+        grad = ca.reshape(field_extra[3:12], 3, 3).T
+        b = b + field_extra[0:3] + grad @ (p_world - par["base_pos"])
+    external = kernel("external", [za], -(m / e0) * ca.dot(za[3:], b), inst)
+    per_sphere = ca.reshape(field_extra, 12, n) if rung.field == "exact" else None
+
+    # skin: the bend between the links X_b - X_a and X_c - X_b at sphere b (1..n-1)
+    skin = kernel("bend", [za, zb, zc], bend_energy_sym(zb[:3] - za[:3], zc[:3] - zb[:3]))
+    joints = [(n, 0, 1)] + [(k - 1, k, k + 1) for k in range(1, n - 1)]
+    with_skin = robot.skin_bending_stiffness > 0.0 and rung.skin
+    with_gravity = robot.sphere_mass > 0.0 and rung.gravity
+    gravity = kernel(
+        "gravity", [za], gravity_energy_sym(robot.sphere_mass / e0, par["gravity"], p_world)
+    )
+
+    # constraints: contact and no interpenetration |X_b - X_a|^2 >= 1, unit dipoles, catheter
+    # (sphere 2 in front of the base plane; the others outside a radius-d cylinder)
+    r = zb[:3] - za[:3]
+    apart = kernel("apart", [za, zb], ca.dot(r, r) - 1.0)
+    unit = kernel("unit", [za], ca.dot(za[3:], za[3:]) - 1.0)
+    u1 = par["base_dir"]
+    first = kernel("catheter_first", [za], ca.dot(za[:3], u1))
+    s = ca.dot(za[:3], u1)
+    catheter = kernel("catheter", [za], ca.dot(za[:3], za[:3]) - ca.fmin(s, 0.0) ** 2 - 1.0)
+    window = n if rung.contact_window is None else rung.contact_window
+    far = [(i, j) for i in range(n) for j in range(i + 2, min(n, i + window + 1))]
+    return {
+        "chain": Family(chain, rows(pairs, 2)),
+        "external": Family(external, rows([(i,) for i in range(n)], 1), per_sphere),
+        "skin": Family(skin, rows(joints if with_skin else [], 3)),
+        "gravity": Family(gravity, rows([(i,) for i in range(n)] if with_gravity else [], 1)),
+        "contact": Family(apart, rows([(k, k + 1) for k in range(n - 1)], 2)),
+        "unit": Family(unit, rows([(k,) for k in range(1, n)], 1)),
+        "apart": Family(apart, rows(far, 2)),
+        "catheter_first": Family(first, rows([(1,)], 1)),
+        "catheter": Family(catheter, rows([(i,) for i in range(2, n)], 1)),
+    }
 
 
 def _straight(n: int, direction: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -490,7 +532,7 @@ def _pair_terms(st: ChainState, s: int) -> tuple[float, NDArray[np.float64], NDA
     r1 = np.sqrt(r2)
     ar, br, ab = np.sum(a * r, 1), np.sum(b * r, 1), np.sum(a * b, 1)
     inv3, inv5 = 1.0 / (r2 * r1), 1.0 / (r2 * r2 * r1)
-    energy = float(np.sum(ab * inv3 - 3.0 * ar * br * inv5))
+    energy = float(np.sum(dipole_coupling(r, a, b)))
     d_a = b * inv3[:, None] - 3.0 * (br * inv5)[:, None] * r
     d_b = a * inv3[:, None] - 3.0 * (ar * inv5)[:, None] * r
     d_r = (-3.0 * ab * inv5 + 15.0 * ar * br * inv5 / r2)[:, None] * r - 3.0 * inv5[:, None] * (

@@ -93,6 +93,13 @@ class SymbolicModel:
         J and m per unit of the scaled problem.
     initial : callable
         ``initial(p) -> x0``, the straight robot along the base direction (numbers).
+    meta : dict
+        Design- and rung-specific extras (see each builder).
+    lagrangian_hessian : callable or None
+        ``lagrangian_hessian(σ, λ) -> H``, the Hessian (nx, nx) in ``x`` of σ·objective + λᵀg
+        for symbols σ (scalar) and λ (ng,), assembled from the model's local terms
+        (:mod:`magchain.models.assembly`): O(terms) to build where differentiating the summed
+        expression costs O(terms · nx). None: solvers differentiate the expression.
     """
 
     name: str
@@ -111,6 +118,7 @@ class SymbolicModel:
     length_scale: float
     initial: Callable[[NDArray[np.float64]], NDArray[np.float64]]
     meta: dict[str, object] = field(default_factory=dict)
+    lagrangian_hessian: Callable[[ca.SX, ca.SX], ca.SX] | None = None
 
     @property
     def objective(self) -> ca.SX:

@@ -18,6 +18,8 @@ __all__ = [
     "MU_0",
     "cylinder_moment",
     "cylinder_remanence",
+    "dipole_coupling",
+    "dipole_coupling_sym",
     "dipole_energy",
     "dipole_field",
     "dipole_field_sym",
@@ -76,6 +78,20 @@ def dipole_energy(m: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     return -np.sum(np.asarray(m, dtype=float) * np.asarray(b, dtype=float), axis=-1)
 
 
+def dipole_coupling(r: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """The pair energy without μ0/4π: (a·b − 3(a·r̂)(b·r̂))/|r|³, shapes (..., 3) -> (...).
+
+    With ``r`` in units of a length d and unit dipoles ``a``, ``b`` this is the energy of the
+    pair in units of (μ0/4π)·m²/d³ (the energy scale of the ball chain model).
+    """
+    r = np.asarray(r, dtype=float)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    r2 = np.sum(r * r, axis=-1)
+    ar, br = np.sum(a * r, axis=-1), np.sum(b * r, axis=-1)
+    return (np.sum(a * b, axis=-1) - 3.0 * ar * br / r2) / (r2 * np.sqrt(r2))
+
+
 def dipole_pair_energy(r: ArrayLike, m1: ArrayLike, m2: ArrayLike) -> NDArray[np.float64]:
     """Interaction energy of two dipoles, −m2·B(r, m1), in J; ``r`` from dipole 1 to 2 in m."""
     return dipole_energy(m2, dipole_field(r, m1))
@@ -87,7 +103,12 @@ def dipole_field_sym(r: ca.SX, m: ca.SX) -> ca.SX:
     return KM * (3.0 * ca.dot(m, r) * r / r2 - m) / (r2 * ca.sqrt(r2))
 
 
+def dipole_coupling_sym(r: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
+    """CasADi version of :func:`dipole_coupling` for 3-vectors: (a·b − 3(a·r)(b·r)/r²)/|r|³."""
+    r2 = ca.dot(r, r)
+    return (ca.dot(a, b) - 3.0 * ca.dot(a, r) * ca.dot(b, r) / r2) / (r2 * ca.sqrt(r2))
+
+
 def dipole_pair_energy_sym(r: ca.SX, m1: ca.SX, m2: ca.SX) -> ca.SX:
     """CasADi version of :func:`dipole_pair_energy`: (μ0/4π)(m1·m2 − 3(m1·r̂)(m2·r̂))/|r|³."""
-    r2 = ca.dot(r, r)
-    return KM * (ca.dot(m1, m2) - 3.0 * ca.dot(m1, r) * ca.dot(m2, r) / r2) / (r2 * ca.sqrt(r2))
+    return KM * dipole_coupling_sym(r, m1, m2)

@@ -1,0 +1,159 @@
+"""Energies and constraints as families of small local terms, and their Hessian block by block.
+
+A robot's energy is a sum of local terms: one per pair of spheres, per joint, per sphere in the
+field. A :class:`Family` is one small CasADi Function, the *kernel*, of a few per-body *blocks*
+(for a ball chain a sphere's scaled centre and unit dipole, 6 numbers), applied to many tuples of
+blocks (every pair, every joint). :func:`family_values` evaluates a kernel for every tuple at once
+through ``Function.map``, and :func:`lagrangian_hessian` assembles the Hessian of a weighted sum
+of families from each kernel's own small Hessian, mapped the same way and scattered into the
+blocks it touches by one sparse matrix product.
+
+Why: differentiating the expanded sum Σ over all pairs costs one sweep over the whole expression
+per variable, O(n) sweeps of an O(n²) graph, so the Hessian of an all-pairs chain is built in
+O(n³). Assembled from the kernels, it costs O(n²), the number of pair blocks; the evaluation graph
+is the same size either way.
+
+The blocks must be affine in the decision variables x (true of every model here: the scaled
+centres and dipoles are entries of x, or in-plane coordinates times fixed vectors), so that the
+Hessian in x is Tᵀ·H_z·T with T = ∂z/∂x and H_z the Hessian in the stacked blocks z.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Family", "family_values", "lagrangian_hessian"]
+
+
+@dataclass(frozen=True)
+class Family:
+    """One kernel applied to many tuples of blocks.
+
+    Attributes
+    ----------
+    kernel : casadi.Function
+        ``kernel(z_1, ..., z_k, inst, shared) -> scalar``: k blocks (columns of the block
+        size), one column of per-instance numbers (may be empty), and the model's parameter
+        vector.
+    index : ndarray of int, shape (m, k)
+        Block numbers of each of the m instances.
+    inst : casadi.SX or None
+        Per-instance numbers, shape (n_inst, m); None when the kernel needs none.
+    """
+
+    kernel: ca.Function
+    index: NDArray[np.intp]
+    inst: ca.SX | None = None
+
+    @property
+    def size(self) -> int:
+        """Number of instances m."""
+        return int(self.index.shape[0])
+
+    def _inst(self) -> ca.SX:
+        return ca.SX(0, self.size) if self.inst is None else self.inst
+
+
+def _columns(blocks: ca.SX, idx: NDArray[np.intp]) -> ca.SX:
+    return blocks[:, [int(i) for i in idx]]
+
+
+def family_values(fam: Family, blocks: ca.SX, shared: ca.SX) -> ca.SX:
+    """The kernel of ``fam`` at every instance, shape (m, 1).
+
+    Parameters
+    ----------
+    blocks : casadi.SX, shape (block size, number of blocks)
+        Every block as a column.
+    shared : casadi.SX
+        The model's parameter vector (the kernel's last input).
+    """
+    if fam.size == 0:
+        return ca.SX(0, 1)
+    mapped = fam.kernel.map(fam.size)
+    args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
+    return mapped(*args, fam._inst(), shared).T
+
+
+def _kernel_hessian(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]:
+    """The structural nonzeros of the lower triangle of the kernel's Hessian in its blocks, as a
+    Function of the kernel's inputs, with their (row, column) in the stacked local blocks."""
+    k = kernel.n_in() - 2
+    local = [ca.SX.sym(f"z{c}", kernel.size_in(c)) for c in range(k)]
+    inst = ca.SX.sym("inst", kernel.size_in(k))
+    shared = ca.SX.sym("shared", kernel.size_in(k + 1))
+    value = kernel(*local, inst, shared)
+    hess = ca.tril(ca.hessian(value, ca.vertcat(*local))[0])  # the upper half is its mirror
+    rows, cols = hess.sparsity().get_triplet()
+    nz = ca.vertcat(*hess.nonzeros()) if hess.nnz() else ca.SX(0, 1)
+    fun = ca.Function(kernel.name() + "_hess", [*local, inst, shared], [nz])
+    return fun, np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
+
+
+def lagrangian_hessian(
+    weighted: Sequence[tuple[Family, ca.SX]],
+    blocks: ca.SX,
+    shared: ca.SX,
+    x: ca.SX,
+) -> ca.SX:
+    """The Hessian in ``x`` of Σ over families of Σₜ wₜ·kernel(instance t).
+
+    Parameters
+    ----------
+    weighted : sequence of (Family, casadi.SX)
+        Each family with its weights, shape (m, 1) (or a scalar applied to every instance).
+    blocks : casadi.SX, shape (block size, number of blocks)
+        Every block as a column, affine in ``x`` (module doc).
+    shared : casadi.SX
+        The model's parameter vector.
+    x : casadi.SX
+        The decision variables.
+
+    Returns
+    -------
+    casadi.SX, shape (nx, nx)
+        Symmetric, with the sparsity of the blocks the families couple.
+    """
+    bs, nb = blocks.shape
+    nz_total = bs * nb
+    entries: list[ca.SX] = []
+    targets: list[NDArray[np.intp]] = []
+    for fam, w in weighted:
+        m = fam.size
+        if m == 0:
+            continue
+        fun, rows, cols = _kernel_hessian(fam.kernel)
+        nnz = rows.shape[0]
+        if nnz == 0:  # a term linear in the blocks
+            continue
+        args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
+        vals = fun.map(m)(*args, fam._inst(), shared)  # (nnz, m)
+        w = ca.SX(w)
+        weights = ca.repmat(w.T if w.numel() == m else w, nnz, 1 if w.numel() == m else m)
+        weighted_vals = ca.vec(vals * weights)
+        # local row r of instance t sits in block index[t, r // bs], entry r % bs
+        grow = fam.index[:, rows // bs] * bs + rows % bs  # (m, nnz)
+        gcol = fam.index[:, cols // bs] * bs + cols % bs
+        entries.append(weighted_vals)
+        targets.append((gcol * nz_total + grow).ravel())  # column-major, matching vec(vals)
+        off = np.flatnonzero((grow != gcol).ravel())  # and the mirror of the strict lower half
+        if off.size:
+            entries.append(weighted_vals[off.tolist()])
+            targets.append((grow * nz_total + gcol).ravel()[off])
+    jac = ca.jacobian(ca.vec(blocks), x)
+    if not entries:
+        return ca.SX(x.numel(), x.numel())
+    target = np.concatenate(targets)
+    scatter = ca.DM(
+        ca.Sparsity.triplet(
+            nz_total * nz_total, target.shape[0], target.tolist(), list(range(target.shape[0]))
+        ),
+        1.0,
+    )
+    hz = ca.reshape(ca.mtimes(scatter, ca.vertcat(*entries)), nz_total, nz_total)
+    return ca.mtimes(jac.T, ca.mtimes(hz, jac))

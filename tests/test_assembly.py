@@ -1,0 +1,74 @@
+"""The Hessian assembled from the models' kernels equals the Hessian of the summed expression."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from magchain.models.assembly import Family, family_values, lagrangian_hessian
+from magchain.models.ball_chain import build_ball_chain
+from magchain.physics.dipole import KM, dipole_coupling, dipole_pair_energy
+from magchain.robots import BallChain
+
+ROBOT = BallChain(
+    spheres=6,
+    sphere_diameter=0.9e-3,
+    sphere_moment=5e-4,
+    sphere_mass=3e-6,
+    skin_youngs_modulus=42.7e3,
+    skin_thickness=0.2e-3,
+)
+
+
+@pytest.mark.parametrize(
+    "rung", ["full", "k2", "planar", "exact", "planar-k3-gradient-noskin", "uniform-nogravity"]
+)
+def test_assembled_hessian_equals_expression_hessian(rung):
+    m = build_ball_chain(ROBOT, rung=rung)
+    sigma = ca.SX.sym("sigma")
+    lam = ca.SX.sym("lam", m.g.numel())
+    assembled = m.lagrangian_hessian(sigma, lam)
+    expanded = ca.hessian(sigma * m.objective + ca.dot(lam, m.g), m.x)[0]
+    assert assembled.sparsity() == expanded.sparsity()
+    f = ca.Function("h", [m.x, m.p, sigma, lam], [ca.densify(assembled), ca.densify(expanded)])
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=m.p.numel()) * 1e-2
+    p[3:6] = [0.6, 0.0, 0.8]  # unit base direction
+    p[9:12] = [0.05, 0.02, -0.03]  # a magnet near the chain
+    p[12:15] = [1.0, -2.0, 0.5]
+    x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
+    a, b = (v.full() for v in f(x, p, 1.7, rng.normal(size=m.g.numel())))
+    assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b))
+    assert np.array_equal(a, a.T) or rung.startswith("planar")  # mirrored, not recomputed
+
+
+def test_family_values_is_the_kernel_at_each_instance():
+    za, zb = ca.SX.sym("za", 6), ca.SX.sym("zb", 6)
+    none, shared = ca.SX.sym("none", 0), ca.SX.sym("p", 1)
+    kernel = ca.Function(
+        "pair", [za, zb, none, shared], [ca.dot(za[:3], zb[3:]) * shared + ca.sum1(zb)]
+    )
+    rng = np.random.default_rng(2)
+    z = rng.normal(size=(6, 4))
+    index = np.array([[0, 1], [2, 3], [3, 0]])
+    vals = family_values(Family(kernel, index), ca.SX(ca.DM(z)), ca.SX(2.0))
+    expect = [2.0 * z[:3, i] @ z[3:, j] + z[:, j].sum() for i, j in index]
+    assert np.allclose(np.asarray(ca.evalf(vals)).ravel(), expect, rtol=1e-14)
+
+
+def test_lagrangian_hessian_of_a_linear_family_is_empty():
+    za = ca.SX.sym("za", 3)
+    x = ca.SX.sym("x", 6)
+    kernel = ca.Function("lin", [za, ca.SX.sym("n", 0), ca.SX.sym("p", 0)], [ca.sum1(za)])
+    h = lagrangian_hessian(
+        [(Family(kernel, np.array([[0], [1]])), 1.0)], ca.reshape(x, 3, 2), ca.SX(0, 1), x
+    )
+    assert h.shape == (6, 6) and h.nnz() == 0
+
+
+def test_dipole_coupling_is_the_pair_energy_in_model_units():
+    rng = np.random.default_rng(3)
+    r, a, b = rng.normal(size=(3, 5, 3))
+    # the pair energy is (μ0/4π) times the coupling for moments a and b
+    assert np.allclose(dipole_pair_energy(r, a, b), KM * dipole_coupling(r, a, b), rtol=1e-12)
