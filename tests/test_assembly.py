@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -41,6 +43,20 @@ def test_assembled_hessian_equals_expression_hessian(rung):
     a, b = (v.full() for v in f(x, p, 1.7, rng.normal(size=m.g.numel())))
     assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b))
     assert np.array_equal(a, a.T) or rung.startswith("planar")  # mirrored, not recomputed
+
+
+def test_rows_appended_to_g_are_differentiated_too():
+    m = build_ball_chain(ROBOT)
+    extra = ca.vertcat(ca.sin(m.x[0]) * m.x[7], m.x[3] ** 3)  # e.g. a lumen's wall rows
+    walled = replace(m, g=ca.vertcat(m.g, extra), lbg=np.r_[m.lbg, 0, 0], ubg=np.r_[m.ubg, 1, 1])
+    sigma = ca.SX.sym("sigma")
+    lam = ca.SX.sym("lam", walled.g.numel())
+    want = ca.hessian(sigma * walled.objective + ca.dot(lam, walled.g), walled.x)[0]
+    f = ca.Function("h", [m.x, m.p, sigma, lam], [ca.densify(walled.hessian(sigma, lam) - want)])
+    rng = np.random.default_rng(4)
+    p = np.r_[np.zeros(3), 1.0, 0.0, 0.0, rng.normal(size=12) * 1e-2]
+    diff = f(m.initial(p) + 0.2 * rng.normal(size=m.nx), p, 1.0, rng.normal(size=lam.numel()))
+    assert float(ca.mmax(ca.fabs(diff))) < 1e-9
 
 
 def test_family_values_is_the_kernel_at_each_instance():

@@ -325,6 +325,7 @@ def build_ball_chain(
         )
     return SymbolicModel(
         lagrangian_hessian=hessian,
+        hessian_rows=int(g.numel()),
         name="ball_chain",
         rung=rung.name,
         x=x,

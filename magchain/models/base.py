@@ -96,10 +96,15 @@ class SymbolicModel:
     meta : dict
         Design- and rung-specific extras (see each builder).
     lagrangian_hessian : callable or None
-        ``lagrangian_hessian(σ, λ) -> H``, the Hessian (nx, nx) in ``x`` of σ·objective + λᵀg
-        for symbols σ (scalar) and λ (ng,), assembled from the model's local terms
+        ``lagrangian_hessian(σ, λ) -> H``, the Hessian (nx, nx) in ``x`` of σ·objective + λᵀg₀
+        for symbols σ (scalar) and λ (shape (``hessian_rows``,)), g₀ the first
+        ``hessian_rows`` rows of ``g``, assembled from the model's local terms
         (:mod:`magchain.models.assembly`): O(terms) to build where differentiating the summed
-        expression costs O(terms · nx). None: solvers differentiate the expression.
+        expression costs O(terms · nx). None: differentiate the expression. Use
+        :meth:`hessian`, which adds the rows an augmentation appended to ``g``. A model derived
+        with other ``terms`` must set it to None.
+    hessian_rows : int
+        The rows of ``g`` that ``lagrangian_hessian`` covers.
     """
 
     name: str
@@ -119,11 +124,23 @@ class SymbolicModel:
     initial: Callable[[NDArray[np.float64]], NDArray[np.float64]]
     meta: dict[str, object] = field(default_factory=dict)
     lagrangian_hessian: Callable[[ca.SX, ca.SX], ca.SX] | None = None
+    hessian_rows: int = 0
 
     @property
     def objective(self) -> ca.SX:
         """Total scaled energy, the one place the terms are summed."""
         return sum(self.terms.values(), ca.SX(0))
+
+    def hessian(self, sigma: ca.SX, lam: ca.SX) -> ca.SX:
+        """The Hessian (nx, nx) in ``x`` of σ·objective + λᵀg for symbols σ and λ (ng,):
+        :attr:`lagrangian_hessian` for the rows it covers, the rest differentiated."""
+        n = self.hessian_rows
+        if self.lagrangian_hessian is None:
+            return ca.hessian(sigma * self.objective + ca.dot(lam, self.g), self.x)[0]
+        hess = self.lagrangian_hessian(sigma, lam[:n])
+        if self.g.numel() > n:
+            hess = hess + ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]
+        return hess
 
     @property
     def nx(self) -> int:

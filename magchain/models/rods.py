@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..physics.bending import bend_energy_sym
 from ..physics.dipole import dipole_field_sym
+from ..physics.gravity import gravity_energy_sym
 from ..robots import ParticleRod, TipMagnetRod
 from .base import N_PARAMS, PARAM_SLICES, SymbolicModel, split_params
 
@@ -164,7 +165,7 @@ def build_rod(
     if has_mass:
         for j, mu in enumerate(masses):
             if mu > 0.0:
-                gravity += -(mu / e0) * ca.dot(par["gravity"], mids[j])
+                gravity += gravity_energy_sym(mu / e0, par["gravity"], mids[j])
 
     rel = [lj / scale for lj in lengths]
     links = [offsets[j + 1] - offsets[j] - rel[j] * tangents[j] for j in range(n_seg)]

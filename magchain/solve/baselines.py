@@ -61,9 +61,10 @@ class ScipySolver(ForwardSolver):
         self._cons = DenseCall(ca.Function("g_jac", [x, p], [g, ca.densify(ca.jacobian(g, x))]))
         if self.algorithm == "trust-constr":
             v = ca.SX.sym("v", g.numel())
-            self._hf = DenseCall(ca.Function("hess_f", [x, p], [ca.densify(ca.hessian(f, x)[0])]))
+            hess_f = m.hessian(ca.SX(1.0), ca.SX.zeros(g.numel()))
+            self._hf = DenseCall(ca.Function("hess_f", [x, p], [ca.densify(hess_f)]))
             self._hg = DenseCall(
-                ca.Function("hess_g", [x, p, v], [ca.densify(ca.hessian(ca.dot(v, g), x)[0])])
+                ca.Function("hess_g", [x, p, v], [ca.densify(m.hessian(ca.SX(0.0), v))])
             )
 
     def _nlpsol_call(

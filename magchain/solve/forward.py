@@ -256,11 +256,9 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     )
     lam_f = ca.SX.sym("lam_f")
     lam = ca.SX.sym("lam", g.numel())
-    lagrangian = lam_f * model.objective + ca.dot(lam, g)
-    if model.lagrangian_hessian is not None:  # assembled from the model's kernels: O(n²)
-        hess, grad = model.lagrangian_hessian(lam_f, lam), ca.gradient(lagrangian, x)
-    else:
-        hess, grad = ca.hessian(lagrangian, x)
+    # assembled from the model's kernels where it has them: O(n²) for all pairs, not O(n³)
+    hess = model.hessian(lam_f, lam)
+    grad = ca.gradient(lam_f * model.objective + ca.dot(lam, g), x)
     hess_lag = ca.Function(
         "nlp_hess_l",
         [x, p, lam_f, lam],
