@@ -26,7 +26,7 @@ from magchain.models.factory import build_model
 from magchain.physics.dipole import KM
 from magchain.robots import BallChain, TipMagnetRod
 from magchain.scene import Base, Environment, Gravity, Magnet, ModelSettings, Scene, UniformField
-from magchain.solve.scene_solve import solve_scene
+from magchain.scenes.solve import solve_scene
 
 D = 3.175e-3
 W = 5e-3

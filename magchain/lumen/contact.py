@@ -151,7 +151,7 @@ class LumenStepper:
     ----------
     solver : Method
         Any method on a model returned by :func:`magchain.lumen.walls.with_walls` (or a
-        :class:`magchain.solve.ladder.RungSolver` around one, for the sampled-field rungs).
+        :class:`magchain.scenes.ladder.RungSolver` around one, for the sampled-field rungs).
     walls : Walls
         That model's ``meta["walls"]``.
     continuation : ContinuationOptions or None

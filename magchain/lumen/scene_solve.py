@@ -12,13 +12,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..fidelity import ModelChoice, _dipole_check, magnet_shape, scene_params
 from ..models.factory import build_model
 from ..results import Equilibrium
 from ..scene import Scene
+from ..scenes.fidelity import ModelChoice, _dipole_check, magnet_shape, scene_params
+from ..scenes.ladder import RungSolver
 from ..solve.continuation import ContinuationOptions
 from ..solve.forward import SolverOptions
-from ..solve.ladder import RungSolver
 from ..solve.methods import DEFAULT_METHOD, make_method
 from .contact import LumenStepper
 from .walls import node_radii, with_walls
