@@ -103,7 +103,7 @@ def test_insertion_force_is_the_derivative_of_the_minimum_energy():
     over two solves at s ± δ, at steps where the chain presses on the walls of a bend."""
     data = _scene(
         field={"strength": 0.04, "direction": [0.0, 1.0, 0.0]},
-        insertion={"start": 0.008, "stop": 0.0135, "step": 0.5e-3},
+        insertion={"start": 0.018, "stop": 0.0235, "step": 0.5e-3},
         steer={"target": "side", "policy": "fixed"},
     )
     nav = parse_navigation(data)
@@ -112,7 +112,7 @@ def test_insertion_force_is_the_derivative_of_the_minimum_energy():
     built = ins._build(nav, "newton", None)
     robot_len = nav.scene.robot.length
     checked = 0
-    for step in run.steps[-4:]:
+    for step in run.steps[2:]:
         eq = step.equilibrium
         assignment = _assignment_of(built, run, step)
         d = 1e-6
@@ -141,16 +141,16 @@ def test_insertion_force_positive_and_rising_at_a_dead_end():
     data = _scene(
         lumen={**CHANNEL, "branches": [{"name": "main", "points": [[0, 0, 0], [0.016, 0, 0]]}]},
         field=None,
-        insertion={"start": 0.010, "stop": 0.0185, "step": 0.5e-3},
+        insertion={"start": 0.010, "stop": 0.021, "step": 0.5e-3},
         steer={"target": "main", "policy": "fixed"},
     )
     run = ins.insert(parse_navigation(data))
     forces = np.array([s.insertion_force for s in run.steps])
     tips = np.array([s.equilibrium.tip[0] for s in run.steps])
-    free = tips < 0.016 - 1e-4
-    assert np.all(np.abs(forces[free]) < 1e-6), "no force before the tip meets the end"
-    pushed = forces[~free]
-    assert pushed.size >= ins.STUCK_WINDOW + 1
+    touched = np.maximum.accumulate(tips >= 0.016 - 1e-6)  # from the tip's first touch on
+    assert np.all(np.abs(forces[~touched]) < 1e-6), "no force before the tip meets the end"
+    pushed = forces[touched][1:]  # beyond the step at which it just touches
+    assert pushed.size >= ins.STUCK_WINDOW
     assert np.all(pushed > 0.0)
     assert np.all(np.diff(pushed) > 0.0)
     assert run.status == "stuck"
@@ -176,7 +176,10 @@ def test_walls_are_never_penetrated_and_the_tube_follows():
 def test_uniform_field_policy_steers_into_the_side_branch():
     """The policy's field is along the entrance first, then along the side branch; the 90 deg
     side branch is entered."""
-    data = _scene(insertion={"start": 0.008, "stop": 0.024, "step": 0.5e-3})
+    data = _scene(
+        insertion={"start": 0.008, "stop": 0.026, "step": 0.5e-3},
+        steer={"target": "side", "lead": 3e-3},
+    )
     run = ins.insert(parse_navigation(data))
     first = run.steps[0].env.field.direction
     np.testing.assert_allclose(first, [1.0, 0.0, 0.0], atol=1e-12)
@@ -210,14 +213,28 @@ def test_navigate_cli_on_a_shipped_channel(tmp_path, capsys):
     data["insertion"] = {"start": 0.015, "stop": 0.017, "step": 0.5e-3}
     scene = _write(tmp_path, data)
     out, png, gif = tmp_path / "nav.json", tmp_path / "nav.png", tmp_path / "nav.gif"
-    code = main(["navigate", str(scene), "--out", str(out), "--plot", str(png),
-                 "--animate", str(gif)])
+    code = main(
+        ["navigate", str(scene), "--out", str(out), "--plot", str(png), "--animate", str(gif)]
+    )
     doc = json.loads(out.read_text())
     assert code == 1 and doc["status"] == "missed"  # the tip has not reached the junction yet
     assert doc["target"] == "side"
     assert len(doc["steps"]) == 5
-    keys = {"inserted", "success", "stable", "snap", "positions", "dipoles", "tip", "tip_branch",
-            "contacts", "insertion_force", "field", "magnet", "tube"}
+    keys = {
+        "inserted",
+        "success",
+        "stable",
+        "snap",
+        "positions",
+        "dipoles",
+        "tip",
+        "tip_branch",
+        "contacts",
+        "insertion_force",
+        "field",
+        "magnet",
+        "tube",
+    }
     for step in doc["steps"]:
         assert keys <= set(step)
         assert len(step["positions"]) == 10
@@ -272,8 +289,9 @@ def test_insertion_lengths_cover_start_to_stop():
 def test_clamp_parameter_is_the_insertion():
     nav = parse_navigation(_scene())
     built = ins._build(nav, "newton", None)
-    p = pack_params(ins._clamp(nav, 0.01, nav.scene.robot.length, built.tube_length),
-                    nav.scene.steps[0])
+    p = pack_params(
+        ins._clamp(nav, 0.01, nav.scene.robot.length, built.tube_length), nav.scene.steps[0]
+    )
     clamp = p[PARAM_SLICES["base_pos"]]
     assert clamp[0] == pytest.approx(-0.02 + 0.01 - nav.scene.robot.length - built.tube_length)
     assert replace(nav.insertion, stop=0.02).stop == 0.02

@@ -16,13 +16,14 @@ derivative of the minimum energy with respect to the inserted length. By the env
 it is the partial derivative of the Lagrangian L = f + λᵀg with respect to the parameter that
 fixes s, at the solution: here the clamp position, F = ∂L/∂p_clamp · u_entrance. It needs no
 extra solve. It is positive while the walls (or the field) resist the insertion and climbs
-steeply at a jam; a step is ``stuck`` when the force has risen over the last
-:data:`STUCK_WINDOW` steps while the tip advanced less than :data:`STUCK_ADVANCE` of the
-inserted length, and the insertion stops there.
+steeply at a jam; a step is ``stuck`` when the force has risen at each of the last
+:data:`STUCK_WINDOW` steps while the tip advanced (along the branch it is in) less than
+:data:`STUCK_ADVANCE` of the inserted length, and the insertion stops there.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -47,6 +48,7 @@ from .steering import PathPolicy, branch_path, magnet_pose_for_field
 
 __all__ = [
     "STUCK_ADVANCE",
+    "STUCK_FORCE",
     "STUCK_WINDOW",
     "InsertionRun",
     "InsertionStep",
@@ -58,6 +60,8 @@ STUCK_WINDOW = 4
 """Steps over which a jam is judged."""
 STUCK_ADVANCE = 0.2
 """Largest tip advance, as a fraction of the inserted length over the window, of a jam."""
+STUCK_FORCE = 1e-3
+"""Least insertion force of a jam, N (a force that rises from zero by rounding is none)."""
 TUBE_MARGIN = 2
 """Tube segments modelled beyond the longest insertion (the clamp stays behind the entrance)."""
 
@@ -198,9 +202,7 @@ def _build(nav: NavigationScene, method: str, options: SolverOptions | None) -> 
     dlag_dp = ca.Function("dlag_dp", [walled.x, walled.p, lam], [ca.gradient(lag, walled.p)])
     tube_energy = None
     if nav.tube is not None:
-        tube_energy = ca.Function(
-            "tube_energy", [walled.x, walled.p], [model.meta["tube_energy"]]
-        )
+        tube_energy = ca.Function("tube_energy", [walled.x, walled.p], [model.meta["tube_energy"]])
     return _Built(
         walled, solver, walled.meta["walls"], n_robot, tube_rows, tube_length, dlag_dp, tube_energy
     )
@@ -250,6 +252,25 @@ def _clamp(nav: NavigationScene, inserted: float, l_rob: float, l_tube: float) -
     return Base(tuple(e + (inserted - l_rob - l_tube) * u), tuple(u))
 
 
+IMPERFECTION = 0.02
+"""Size of the perturbation (model lengths) with which a failed step is retried."""
+
+
+def _imperfect(
+    stepper: Any, p18: NDArray[np.float64], prev: Equilibrium, failed: Equilibrium, k: int
+) -> Equilibrium:
+    """Retry a failed step from the previous shape perturbed by :data:`IMPERFECTION` (seeded
+    by the step index): a robot pushed straight against an end or a corner has no lateral
+    motion to start from, as a perfect column has no way to buckle. A success is flagged as a
+    snap (the robot left the branch it was on)."""
+    rng = np.random.default_rng(k)
+    x0 = np.asarray(prev.x, dtype=float) + IMPERFECTION * rng.standard_normal(prev.x.shape)
+    eq = stepper.first(p18, x0=x0)
+    if not eq.success:
+        return failed
+    return replace(eq, snap=True, substeps=failed.substeps + eq.substeps)
+
+
 def _clearance(lumen: Any, points: NDArray[np.float64], radii: NDArray[np.float64]) -> NDArray:
     """Distance from each node's surface to the wall, m (``Lumen.clearance`` at its radius)."""
     out = np.empty(len(points))
@@ -270,10 +291,14 @@ def _stuck(steps: list[InsertionStep]) -> bool:
         return False
     win = steps[-STUCK_WINDOW - 1 :]
     ds = win[-1].inserted - win[0].inserted
-    tips = np.array([s.equilibrium.tip for s in win])
-    advance = float(np.sum(np.linalg.norm(np.diff(tips, axis=0), axis=1)))
+    advance = 0.0
+    for a, b in itertools.pairwise(win):  # along the branch, else the distance moved
+        if a.tip_branch == b.tip_branch:
+            advance += max(b.tip_arc - a.tip_arc, 0.0)
+        else:
+            advance += float(np.linalg.norm(b.equilibrium.tip - a.equilibrium.tip))
     forces = np.array([s.insertion_force for s in win])
-    rising = bool(np.all(np.diff(forces) > 0.0)) and forces[-1] > 0.0
+    rising = bool(np.all(np.diff(forces) > 0.0)) and forces[-1] > STUCK_FORCE
     return rising and advance < STUCK_ADVANCE * ds
 
 
@@ -327,6 +352,8 @@ def insert(
             eq = stepper.first(p18)
         else:
             eq = stepper.step(p_prev, eq_prev, p18)
+            if not eq.success:  # e.g. a straight robot pushed on end: buckle it
+                eq = _imperfect(stepper, p18, eq_prev, eq, k)
         p_full = built.walls.full(p18, stepper.assignment)
         grad = np.asarray(built.dlag_dp(eq.x, p_full, eq.lam_g)).ravel()
         force = float(e0 * grad[clamp_sl] @ u) if eq.success else float("nan")

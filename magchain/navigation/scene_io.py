@@ -42,14 +42,14 @@ def is_navigation(data: Mapping[str, Any]) -> bool:
 def _table(data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
     t = data[key]
     if not isinstance(t, Mapping):
-        raise InputError(key, f"must be a table; instead received {t!r}")
+        raise InputError("", f"must be a table; instead received {t!r}")
     allowed, required = _KEYS[key]
     for k in t:
         if k not in allowed:
-            raise InputError(f"{key}.{k}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+            raise InputError(k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
     for k in required:
         if k not in t:
-            raise InputError(f"{key}.{k}", "missing")
+            raise InputError(k, "missing")
     return t
 
 
@@ -84,7 +84,7 @@ def parse_navigation(
         raise InputError("lumen", "missing: `magchain navigate` needs a [lumen]")
     insertion = _within("insertion", lambda: InsertionSettings(**_table(data, "insertion")))
     tube = _within("tube", lambda: Tube(**_table(data, "tube"))) if "tube" in data else None
-    steer_t = dict(_table(data, "steer"))
+    steer_t = dict(_within("steer", lambda: _table(data, "steer")))
     if "policy" not in steer_t:
         steer_t["policy"] = "fixed" if data.get("steps") else "path"
     steer = _within("steer", lambda: SteerSettings(**steer_t))
@@ -128,7 +128,10 @@ def parse_navigation(
     robot = scene.robot
     _within("lumen", lambda: lumen.check_robot(_robot_radius(robot), key="lumen"))
     if tube is not None:
-        lumen.check_robot(tube.radius, key="tube.outer_diameter")
+        try:
+            lumen.check_robot(tube.radius)
+        except InputError as err:
+            raise InputError("tube.outer_diameter", err.message) from None
 
     from .steering import branch_path
 

@@ -150,10 +150,12 @@ def snapshot_steps(run: Any, count: int = 6) -> list[int]:
 
 
 def _limits(ax: Axes, run: Any) -> None:
+    """The lumen and the inserted part of the robot (the tube behind the entrance is left out)."""
     lumen = run.scene.scene.lumen
     basis = _plane(lumen)
-    pts = np.vstack([np.asarray(b.points, dtype=float) for b in lumen.branches])
-    xy = _project(pts, basis)
+    pts = [np.asarray(b.points, dtype=float) for b in lumen.branches]
+    pts += [np.asarray(s.equilibrium.positions, dtype=float)[: run.n_robot] for s in run.steps]
+    xy = _project(np.vstack(pts), basis)
     pad = 1e3 * float(np.max([_half_width(lumen, b).max() for b in lumen.branches])) + 1.0
     ax.set_xlim(xy[:, 0].min() - pad, xy[:, 0].max() + pad)
     ax.set_ylim(xy[:, 1].min() - pad, xy[:, 1].max() + pad)
@@ -184,7 +186,7 @@ def draw_insertion(ax: Axes, run: Any, indices: Sequence[int] | None = None) -> 
                 zorder=5,
             )
         ax.plot([], [], "o", color=c, label=f"{1e3 * step.inserted:.1f} mm")
-    ax.legend(fontsize=6, loc="best", title="inserted", title_fontsize=6)
+    ax.legend(fontsize=6, loc="upper right", title="inserted", title_fontsize=6)
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
 
@@ -229,37 +231,48 @@ def navigation_figure(run: Any, title: str | None = None) -> Figure:
     return fig
 
 
-def animate_insertion(run: Any, path: str, fps: int = 10, dpi: int = 90) -> None:
+def animate_insertion(run: Any, path: str, fps: int = 10, dpi: int = 80) -> None:
     """Write the insertion as a GIF (one frame per step) to ``path`` with Pillow."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    fig, ax = plt.subplots(figsize=(6, 4.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.1, top=0.92)
     lumen = run.scene.scene.lumen
+    draw_lumen(ax, lumen)
+    _limits(ax, run)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    basis = _plane(lumen)
+    title = ax.set_title("", fontsize=9)
+    arrow = {"artist": None}
 
     def frame(k: int) -> None:
-        ax.clear()
-        draw_lumen(ax, lumen)
-        _limits(ax, run)
+        for artist in [*ax.patches[len(static_patches) :], *ax.lines[len(static_lines) :]]:
+            artist.remove()
+        if arrow["artist"] is not None:
+            arrow["artist"].remove()
+            arrow["artist"] = None
         step = run.steps[k]
         _draw_shape(ax, run, step, "#4a7bb7")
         b = _field_dir(step)
         if b is not None:
-            basis = _plane(lumen)
             v = np.array([b @ basis[0], b @ basis[1]])
-            ax.annotate(
-                "",
+            arrow["artist"] = ax.annotate(
+                "B",
                 xy=(0.1 + 0.07 * v[0], 0.88 + 0.07 * v[1]),
                 xytext=(0.1, 0.88),
                 xycoords="axes fraction",
                 arrowprops={"arrowstyle": "->", "color": "navy"},
+                fontsize=7,
+                color="navy",
             )
-        ax.set_title(
-            f"inserted {1e3 * step.inserted:.1f} mm, force {1e3 * step.insertion_force:.1f} mN",
-            fontsize=9,
+        force = step.insertion_force
+        title.set_text(
+            f"inserted {1e3 * step.inserted:.1f} mm, insertion force {1e3 * force:.1f} mN"
         )
-        ax.set_xlabel("x (mm)")
-        ax.set_ylabel("y (mm)")
 
+    static_patches = list(ax.patches)
+    static_lines = list(ax.lines)
     anim = FuncAnimation(fig, frame, frames=len(run.steps), interval=1000 // fps)
     try:
         anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
