@@ -1,7 +1,7 @@
 """Benchmark of `magchain navigate`: a shipped channel insertion, step by step.
 
 Times the insertion of problems/channel_90.toml (ball chain on its Pebax tube, 30 mm of travel
-at 0.5 mm steps, the magnet steered by the path policy) and of the same scene with a uniform
+at 0.5 mm steps to the scene's stop, the magnet steered by the path policy) and of the same scene with a uniform
 field, each ``--repeats`` times in one process (the first run includes building the model and
 its solvers), and writes bench/navigate.md with the load average beside every figure.
 Usage: python scripts/bench_navigate.py [--repeats 3] [--out bench/navigate.md].
@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     from magchain.scene import UniformField
 
     nav = load_navigation(args.scene)
+    # the whole travel, not only until the target is entered
+    nav = replace(nav, insertion=replace(nav.insertion, stop_when_entered=False))
     uniform = replace(
         nav,
         scene=replace(

@@ -16,9 +16,10 @@ derivative of the minimum energy with respect to the inserted length. By the env
 it is the partial derivative of the Lagrangian L = f + λᵀg with respect to the parameter that
 fixes s, at the solution: here the clamp position, F = ∂L/∂p_clamp · u_entrance. It needs no
 extra solve. It is positive while the walls (or the field) resist the insertion and climbs
-steeply at a jam; a step is ``stuck`` when the force has risen at each of the last
-:data:`STUCK_WINDOW` steps while the tip advanced (along the branch it is in) less than
-:data:`STUCK_ADVANCE` of the inserted length, and the insertion stops there.
+steeply at a jam; a step is ``stuck`` when over the last :data:`STUCK_DIAMETERS` robot
+diameters of insertion the tip advanced (along the branch it is in) less than
+:data:`STUCK_ADVANCE` of that length while the force rose to its highest, and the insertion
+stops there.
 """
 
 from __future__ import annotations
@@ -49,15 +50,17 @@ from .steering import PathPolicy, branch_path, magnet_pose_for_field
 __all__ = [
     "STUCK_ADVANCE",
     "STUCK_FORCE",
-    "STUCK_WINDOW",
+    "STUCK_DIAMETERS",
     "InsertionRun",
     "InsertionStep",
     "insert",
     "robot_length",
 ]
 
-STUCK_WINDOW = 4
-"""Steps over which a jam is judged."""
+STUCK_DIAMETERS = 2.0
+"""Insertion length over which a jam is judged, in robot diameters (longer than the stick-slip
+of a chain rounding a corner: its tip may rest against a wall while one sphere's length of
+chain slides up behind it, then pops round)."""
 STUCK_ADVANCE = 0.2
 """Largest tip advance, as a fraction of the inserted length over the window, of a jam."""
 STUCK_FORCE = 1e-3
@@ -286,10 +289,16 @@ def _entered(nav: NavigationScene, step: InsertionStep) -> bool:
     return step.tip_branch == nav.steer.target and step.tip_arc >= depth
 
 
-def _stuck(steps: list[InsertionStep]) -> bool:
-    if len(steps) <= STUCK_WINDOW:
+def _stuck(steps: list[InsertionStep], window: float) -> bool:
+    """Whether the insertion has jammed: over the last ``window`` m of insertion the tip
+    advanced (along the branch it is in) less than :data:`STUCK_ADVANCE` of it, while the
+    force rose to its highest over the window, above :data:`STUCK_FORCE`."""
+    if len(steps) < 2 or steps[-1].inserted - steps[0].inserted < window - 1e-12:
         return False
-    win = steps[-STUCK_WINDOW - 1 :]
+    k = len(steps) - 1
+    while k > 0 and steps[-1].inserted - steps[k].inserted < window - 1e-12:
+        k -= 1
+    win = steps[k:]
     ds = win[-1].inserted - win[0].inserted
     advance = 0.0
     for a, b in itertools.pairwise(win):  # along the branch, else the distance moved
@@ -298,8 +307,8 @@ def _stuck(steps: list[InsertionStep]) -> bool:
         else:
             advance += float(np.linalg.norm(b.equilibrium.tip - a.equilibrium.tip))
     forces = np.array([s.insertion_force for s in win])
-    rising = bool(np.all(np.diff(forces) > 0.0)) and forces[-1] > STUCK_FORCE
-    return rising and advance < STUCK_ADVANCE * ds
+    rising = forces[-1] > STUCK_FORCE and forces[-1] > forces[0] and forces[-1] >= forces.max()
+    return bool(rising) and advance < STUCK_ADVANCE * ds
 
 
 def insert(
@@ -376,7 +385,7 @@ def insert(
         if not eq.success:
             status = "failed"
             break
-        if _stuck(steps):
+        if _stuck(steps, STUCK_DIAMETERS * robot_diameter(robot)):
             steps[-1] = replace(step, stuck=True)
             status = "stuck"
             break
