@@ -65,6 +65,10 @@ STUCK_ADVANCE = 0.2
 """Largest tip advance, as a fraction of the inserted length over the window, of a jam."""
 STUCK_FORCE = 1e-3
 """Least insertion force of a jam, N (a force that rises from zero by rounding is none)."""
+INSERTION_CONTINUATION = ContinuationOptions(max_depth=4)
+"""Continuation of one insertion step: a step is short (0.5 mm), so legs of 1/16 of it resolve
+a smooth branch, and a snap is found after at most 16 subdivisions instead of the 64 of
+``magchain solve``'s load steps."""
 TUBE_MARGIN = 2
 """Tube segments modelled beyond the longest insertion (the clamp stays behind the entrance)."""
 
@@ -335,7 +339,7 @@ def insert(
     t0 = time.perf_counter()
     built = _build(nav, method, options)
     build_time = time.perf_counter() - t0
-    stepper = LumenStepper(built.solver, built.walls, continuation)
+    stepper = LumenStepper(built.solver, built.walls, continuation or INSERTION_CONTINUATION)
     loads = _Loads(nav)
     lumen = nav.scene.lumen
     robot = nav.scene.robot
