@@ -144,3 +144,30 @@ def test_narrower_than_the_robot_and_outside_are_bad_input():
         lum.check_inside([0.01, 0.0015, 0.0], 1.5e-3)
     assert err.value.key == "base.position"
     lum.check_inside([0.01, 0.0009, 0.0], 1.5e-3)
+
+
+def test_piece_gradients_are_the_derivatives_of_the_rows():
+    from magchain.lumen.geometry import piece_gradients, piece_rows
+
+    lum = Lumen(
+        (
+            Branch(
+                "v",
+                [[0, 0, 0], [0.01, 0.001, 0], [0.02, 0.004, 0.002]],
+                radii=[2e-3, 1.5e-3, 1.8e-3],
+            ),
+        ),
+        cross_section="circle",
+    )
+    rect = y_junction(120.0)
+    rng = np.random.default_rng(1)
+    for lumen in (lum, rect):
+        table = lumen.piece_table(0.4e-3, 1e-3)
+        for c in table:
+            q = rng.normal(size=3)
+            grad = piece_gradients(c, q)
+            h = 1e-6
+            for k in range(3):
+                e = np.eye(3)[k] * h
+                fd = (np.array(piece_rows(c, q + e)) - np.array(piece_rows(c, q - e))) / (2 * h)
+                np.testing.assert_allclose(grad[:, k], fd, rtol=1e-6, atol=1e-6)

@@ -57,19 +57,22 @@ ACTIVE_TOL = 1e-6
 """A piece's boundary passes through a node when it is at most this far from it (model lengths)."""
 CONE_TOL = 1e-6
 """Relative residual of the cone test above which a wall force is not held by a piece."""
-TOUCH_FORCE = 1e-8
-"""Wall force (in E0 per model length) below which a node counts as free."""
 
 
 def _held_elsewhere(
-    walls: Walls, j: int, q_m: NDArray[np.float64], force: NDArray[np.float64], cand: list[int]
+    walls: Walls,
+    j: int,
+    q_m: NDArray[np.float64],
+    force: NDArray[np.float64],
+    cand: list[int],
+    dist: NDArray[np.float64],
 ) -> tuple[int, float]:
     """The candidate piece where the force ``force`` on node ``j`` at ``q_m`` fails the cone
-    test most, and by how much (-1, 0 when it passes everywhere)."""
+    test most, and by how much (-1, 0 when it passes everywhere); ``dist`` (6, pieces) the
+    node's distances in model lengths."""
     from scipy.optimize import nnls  # only when a node touches a wall near another piece
 
     scale = walls.length_scale
-    dist = walls.distances(j, q_m) / scale
     table = walls.table(j)
     f = force / np.linalg.norm(force)
     best, worst = -1, CONE_TOL
@@ -108,17 +111,17 @@ def reassign(
     """
     pos = np.asarray(positions, dtype=float)
     forces = walls.node_forces(pos, lam_g, assignment)
-    touch = TOUCH_FORCE * walls.energy_scale / walls.length_scale
     margin = HYSTERESIS * 0.5 * walls.lumen.opening()
     new = list(assignment)
     resolve = False
+    dist_all = walls.all_distances(pos) / walls.length_scale
     for j, i in enumerate(walls.nodes):
         cur = assignment[j]
         if cur == FREE_PIECE:
             continue
-        depth = np.min(walls.distances(j, pos[i]), axis=0)
+        depth = walls.length_scale * np.min(dist_all[j], axis=0)
         f = forces[j]
-        if float(np.linalg.norm(f)) <= touch:
+        if not np.any(f):
             best = int(np.argmax(depth))
             if depth[best] > depth[cur] + margin:
                 new[j] = best
@@ -127,7 +130,7 @@ def reassign(
         cand = [k for k in np.flatnonzero(depth >= -inside) if k != cur]
         if not cand:
             continue
-        k, _ = _held_elsewhere(walls, j, pos[i], f, [int(c) for c in cand])
+        k, _ = _held_elsewhere(walls, j, pos[i], f, [int(c) for c in cand], dist_all[j])
         if k >= 0:
             new[j] = k
             resolve = True
@@ -136,12 +139,8 @@ def reassign(
 
 def initial_assignment(walls: Walls, positions: NDArray[np.float64]) -> Assignment:
     """Every constrained node in the piece that holds it most deeply (nearest, if outside all)."""
-    pos = np.asarray(positions, dtype=float)
-    out = []
-    for j, i in enumerate(walls.nodes):
-        depth = np.min(walls.distances(j, pos[i]), axis=0)
-        out.append(int(np.argmax(depth)))
-    return tuple(out)
+    depth = np.min(walls.all_distances(positions), axis=1)
+    return tuple(int(k) for k in np.argmax(depth, axis=1))
 
 
 class LumenStepper:
@@ -247,8 +246,7 @@ class LumenStepper:
             nxt = self.solver.solve(self.params(p_head), eq.x, lam)
             extra_time += nxt.solve_time_s
             eq = nxt
-        touch = TOUCH_FORCE * self.walls.energy_scale / self.walls.length_scale
-        contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment, touch)
+        contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment)
         extra = {**eq.extra, "contacts": [c.json() for c in contacts]}
         return replace(
             eq,

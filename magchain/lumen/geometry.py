@@ -57,6 +57,7 @@ __all__ = [
     "Lumen",
     "Piece",
     "piece_distances",
+    "piece_gradients",
     "piece_rows",
 ]
 
@@ -115,25 +116,46 @@ def piece_rows(c: Sequence[Any], q: Sequence[Any]) -> list[Any]:
 
 
 def piece_distances(table: NDArray[np.float64], q: ArrayLike) -> NDArray[np.float64]:
-    """Signed distances (model lengths, >= 0 inside) from a node centre ``q`` to the six
-    boundaries of every piece of ``table`` (shape (P, :data:`PIECE_PARAMS`)), shape (6, P): the
-    rows of :func:`piece_rows` as distances (a slab: h − |a|; a circle: (ρ(s) − |lat|)·cos α
-    for a wall of slope tan α = ρ1)."""
-    c = np.asarray(table, dtype=float).T
+    """Signed distances (model lengths, >= 0 inside) from node centres ``q`` (shape (3,) or
+    (N, 3)) to the six boundaries of every piece of ``table`` (shape (P, :data:`PIECE_PARAMS`)),
+    shape (6, P) or (N, 6, P): the rows of :func:`piece_rows` as distances (a slab: h − |a|; a
+    circle: (ρ(s) − |lat|)·cos α for a wall of slope tan α = ρ1)."""
+    c = np.asarray(table, dtype=float)
     x = np.asarray(q, dtype=float)
     out = []
     for o in (0, _PRISM):
-        s = _dot(c[o : o + 3], x) - c[o + 3]
-        a = _dot(c[o + 4 : o + 7], x) - c[o + 7]
-        b = _dot(c[o + 8 : o + 11], x) - c[o + 11]
+        s = x @ c[:, o : o + 3].T - c[:, o + 3]
+        a = x @ c[:, o + 4 : o + 7].T - c[:, o + 7]
+        b = x @ c[:, o + 8 : o + 11].T - c[:, o + 11]
+        wc, rho1 = c[:, o + 12], c[:, o + 14]
+        rho = c[:, o + 13] + rho1 * s
+        circ = (rho - np.sqrt(a * a + b * b)) / np.sqrt(1.0 + rho1 * rho1)
+        slab = c[:, o + 15] - np.abs(a)
+        out.append(np.where(wc > 0.5, circ, slab))
+        out.append(c[:, o + 16] - np.abs(b))
+    for o in (2 * _PRISM, 2 * _PRISM + 4):
+        out.append(x @ c[:, o : o + 3].T - c[:, o + 3])
+    return np.stack(out, axis=-2)
+
+
+def piece_gradients(c: NDArray[np.float64], q: ArrayLike) -> NDArray[np.float64]:
+    """∂rows/∂q of :func:`piece_rows` for one piece's numbers ``c`` at ``q`` (model lengths),
+    shape (6, 3)."""
+    c = np.asarray(c, dtype=float)
+    x = np.asarray(q, dtype=float)
+    out = []
+    for o in (0, _PRISM):
+        t, u, v = c[o : o + 3], c[o + 4 : o + 7], c[o + 8 : o + 11]
+        s = t @ x - c[o + 3]
+        a = u @ x - c[o + 7]
+        b = v @ x - c[o + 11]
         wc, rho1 = c[o + 12], c[o + 14]
         rho = c[o + 13] + rho1 * s
-        circ = (rho - np.sqrt(a * a + b * b)) / np.sqrt(1.0 + rho1 * rho1)
-        slab = c[o + 15] - np.abs(a)
-        out.append(np.where(wc > 0.5, circ, slab))
-        out.append(c[o + 16] - np.abs(b))
+        circ = 2.0 * rho * rho1 * t - 2.0 * a * u - 2.0 * b * v
+        out.append(c[o + 17] * (wc * circ + (1.0 - wc) * (-2.0 * a * u)))
+        out.append(c[o + 18] * (-2.0 * b * v))
     for o in (2 * _PRISM, 2 * _PRISM + 4):
-        out.append(_dot(c[o : o + 3], x) - c[o + 3])
+        out.append(c[o : o + 3].copy())
     return np.asarray(out)
 
 
@@ -692,7 +714,8 @@ class Lumen:
         the wall's slope is accounted for).
         """
         pts = np.atleast_2d(np.asarray(points, dtype=float))
-        out = np.array([float(np.max(self.depths(q, radius))) for q in pts])
+        table = self.piece_table(radius, 1.0)
+        out = np.max(np.min(piece_distances(table, pts), axis=1), axis=1)
         return out if np.ndim(points) > 1 else out[:1].reshape(())
 
     def locate(self, point: ArrayLike) -> Location:

@@ -37,10 +37,16 @@ from .geometry import (
     Lumen,
     free_piece_params,
     piece_distances,
+    piece_gradients,
     piece_rows,
 )
 
 __all__ = ["Assignment", "Contact", "Walls", "node_radii", "with_walls"]
+
+TOUCH_GAP = 1e-6
+"""A wall row touches its node when the node is at most this far from it (model lengths)."""
+TOUCH_MULTIPLIER = 1e-8
+"""Least multiplier (E0 per model length) of a wall row that pushes its node."""
 
 Assignment = tuple[int, ...]
 """The piece of every constrained node (an index into ``Lumen.pieces``, or FREE_PIECE)."""
@@ -111,7 +117,6 @@ class Walls:
     g_start: int
     sampled: bool = False
     current: list[NDArray[np.float64]] = field(default_factory=list, repr=False)
-    _jac: Any = field(default=None, repr=False)
 
     @property
     def n_params(self) -> int:
@@ -156,25 +161,42 @@ class Walls:
         q = np.asarray(point_m, dtype=float) / self.length_scale
         return self.length_scale * piece_distances(self.table(j), q)
 
+    def all_distances(self, positions: ArrayLike) -> NDArray[np.float64]:
+        """Signed distances in m from every constrained node (rows ``nodes`` of ``positions``,
+        m) to the six boundaries of every piece, shape (len(nodes), 6, len(pieces))."""
+        pos = np.asarray(positions, dtype=float)[list(self.nodes)] / self.length_scale
+        out = np.empty((len(self.nodes), 6, len(self.lumen.pieces)))
+        for r in np.unique(self.radii):
+            sel = np.flatnonzero(self.radii == r)
+            table = self.lumen.piece_table(float(r), self.length_scale)
+            out[sel] = piece_distances(table, pos[sel])
+        return self.length_scale * out
+
     def row_gradients(self, c: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
         """∂rows/∂q (6, 3) of a piece's numbers ``c`` at ``q`` (model lengths)."""
-        return np.asarray(self._jac(q, c), dtype=float)
+        return piece_gradients(c, q)
 
     def node_forces(
         self, positions: ArrayLike, lam_g: ArrayLike, assignment: Sequence[int]
     ) -> NDArray[np.float64]:
-        """The wall's force in N on every constrained node, shape (len(nodes), 3)."""
+        """The wall's force in N on every constrained node, shape (len(nodes), 3): the rows
+        through the node (within :data:`TOUCH_GAP`) that push (multiplier below
+        −:data:`TOUCH_MULTIPLIER`); the others' multipliers are the solver's noise."""
         pos = np.asarray(positions, dtype=float)
         lam = np.asarray(lam_g, dtype=float)
         out = np.zeros((len(self.nodes), 3))
-        free = free_piece_params()
         for j, (i, k) in enumerate(zip(self.nodes, assignment, strict=True)):
             lj = lam[self.rows_of(j)]
-            if k == FREE_PIECE or not np.any(lj):
+            if k == FREE_PIECE or not np.any(lj < -TOUCH_MULTIPLIER):
                 continue
-            c = free if k == FREE_PIECE else self.table(j)[k]
-            grad = self.row_gradients(c, pos[i] / self.length_scale)
-            out[j] = -(self.energy_scale / self.length_scale) * (lj @ grad)
+            c = self.table(j)[k]
+            q = pos[i] / self.length_scale
+            gap = np.asarray(piece_rows(c, q), dtype=float)
+            use = (lj < -TOUCH_MULTIPLIER) & (gap < TOUCH_GAP)
+            if not np.any(use):
+                continue
+            grad = self.row_gradients(c, q)
+            out[j] = -(self.energy_scale / self.length_scale) * (lj[use] @ grad[use])
         return out
 
     def contacts(
@@ -184,15 +206,15 @@ class Walls:
         assignment: Sequence[int],
         min_force: float = 0.0,
     ) -> list[Contact]:
-        """The nodes a wall touches (force above ``min_force`` N, and not zero), in node order."""
+        """The nodes a wall touches (:meth:`node_forces` not zero, above ``min_force`` N), in
+        node order."""
         forces = self.node_forces(positions, lam_g, assignment)
         pieces = self.lumen.pieces
         out = []
-        scale = max(float(np.max(np.linalg.norm(forces, axis=1), initial=0.0)), 1e-300)
         for j, (i, k) in enumerate(zip(self.nodes, assignment, strict=True)):
             f = forces[j]
             nf = float(np.linalg.norm(f))
-            if k == FREE_PIECE or nf <= max(min_force, 1e-12 * scale) or nf == 0.0:
+            if k == FREE_PIECE or nf == 0.0 or nf <= min_force:
                 continue
             out.append(Contact(int(i), pieces[k].branch, f))
         return out
@@ -241,20 +263,6 @@ def with_walls(
         q = model.positions[i, :].T / scale
         c = pw[j * PIECE_PARAMS : (j + 1) * PIECE_PARAMS]
         rows.extend(piece_rows([c[k] for k in range(PIECE_PARAMS)], [q[0], q[1], q[2]]))
-    qs = ca.SX.sym("q", 3)
-    cs = ca.SX.sym("c", PIECE_PARAMS)
-    jac = ca.Function(
-        "wall_jacobian",
-        [qs, cs],
-        [
-            ca.jacobian(
-                ca.vertcat(
-                    *piece_rows([cs[k] for k in range(PIECE_PARAMS)], [qs[0], qs[1], qs[2]])
-                ),
-                qs,
-            )
-        ],
-    )
     n_p = int(model.p.numel())
     walls = Walls(
         lumen=lumen,
@@ -265,7 +273,6 @@ def with_walls(
         p_start=n_p,
         g_start=int(model.g.numel()),
         sampled=model.meta.get("augment") is not None,
-        _jac=jac,
     )
     n_rows = len(rows)
     meta = dict(model.meta)
