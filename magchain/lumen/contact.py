@@ -87,8 +87,11 @@ def _held_elsewhere(
             if not np.any(keep):
                 res = 1.0
             else:
-                normals = (grad[keep] / nrm[keep, None]).T
-                res = float(nnls(normals, f)[1])
+                normals = grad[keep] / nrm[keep, None]
+                if float(np.max(normals @ f)) >= 1.0 - 0.5 * CONE_TOL**2:
+                    res = 0.0  # along one of the normals (one wall, the common case)
+                else:
+                    res = float(nnls(normals.T, f)[1])
         if res > worst:
             best, worst = k, res
     return best, worst
@@ -99,8 +102,10 @@ def reassign(
     positions: NDArray[np.float64],
     lam_g: NDArray[np.float64],
     assignment: Assignment,
+    forces: NDArray[np.float64] | None = None,
 ) -> tuple[Assignment, bool]:
-    """The rule of the module doc applied once to a solved shape.
+    """The rule of the module doc applied once to a solved shape (``forces``: the wall forces
+    of :meth:`Walls.node_forces` there, when already computed).
 
     Returns
     -------
@@ -110,27 +115,30 @@ def reassign(
         Some node a wall touches moved (the shape must be solved again).
     """
     pos = np.asarray(positions, dtype=float)
-    forces = walls.node_forces(pos, lam_g, assignment)
-    margin = HYSTERESIS * 0.5 * walls.lumen.opening()
+    if forces is None:
+        forces = walls.node_forces(pos, lam_g, assignment)
+    margin = HYSTERESIS * 0.5 * walls.lumen.opening() / walls.length_scale
     new = list(assignment)
     resolve = False
     dist_all = walls.all_distances(pos) / walls.length_scale
+    depths = np.min(dist_all, axis=1)
+    best_all = np.argmax(depths, axis=1)
+    touching = np.any(forces != 0.0, axis=1)
     for j, i in enumerate(walls.nodes):
         cur = assignment[j]
         if cur == FREE_PIECE:
             continue
-        depth = walls.length_scale * np.min(dist_all[j], axis=0)
-        f = forces[j]
-        if not np.any(f):
-            best = int(np.argmax(depth))
+        depth = depths[j]
+        if not touching[j]:
+            best = int(best_all[j])
             if depth[best] > depth[cur] + margin:
                 new[j] = best
             continue
-        inside = INSIDE_TOL * walls.length_scale
-        cand = [k for k in np.flatnonzero(depth >= -inside) if k != cur]
+        cand = [k for k in np.flatnonzero(depth >= -INSIDE_TOL) if k != cur]
         if not cand:
             continue
-        k, _ = _held_elsewhere(walls, j, pos[i], f, [int(c) for c in cand], dist_all[j])
+        cand_k = [int(c) for c in cand]
+        k, _ = _held_elsewhere(walls, j, pos[i], forces[j], cand_k, dist_all[j])
         if k >= 0:
             new[j] = k
             resolve = True
@@ -230,10 +238,13 @@ class LumenStepper:
         extra_time = 0.0
         self.rounds = 0
         assert self.assignment is not None
+        forces = None
         while eq.success and self.rounds < self.max_rounds:
-            new, resolve = reassign(self.walls, eq.positions, eq.lam_g, self.assignment)
+            forces = self.walls.node_forces(eq.positions, eq.lam_g, self.assignment)
+            new, resolve = reassign(self.walls, eq.positions, eq.lam_g, self.assignment, forces)
             if new == self.assignment:
                 break
+            forces = None
             lam = np.array(eq.lam_g, dtype=float)
             for j, (a, b) in enumerate(zip(self.assignment, new, strict=True)):
                 if a != b:
@@ -246,7 +257,7 @@ class LumenStepper:
             nxt = self.solver.solve(self.params(p_head), eq.x, lam)
             extra_time += nxt.solve_time_s
             eq = nxt
-        contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment)
+        contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment, forces=forces)
         extra = {**eq.extra, "contacts": [c.json() for c in contacts]}
         return replace(
             eq,

@@ -10,6 +10,7 @@ solve. Every step's result carries ``extra["contacts"]``.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from ..models.factory import build_model
@@ -24,6 +25,10 @@ from .contact import LumenStepper
 from .walls import node_radii, with_walls
 
 __all__ = ["lumen_solver", "solve_in_lumen"]
+
+WALL_OPTIONS = {"newton_active_updates": 3}
+"""Solver options of solves in a lumen: contacts open and close often along a path, and a Newton
+step retried on the updated active set is far cheaper than IPOPT."""
 
 _CACHE: dict[tuple[Any, ...], tuple[Any, Any]] = {}
 
@@ -40,7 +45,7 @@ def lumen_solver(
         model = build_model(robot, rung)
         walled = with_walls(model, lumen, node_radii(robot, model))
         walls = walled.meta["walls"]
-        solver = make_method(method, walled, options)
+        solver = make_method(method, walled, replace(options or SolverOptions(), **WALL_OPTIONS))
         if walls.sampled:
             solver = RungSolver(robot, solver, shape)
         _CACHE[key] = (solver, walls, lumen)

@@ -185,9 +185,11 @@ class Walls:
         pos = np.asarray(positions, dtype=float)
         lam = np.asarray(lam_g, dtype=float)
         out = np.zeros((len(self.nodes), 3))
-        for j, (i, k) in enumerate(zip(self.nodes, assignment, strict=True)):
-            lj = lam[self.rows_of(j)]
-            if k == FREE_PIECE or not np.any(lj < -TOUCH_MULTIPLIER):
+        rows = lam[self.g_start : self.g_start + self.n_rows].reshape(-1, ROWS_PER_NODE)
+        for j in np.flatnonzero(np.any(rows < -TOUCH_MULTIPLIER, axis=1)):
+            i, k = self.nodes[j], assignment[j]
+            lj = rows[j]
+            if k == FREE_PIECE:
                 continue
             c = self.table(j)[k]
             q = pos[i] / self.length_scale
@@ -205,10 +207,12 @@ class Walls:
         lam_g: ArrayLike,
         assignment: Sequence[int],
         min_force: float = 0.0,
+        forces: NDArray[np.float64] | None = None,
     ) -> list[Contact]:
         """The nodes a wall touches (:meth:`node_forces` not zero, above ``min_force`` N), in
-        node order."""
-        forces = self.node_forces(positions, lam_g, assignment)
+        node order (``forces``: those node forces, when already computed)."""
+        if forces is None:
+            forces = self.node_forces(positions, lam_g, assignment)
         pieces = self.lumen.pieces
         out = []
         for j, (i, k) in enumerate(zip(self.nodes, assignment, strict=True)):

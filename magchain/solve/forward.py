@@ -90,6 +90,10 @@ class SolverOptions:
     newton_max_step : float
         Newton method: largest change of a scaled variable in one iteration before the step
         is handed to IPOPT (a step that long is not a local correction).
+    newton_active_updates : int
+        Newton method: how many times a continuation step whose active set changed (a contact
+        opened or closed) is retried on the updated set before it is handed to IPOPT (default
+        0: handed over at once; solves in a lumen use a few).
     descent_max_iter : int
         Newton method, solves without multipliers (:mod:`magchain.solve.descent`): iterations
         before the solve is handed to IPOPT.
@@ -109,6 +113,7 @@ class SolverOptions:
     newton_tol: float = 1e-10
     newton_max_iter: int = 10
     newton_max_step: float = 0.5
+    newton_active_updates: int = 0
     descent_max_iter: int = 60
     descent_max_step: float = 4.0
 

@@ -183,7 +183,7 @@ class NewtonSolver(ForwardSolver):
             Why Newton gave up (empty when it did not).
         """
         o, model = self.options, self.model
-        nx, lbg, n_eq = model.nx, model.lbg, model.n_eq
+        lbg, n_eq = model.lbg, model.n_eq
         x = x.copy()
         lam = lam.copy()
         cached = self._last_kkt
@@ -192,41 +192,73 @@ class NewtonSolver(ForwardSolver):
         else:
             hess, jac, g, _ = self.kkt(x, p, lam)
         active = active_set(g, lbg, lam, n_eq)
+        for update in range(o.newton_active_updates + 1):
+            found, reason, end = self._newton_on(p, x, lam, active, hess, jac, certify)
+            if found is not None or end is None or update == o.newton_active_updates:
+                return found, reason
+            # the active set changed: drop the inequalities that pull, add the violated ones,
+            # and go on from where this iteration ended (a primal-dual active-set update)
+            x, lam, g = end
+            ineq = np.arange(lbg.shape[0]) >= n_eq
+            opens = ineq & active & (lam > ACTIVE_MULTIPLIER)
+            closes = ineq & ~active & (g - lbg < -o.feasibility_tol)
+            active = (active & ~opens) | closes
+            lam[opens] = 0.0
+            hess, jac, g, _ = self.kkt(x, p, lam)
+        return None, "active set changed"
+
+    def _newton_on(
+        self,
+        p: NDArray[np.float64],
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        active: NDArray[np.bool_],
+        hess: NDArray[np.float64],
+        jac: NDArray[np.float64],
+        certify: bool,
+    ) -> tuple[Found | None, str, tuple[NDArray[np.float64], ...] | None]:
+        """Newton's method on the KKT system of the active set ``active`` from (``x``, ``lam``)
+        (:meth:`newton`); the third value is (x, λ, g) where it ended when it converged on a
+        set that turned out wrong (an inequality pulls or one is violated), else None."""
+        o, model = self.options, self.model
+        nx, lbg, n_eq = model.nx, model.lbg, model.n_eq
+        x = x.copy()
+        lam = lam.copy()
         lam[~active] = 0.0
         idx = np.flatnonzero(active)
         lu = kkt_factor(hess, jac[idx])
         if lu is None:
-            return None, "singular KKT matrix"
+            return None, "singular KKT matrix", None
         last = np.inf
         for it in range(o.newton_max_iter + 1):
             grad, g = self._residual_call(x, p, lam)
             r = np.concatenate([grad, g[idx] - lbg[idx]])
             res = float(np.max(np.abs(r)))
             if not np.isfinite(res):
-                return None, "non-finite residual"
+                return None, "non-finite residual", None
             if res <= o.newton_tol:
                 break
             if it == o.newton_max_iter:
-                return None, "no convergence"
+                return None, "no convergence", None
             if res > 0.1 * last:  # the chord is too old: a true Newton step
                 hess, jac, _, _ = self.kkt(x, p, lam)
                 lu = kkt_factor(hess, jac[idx])
                 if lu is None:
-                    return None, "singular KKT matrix"
+                    return None, "singular KKT matrix", None
             last = res
             step = lu(-r)
             dx = step[:nx]
             if not np.all(np.isfinite(step)) or float(np.max(np.abs(dx))) > o.newton_max_step:
-                return None, "step too long"
+                return None, "step too long", None
             x += dx
             lam[idx] += step[nx:]
         ineq = idx[idx >= n_eq]
         if ineq.size and float(np.max(lam[ineq])) > ACTIVE_MULTIPLIER:
-            return None, "active set changed (a contact opens)"
+            return None, "active set changed (a contact opens)", (x, lam, g)
         if self.violation(g) > o.feasibility_tol:
-            return None, "active set changed (a constraint is violated)"
+            return None, "active set changed (a constraint is violated)", (x, lam, g)
         hess, jac, g = self.kkt_at(x, p, lam)
         verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active, certify)
         if not verdict.stable:
-            return None, "not a minimum"
-        return self._found(x, lam, p, verdict, NEWTON_STATUS, it), ""
+            return None, "not a minimum", None
+        return self._found(x, lam, p, verdict, NEWTON_STATUS, it), "", None
