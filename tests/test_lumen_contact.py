@@ -282,3 +282,26 @@ def test_other_rungs_keep_the_chain_inside(rung):
     assert eq.success and eq.stable and eq.extra["contacts"]
     assert choice.name == rung
     assert_inside(lumen, eq, D / 2)
+
+
+def test_walls_are_active_constraints_of_the_stability_test():
+    # a field against the chain: free, the straight chain is a saddle and the chain folds back;
+    # in a channel 0.1 mm wider than a sphere it buckles onto the walls, and that shape is a
+    # minimum only because the walls are active constraints (without them it is not)
+    from magchain.scenes.solvers import solver_for
+
+    robot = chain(4, mass=0.0)
+    lumen = channel(D + 0.1e-3, D + 0.1e-3)
+    env = Environment(field=UniformField(0.05, (-1.0, 0.0, 0.0)))
+    free = solve_scene(Scene(robot, steps=(env,))).steps[0]
+    assert free.stable and free.tip[0] < 0.0  # folded back past the base
+    scene = Scene(robot, steps=(env,), lumen=lumen)
+    (eq,), _ = solve_in_lumen(scene)
+    assert eq.success and eq.stable and eq.min_eigenvalue > 0.0
+    assert eq.tip[0] > 3 * D and len(eq.extra["contacts"]) >= 2
+    assert_inside(lumen, eq, D / 2)
+    _, walls = lumen_solver(scene, "full")
+    verdict = solver_for(robot).stability(
+        eq.x, pack_params(scene.base, env), eq.lam_g[: walls.g_start]
+    )
+    assert not verdict.stable
