@@ -245,6 +245,7 @@ class LumenStepper:
             if new == self.assignment:
                 break
             forces = None
+            previous = self.assignment
             lam = np.array(eq.lam_g, dtype=float)
             for j, (a, b) in enumerate(zip(self.assignment, new, strict=True)):
                 if a != b:
@@ -256,6 +257,9 @@ class LumenStepper:
             self.rounds += 1
             nxt = self.solver.solve(self.params(p_head), eq.x, lam)
             extra_time += nxt.solve_time_s
+            if not nxt.success:  # keep the solved shape and its pieces (held, but inside)
+                self.assignment = previous
+                break
             eq = nxt
         contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment, forces=forces)
         extra = {**eq.extra, "contacts": [c.json() for c in contacts]}
