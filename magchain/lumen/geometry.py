@@ -11,8 +11,10 @@ of another branch (within :data:`JOIN_TOL`); the branches form a tree rooted at 
 The lumen is the union of its segments' *mitred prisms*: the straight channel of a segment cut by
 the bisecting planes at its two ends, so that two segments of a branch meet without a gap or an
 overlap. A branch's last point is a closed end (a flat wall through it, perpendicular to the last
-segment), unless another branch starts there; the entrance's first point is open, and behind it
-lies a straight *guide* of the entrance's cross-section (where a tube outside the lumen runs).
+segment), unless another branch starts there (the two then meet with flat ends, not mitred: the
+outer corner of that bend is not part of the lumen); the entrance's first point is open, and
+behind it lies a straight *guide* of the entrance's cross-section (where a tube outside the lumen
+runs).
 
 Convex pieces
 -------------
