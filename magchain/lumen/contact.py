@@ -57,19 +57,22 @@ ACTIVE_TOL = 1e-6
 """A piece's boundary passes through a node when it is at most this far from it (model lengths)."""
 CONE_TOL = 1e-6
 """Relative residual of the cone test above which a wall force is not held by a piece."""
-TOUCH_FORCE = 1e-8
-"""Wall force (in E0 per model length) below which a node counts as free."""
 
 
 def _held_elsewhere(
-    walls: Walls, j: int, q_m: NDArray[np.float64], force: NDArray[np.float64], cand: list[int]
+    walls: Walls,
+    j: int,
+    q_m: NDArray[np.float64],
+    force: NDArray[np.float64],
+    cand: list[int],
+    dist: NDArray[np.float64],
 ) -> tuple[int, float]:
     """The candidate piece where the force ``force`` on node ``j`` at ``q_m`` fails the cone
-    test most, and by how much (-1, 0 when it passes everywhere)."""
+    test most, and by how much (-1, 0 when it passes everywhere); ``dist`` (6, pieces) the
+    node's distances in model lengths."""
     from scipy.optimize import nnls  # only when a node touches a wall near another piece
 
     scale = walls.length_scale
-    dist = walls.distances(j, q_m) / scale
     table = walls.table(j)
     f = force / np.linalg.norm(force)
     best, worst = -1, CONE_TOL
@@ -84,8 +87,11 @@ def _held_elsewhere(
             if not np.any(keep):
                 res = 1.0
             else:
-                normals = (grad[keep] / nrm[keep, None]).T
-                res = float(nnls(normals, f)[1])
+                normals = grad[keep] / nrm[keep, None]
+                if float(np.max(normals @ f)) >= 1.0 - 0.5 * CONE_TOL**2:
+                    res = 0.0  # along one of the normals (one wall, the common case)
+                else:
+                    res = float(nnls(normals.T, f)[1])
         if res > worst:
             best, worst = k, res
     return best, worst
@@ -96,8 +102,10 @@ def reassign(
     positions: NDArray[np.float64],
     lam_g: NDArray[np.float64],
     assignment: Assignment,
+    forces: NDArray[np.float64] | None = None,
 ) -> tuple[Assignment, bool]:
-    """The rule of the module doc applied once to a solved shape.
+    """The rule of the module doc applied once to a solved shape (``forces``: the wall forces
+    of :meth:`Walls.node_forces` there, when already computed).
 
     Returns
     -------
@@ -107,27 +115,30 @@ def reassign(
         Some node a wall touches moved (the shape must be solved again).
     """
     pos = np.asarray(positions, dtype=float)
-    forces = walls.node_forces(pos, lam_g, assignment)
-    touch = TOUCH_FORCE * walls.energy_scale / walls.length_scale
-    margin = HYSTERESIS * 0.5 * walls.lumen.opening()
+    if forces is None:
+        forces = walls.node_forces(pos, lam_g, assignment)
+    margin = HYSTERESIS * 0.5 * walls.lumen.opening() / walls.length_scale
     new = list(assignment)
     resolve = False
+    dist_all = walls.all_distances(pos) / walls.length_scale
+    depths = np.min(dist_all, axis=1)
+    best_all = np.argmax(depths, axis=1)
+    touching = np.any(forces != 0.0, axis=1)
     for j, i in enumerate(walls.nodes):
         cur = assignment[j]
         if cur == FREE_PIECE:
             continue
-        depth = np.min(walls.distances(j, pos[i]), axis=0)
-        f = forces[j]
-        if float(np.linalg.norm(f)) <= touch:
-            best = int(np.argmax(depth))
+        depth = depths[j]
+        if not touching[j]:
+            best = int(best_all[j])
             if depth[best] > depth[cur] + margin:
                 new[j] = best
             continue
-        inside = INSIDE_TOL * walls.length_scale
-        cand = [k for k in np.flatnonzero(depth >= -inside) if k != cur]
+        cand = [k for k in np.flatnonzero(depth >= -INSIDE_TOL) if k != cur]
         if not cand:
             continue
-        k, _ = _held_elsewhere(walls, j, pos[i], f, [int(c) for c in cand])
+        cand_k = [int(c) for c in cand]
+        k, _ = _held_elsewhere(walls, j, pos[i], forces[j], cand_k, dist_all[j])
         if k >= 0:
             new[j] = k
             resolve = True
@@ -136,12 +147,8 @@ def reassign(
 
 def initial_assignment(walls: Walls, positions: NDArray[np.float64]) -> Assignment:
     """Every constrained node in the piece that holds it most deeply (nearest, if outside all)."""
-    pos = np.asarray(positions, dtype=float)
-    out = []
-    for j, i in enumerate(walls.nodes):
-        depth = np.min(walls.distances(j, pos[i]), axis=0)
-        out.append(int(np.argmax(depth)))
-    return tuple(out)
+    depth = np.min(walls.all_distances(positions), axis=1)
+    return tuple(int(k) for k in np.argmax(depth, axis=1))
 
 
 class LumenStepper:
@@ -231,10 +238,14 @@ class LumenStepper:
         extra_time = 0.0
         self.rounds = 0
         assert self.assignment is not None
+        forces = None
         while eq.success and self.rounds < self.max_rounds:
-            new, resolve = reassign(self.walls, eq.positions, eq.lam_g, self.assignment)
+            forces = self.walls.node_forces(eq.positions, eq.lam_g, self.assignment)
+            new, resolve = reassign(self.walls, eq.positions, eq.lam_g, self.assignment, forces)
             if new == self.assignment:
                 break
+            forces = None
+            previous = self.assignment
             lam = np.array(eq.lam_g, dtype=float)
             for j, (a, b) in enumerate(zip(self.assignment, new, strict=True)):
                 if a != b:
@@ -246,9 +257,11 @@ class LumenStepper:
             self.rounds += 1
             nxt = self.solver.solve(self.params(p_head), eq.x, lam)
             extra_time += nxt.solve_time_s
+            if not nxt.success:  # keep the solved shape and its pieces (held, but inside)
+                self.assignment = previous
+                break
             eq = nxt
-        touch = TOUCH_FORCE * self.walls.energy_scale / self.walls.length_scale
-        contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment, touch)
+        contacts = self.walls.contacts(eq.positions, eq.lam_g, self.assignment, forces=forces)
         extra = {**eq.extra, "contacts": [c.json() for c in contacts]}
         return replace(
             eq,
