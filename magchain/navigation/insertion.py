@@ -203,6 +203,10 @@ def _build(nav: NavigationScene, method: str, options: SolverOptions | None) -> 
         tube_rows = slice(n_robot, n_robot + n_seg + 1)
         tube_length = float(lengths.sum())
     walled = with_walls(model, lumen, radii=radii, nodes=nodes)
+    if options is None:  # contacts open and close at almost every step of an insertion
+        from ..lumen.scene_solve import WALL_OPTIONS
+
+        options = SolverOptions(**WALL_OPTIONS)
     solver = make_method(method, walled, options)
     lam = ca.SX.sym("lam", walled.g.numel())
     lag = walled.objective + ca.dot(lam, walled.g)
