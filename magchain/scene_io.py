@@ -237,6 +237,8 @@ def parse_scene(
         raise InputError(
             "workspace", "this is a workspace file, not a scene: run `magchain workspace` on it"
         )
+    if "insertion" in data:
+        raise InputError("insertion", "this is a navigation scene: run `magchain navigate` on it")
     _check_keys(data, _TOP, "", ("robot",))
     name = _string(data, "name", default_name)
     description = _string(data, "description", "")

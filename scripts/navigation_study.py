@@ -121,9 +121,14 @@ def run_case(design: str, angle: int, tube_modulus: float | None = None) -> dict
     }
 
 
+def _clear(v: float) -> float:
+    """A clearance for the table: the solver's tolerance (|v| < 1 nm) printed as 0."""
+    return 0.0 if abs(v) < 1e-9 else v
+
+
 def _table(rows: list[dict[str, Any]], header: str) -> str:
     out = [
-        header,
+        f"**{header}**",
         "",
         "| design | " + " | ".join(f"{a} deg" for a in ANGLES) + " |",
         "|---|" + "---|" * len(ANGLES),
@@ -139,7 +144,7 @@ def _table(rows: list[dict[str, Any]], header: str) -> str:
                 continue
             cells.append(
                 f"{r['status']}; {1e3 * r['peak_force']:.0f} mN; "
-                f"{1e3 * r['min_clearance']:.2f} mm; {1e3 * r['peak_wall_force']:.0f} mN"
+                f"{1e3 * _clear(r['min_clearance']):.2f} mm; {1e3 * r['peak_wall_force']:.0f} mN"
             )
         out.append(f"| {d} | " + " | ".join(cells) + " |")
     return "\n".join(out)
@@ -231,11 +236,11 @@ def main(argv: list[str] | None = None) -> int:
         "Each cell: status; peak insertion force; smallest wall clearance (node surface to wall, "
         "0: touching); peak wall force on one node.",
         "",
-        _table(main_rows, "## Designs (tube E = 0.3 GPa)"),
+        _table(main_rows, "Designs (tube E = 0.3 GPa)"),
     ]
     for e in TUBE_MODULI if args.tube else ():
         sub = [r for r in rows if r["tube_modulus"] == e]
-        text += ["", _table(sub, f"## Ball chain, tube E = {e / 1e9:.1f} GPa")]
+        text += ["", _table(sub, f"Ball chain, tube E = {e / 1e9:.1f} GPa")]
     write_text(Path(args.out).with_suffix(".md"), "\n".join(text) + "\n")
     keys = [
         "design",

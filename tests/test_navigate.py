@@ -309,3 +309,8 @@ def test_shipped_channels_keep_every_node_inside(angle):
         assert step.equilibrium.success and step.equilibrium.stable
         pos = np.asarray(step.equilibrium.positions)
         np.testing.assert_allclose(pos[run.tube_rows][-1], pos[0], atol=1e-9)
+
+
+def test_solve_on_a_navigation_scene_points_to_navigate(capsys):
+    assert main(["solve", str(PROBLEMS / "channel_90.toml")]) == 2
+    assert "insertion: this is a navigation scene" in capsys.readouterr().err

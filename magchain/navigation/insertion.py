@@ -49,8 +49,8 @@ from .steering import PathPolicy, branch_path, magnet_pose_for_field
 
 __all__ = [
     "STUCK_ADVANCE",
-    "STUCK_FORCE",
     "STUCK_DIAMETERS",
+    "STUCK_FORCE",
     "InsertionRun",
     "InsertionStep",
     "insert",
