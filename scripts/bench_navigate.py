@@ -2,8 +2,8 @@
 
 Times the insertion of problems/channel_90.toml (ball chain on its Pebax tube, 30 mm of travel
 at 0.5 mm steps to the scene's stop, the magnet steered by the path policy) and of the same
-scene with a uniform field, each ``--repeats`` times in one process (the first run includes building the model and
-its solvers), and writes bench/navigate.md with the load average beside every figure.
+scene with a uniform field, each ``--repeats`` times in one process (every run builds the model
+and its solvers), and writes bench/navigate.md with the load average beside every figure.
 Usage: python scripts/bench_navigate.py [--repeats 3] [--out bench/navigate.md].
 """
 
