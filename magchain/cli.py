@@ -17,7 +17,7 @@ from .errors import InputError
 
 __all__ = ["main"]
 
-COMMANDS = ("solve", "plan", "workspace", "bench")
+COMMANDS = ("solve", "plan", "workspace", "bench", "fit")
 """Subcommand modules under magchain.commands, each with ``register(subparsers)``."""
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3

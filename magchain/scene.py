@@ -272,6 +272,8 @@ class Scene:
     name, description : str
     plan : PlanSettings
     model : ModelSettings
+    fit : FitSettings or None
+        The ``[fit]`` table (:class:`magchain.fitting.settings.FitSettings`), if any.
     """
 
     robot: Any
@@ -281,6 +283,7 @@ class Scene:
     description: str = ""
     plan: PlanSettings = field(default_factory=PlanSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
+    fit: Any = None
 
     def __post_init__(self) -> None:
         _set(self, "steps", tuple(self.steps))

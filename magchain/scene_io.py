@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from .errors import InputError, SceneError
+from .fitting.settings import parse_fit
 from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
     Base,
@@ -41,6 +42,7 @@ _TOP = {
     "steps",
     "plan",
     "model",
+    "fit",
 }
 
 
@@ -268,6 +270,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         if "model" in data
         else ModelSettings()
     )
+    fit = _within("fit", lambda: parse_fit(_table(data["fit"], ""))) if "fit" in data else None
     return Scene(
         robot=robot,
         base=base,
@@ -276,6 +279,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         description=description,
         plan=plan,
         model=model,
+        fit=fit,
     )
 
 
@@ -307,5 +311,11 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
-    return read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))
+    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key.
+
+    A relative ``[fit] measured`` path is taken relative to the scene file's folder."""
+    scene = read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))
+    if scene.fit is not None and scene.fit.measured is not None:
+        where = Path(path).parent / scene.fit.measured
+        scene = replace(scene, fit=replace(scene.fit, measured=str(where)))
+    return scene
