@@ -1,4 +1,4 @@
-"""The design comparison's figures, numbers and CLI timing (README, "Design comparison").
+"""The design comparison's figures, numbers and CLI timing (docs/designs.md).
 
 - figures/workspace.png: the workspaces A → B → C of the three designs (paper, Fig. comparison)
 - figures/shapes.png: sampled shapes of each design
@@ -23,7 +23,7 @@ from pathlib import Path
 
 from magchain.executor import make_executor
 from magchain.outputs import save_figure, write_json
-from magchain.plot_workspace import shapes_figure, workspace_figure
+from magchain.plots.workspace import shapes_figure, workspace_figure
 from magchain.workspace import WorkspaceStudy, load_workspace, run_workspace, workspace_json
 
 ROOT = Path(__file__).resolve().parents[1]

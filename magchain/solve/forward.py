@@ -212,9 +212,10 @@ def axial_generator(
     (:func:`axisymmetric_loads`; gravity counts if the model keeps it).
 
     Models stack x as 3-vectors in the base-centred frame, so the generator is u × block.
-    A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane.
+    A planar model (``meta["to_spatial"]``) has no continuous symmetry in its plane, nor has
+    a model whose ``meta["axisymmetric"]`` is False (e.g. one with walls).
     """
-    if "to_spatial" in model.meta:
+    if "to_spatial" in model.meta or not model.meta.get("axisymmetric", True):
         return None
     if not axisymmetric_loads(p, model.meta.get("gravity", True)):
         return None
@@ -255,7 +256,9 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     )
     lam_f = ca.SX.sym("lam_f")
     lam = ca.SX.sym("lam", g.numel())
-    hess, grad = ca.hessian(lam_f * model.objective + ca.dot(lam, g), x)
+    # assembled from the model's kernels where it has them: O(n²) for all pairs, not O(n³)
+    hess = model.hessian(lam_f, lam)
+    grad = ca.gradient(lam_f * model.objective + ca.dot(lam, g), x)
     hess_lag = ca.Function(
         "nlp_hess_l",
         [x, p, lam_f, lam],
