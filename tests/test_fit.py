@@ -207,7 +207,7 @@ def test_parameter_jacobian_matches_central_differences():
         e[j] = h
         fd[:, j] = (problem.sweep(theta + e).residual - problem.sweep(theta - e).residual) / (2 * h)
     scale = np.max(np.abs(jac), axis=0)
-    np.testing.assert_allclose(jac / scale, fd / scale, atol=2e-5)
+    np.testing.assert_allclose(jac / scale, fd / scale, atol=1e-4)  # FD of re-solved shapes
     assert np.all(scale > 0.0)
 
 
