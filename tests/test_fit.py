@@ -14,15 +14,15 @@ import pytest
 
 from magchain.cli import main
 from magchain.errors import InputError, SceneError
-from magchain.fitting.estimate import FitProblem, fit
-from magchain.fitting.measured import parse_measured, write_measured
+from magchain.fitting.estimate import FitProblem, fit, image_plane
+from magchain.fitting.measured import parse_measured, read_measured, write_measured
 from magchain.fitting.metric import closest_points, sphere_errors, summary
 from magchain.fitting.parameters import factored_model
 from magchain.fitting.settings import parse_fit
 from magchain.fitting.synthetic import camera_centreline, true_centreline
 from magchain.models.factory import build_model
 from magchain.robots import BallChain
-from magchain.scene_io import parse_scene
+from magchain.scene_io import load_scene, parse_scene
 
 # a short chain, a magnet on a gimbal below it at three poses, gravity: small and quick
 SCENE: dict[str, Any] = {
@@ -329,3 +329,31 @@ def test_bad_measured_data_exit_2_naming_file_and_line(tmp_path, capsys, csv, wh
     assert main(["fit", scene, "--measured", str(tmp_path / "bad.csv"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert "bad.csv" in err and where in err
+
+
+# -- the shipped example --------------------------------------------------------------------------
+def test_shipped_fit_scene_and_data_agree(problems_dir):
+    scene = load_scene(problems_dir / "validation_fit.toml")
+    lines = read_measured(scene.fit.measured, len(scene.steps))
+    assert len(lines) == 8 and all(len(x) > 100 for x in lines)
+    assert scene.restarts == (True, False, False, False, True, False, False, False)
+    assert image_plane(lines) is not None  # a side camera's data: the x-z plane
+
+
+@pytest.mark.slow
+def test_shipped_fit_recovers_the_values_the_data_were_made_at(problems_dir, tmp_path):
+    out = tmp_path / "fit.json"
+    scene = str(problems_dir / "validation_fit.toml")
+    assert main(["fit", scene, "--out", str(out), "--quiet"]) == 0
+    data = json.loads(out.read_text())
+    truth = {
+        "robot.skin_thickness": [0.65e-3],
+        "magnet.remanence": [1.43],
+        "magnet.offset": [0.0, 0.0, -0.002],
+    }
+    for key, want in truth.items():
+        got = data["parameters"][key]
+        value, std = np.atleast_1d(got["value"]), np.atleast_1d(got["std"])
+        held = std == 0.0
+        assert np.all(np.abs(value - want)[~held] < 3 * std[~held])
+    assert data["error"]["after"]["mean"] < 0.5 * data["error"]["before"]["mean"]

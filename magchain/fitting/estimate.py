@@ -8,7 +8,9 @@ an equilibrium with sphere centres c_ik(θ). Its residuals are the vectors from 
 the measured centreline to each centre but the base, e_ik = c_ik − q(c_ik) (q the nearest point
 of the polyline), so that Σ|e_ik|² is the sum of the squared errors of the paper's metric. The
 derivative de_ik/dθ = P_ik dc_ik/dθ, with P = I − t tᵀ inside a segment of tangent t (the nearest
-point slides along it) and P = I at a vertex; dc/dθ comes from one KKT factorization per step
+point slides along it) and P = I at a vertex. When every measured point lies in one plane (a
+camera's image) the centres are first projected onto it: the camera does not see depth, and the
+error is the distance in the image. dc/dθ comes from one KKT factorization per step
 (:class:`magchain.solve.sensitivity.KKTSensitivity`) and the chain rule through p_i(θ). No
 equilibrium is differentiated by re-solving it.
 
@@ -78,6 +80,7 @@ __all__ = [
     "fit",
     "fit_rung",
     "identifiability",
+    "image_plane",
 ]
 
 RESIDUAL_SCALE = 1e-4
@@ -132,10 +135,17 @@ class Sweep:
         return float(self.residual @ self.residual) if self.ok else np.inf
 
 
-def _planar(measured: Sequence[NDArray[np.float64]]) -> bool:
+def image_plane(
+    measured: Sequence[NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """(point, unit normal) of the plane every measured point lies in (a camera's image), or
+    None for data in space."""
     pts = np.concatenate(measured)
-    sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-    return bool(sv[0] > 0.0 and sv[-1] <= PLANAR_DATA_TOL * sv[0])
+    centre = pts.mean(axis=0)
+    _, sv, vt = np.linalg.svd(pts - centre)
+    if sv[0] > 0.0 and sv[-1] <= PLANAR_DATA_TOL * sv[0]:
+        return centre, vt[-1]
+    return None
 
 
 class FitProblem:
@@ -172,7 +182,9 @@ class FitProblem:
         self.model = factored_model(build_model(scene.robot, self.rung))
         self.solver = make_method(method, self.model, options)
         self.sensitivity = KKTSensitivity(self.model)
-        self.planar_data = _planar(self.measured)
+        self.plane = image_plane(self.measured)
+        n = np.zeros(3) if self.plane is None else self.plane[1]
+        self._flatten = np.eye(3) - np.outer(n, n)  # onto the image plane (identity in space)
         self.anchor: Sweep | None = None
         self.first: Sweep | None = None
         self.evaluations = 0
@@ -185,10 +197,18 @@ class FitProblem:
     ) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
         res, errs = [], []
         for eq, line in zip(steps, self.measured, strict=True):
-            near = closest_points(eq.positions[1:], line)
-            res.append((eq.positions[1:] - near.points).ravel())
+            seen = self._seen(eq.positions[1:])
+            near = closest_points(seen, line)
+            res.append((seen - near.points).ravel())
             errs.append(near.distance)
         return np.concatenate(res), errs
+
+    def _seen(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Sphere centres as the data see them: projected onto the image plane of planar data
+        (a camera does not see depth), else as they are."""
+        if self.plane is None:
+            return positions
+        return positions - np.outer((positions - self.plane[0]) @ self.plane[1], self.plane[1])
 
     def sweep(self, theta: ArrayLike) -> Sweep:
         """Every step's equilibrium at ``theta`` (module doc: the first from the scene's path,
@@ -226,8 +246,8 @@ class FitProblem:
         rows = []
         for eq, p, dp, line in zip(sw.steps, sw.params, sw.dparams, self.measured, strict=True):
             sens = self.sensitivity.evaluate(eq.x, p, eq.lam_g)
-            dpos = np.einsum("kij,jq->kiq", sens.dpositions_dp[1:], dp)
-            proj = closest_points(eq.positions[1:], line).projector()
+            dpos = np.einsum("ij,kjq->kiq", self._flatten, sens.dpositions_dp[1:] @ dp)
+            proj = closest_points(self._seen(eq.positions[1:]), line).projector()
             rows.append(np.einsum("kij,kjq->kiq", proj, dpos).reshape(-1, dp.shape[1]))
         return np.vstack(rows)
 
@@ -368,7 +388,7 @@ def _result(
     values = pm.values(last.theta)
     std = np.full(pm.size, np.nan)
     cond, corr, confounded = np.nan, np.full((pm.size, pm.size), np.nan), []
-    dof_per_sphere = 1 if problem.planar_data else 2
+    dof_per_sphere = 2 if problem.plane is None else 1
     n_spheres = sum(e.size for e in last.errors)
     dof = dof_per_sphere * n_spheres - pm.size
     s2 = float(last.residual @ last.residual) / dof if last.ok and dof > 0 else np.nan
