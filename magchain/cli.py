@@ -1,6 +1,6 @@
 """The ``magchain`` command: one subcommand per module in :mod:`magchain.commands`.
 
-Exit status (CONTRACT.md): 0 success; 1 a solve did not converge, a target is unreachable or a
+Exit status (docs/cli.md): 0 success; 1 a solve did not converge, a target is unreachable or a
 planning failed (the JSON is still written); 2 bad input (one line on standard error naming the
 file and the key); 3 an internal error (a bug: one line, no traceback unless MAGCHAIN_DEBUG=1).
 """

@@ -5,12 +5,12 @@ turns in the x-y plane. Neither uses the discretized models of :mod:`magchain.mo
 
 - **Tip-magnet rod.** Only a couple acts on the flexible part (a uniform field exerts no force),
   so the bending moment is constant and the rod is a circular arc. Its tip angle θ solves
-  θ = k·sin(ψ − θ) with k = m|B|L_r/(E·I) (PHYSICS.md); the rigid magnet continues straight.
+  θ = k·sin(ψ − θ) with k = m|B|L_r/(E·I); the rigid magnet continues straight.
   Written in α = ψ − θ, ψ = α + k sin α grows monotonically from α = 0 up to the fold at
   cos α = −1/k, which lies beyond ψ = π: the branch reached from ψ = 0 by turning the field is the
   root of ψ = α + k sin α with α in [0, α_fold), found by bracketing.
 - **Particle rod.** A moment M per length along the tangent gives the torque density
-  M|B| sin(ψ − θ), so E·I·θ'' + M|B|·sin(ψ − θ) = 0 with θ(0) = 0 and θ'(L) = 0 (PHYSICS.md),
+  M|B| sin(ψ − θ), so E·I·θ'' + M|B|·sin(ψ − θ) = 0 with θ(0) = 0 and θ'(L) = 0,
   solved with :func:`scipy.integrate.solve_bvp` together with x' = cos θ, y' = sin θ, continued
   in ψ so that each solution starts from the previous one (and stays on its branch).
 """

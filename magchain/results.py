@@ -1,4 +1,4 @@
-"""Results of forward solves as frozen data, and their JSON form (CONTRACT.md)."""
+"""Results of forward solves as frozen data, and their JSON form (docs/json.md)."""
 
 from __future__ import annotations
 
@@ -85,7 +85,7 @@ def _floats(a: NDArray[np.float64]) -> list:
 
 
 def equilibrium_json(eq: Equilibrium) -> dict[str, Any]:
-    """The JSON object of one step (CONTRACT.md keys first, then magchain's extensions)."""
+    """The JSON object of one step (the keys of docs/json.md first, then magchain's extensions)."""
     out: dict[str, Any] = {
         "success": bool(eq.success),
         "status": eq.status,

@@ -1,4 +1,4 @@
-"""Scene files (TOML, CONTRACT.md) to validated :class:`magchain.scene.Scene` objects.
+"""Scene files (TOML, docs/scenes.md) to validated :class:`magchain.scene.Scene` objects.
 
 Every error names the file and the dotted key: ``problems/x.toml: robot.spheres: must be >= 2;
 instead received 0``. Unknown keys are errors, not silently ignored.

@@ -638,7 +638,7 @@ def _mm(a: NDArray[np.float64]) -> list:
 
 
 def workspace_json(result: WorkspaceResult) -> dict[str, Any]:
-    """The JSON object of ``magchain workspace`` (CONTRACT.md keys first, then extensions)."""
+    """The JSON object of ``magchain workspace`` (docs/json.md: its keys first, then extensions)."""
     s = result.study.settings
     bound = revolute_bound(s.full_length)
     designs = {}

@@ -98,3 +98,22 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     namespace: dict = {}
     exec(compile(code, "README.md", "exec"), namespace)
+
+
+def test_repository_names_no_file_outside_it():
+    """Docs, code and scenes stand on their own: no reference to specification files that ship
+    outside the repository (users do not have them)."""
+    names = ["CONTRACT" + ".md", "PHYSICS" + ".md", "STYLE" + ".md", "../" + "shared"]
+    files = subprocess.run(
+        ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=False
+    ).stdout.split()
+    if not files:
+        pytest.skip("not a git checkout: no list of tracked files")
+    found = []
+    for name in files:
+        path = ROOT / name
+        if path.is_symlink() or not path.is_file() or path.suffix in {".png", ".gif", ".npz"}:
+            continue
+        text = path.read_text(encoding="utf-8", errors="replace")
+        found += [f"{name}: {n}" for n in names if n in text]
+    assert not found, found

@@ -142,7 +142,7 @@ def test_field_gradients_are_curl_and_divergence_free_and_match_differences(rng)
 
 
 def test_the_papers_two_percent_claim_fails_for_the_validation_magnet():
-    """PHYSICS.md item 7: the dipole model is far off at one diameter for a flat magnet."""
+    """The dipole model is far off at one diameter for a flat magnet."""
     angles = np.linspace(0.0, np.pi / 2, 19)
     at = lambda k: k * D_MAG * np.column_stack([np.sin(angles), 0 * angles, np.cos(angles)])  # noqa: E731
     err_1d = dipole_error(at(1.0), D_MAG, L_MAG, BR_MAG, (0, 0, 0), (0, 0, 1)).max()

@@ -1,5 +1,5 @@
 """``magchain plan SCENE (--target X Y Z | --targets FILE.csv) [--method M] [--out FILE.json]
-[--plot FILE.png]``: the magnet pose that brings the tip to a target (CONTRACT.md)."""
+[--plot FILE.png]``: the magnet pose that brings the tip to a target (docs/cli.md)."""
 
 from __future__ import annotations
 

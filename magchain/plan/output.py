@@ -13,7 +13,7 @@ __all__ = ["plan_json", "trajectory_json"]
 
 
 def plan_json(result: PlanResult) -> dict[str, Any]:
-    """The JSON object of ``magchain plan`` for one target (CONTRACT.md keys first)."""
+    """The JSON object of ``magchain plan`` for one target (the keys of docs/json.md first)."""
     eq = result.equilibrium
     return {
         "status": result.status,

@@ -50,8 +50,8 @@ The result records ``{"name", "estimated_error", "requested", "tolerance", "dipo
 "warnings"}``; explicit rungs get the same estimate (``full`` is the paper's dipole model, so its
 estimate is the dipole model's error for the scene).
 
-The dipole model's range (PHYSICS.md item 7)
---------------------------------------------
+The dipole model's range (docs/model.md)
+----------------------------------------
 Every solve with a magnet reports ``dipole_error``, the largest relative error of the point-dipole
 field at the solved sphere positions (:func:`magchain.physics.cylinder.dipole_error`). A rung
 that uses the dipole field *warns* (``warnings`` in the JSON, one line on standard error from

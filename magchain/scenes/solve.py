@@ -49,7 +49,7 @@ def solve_scene(
 
 
 def scene_json(result: SceneResult) -> dict[str, Any]:
-    """The JSON object of ``magchain solve`` (CONTRACT.md)."""
+    """The JSON object of ``magchain solve`` (docs/json.md)."""
     steps = []
     for env, eq in zip(result.scene.steps, result.steps, strict=True):
         item = equilibrium_json(eq)
