@@ -12,7 +12,7 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["check_writable", "save_figure", "write_json", "write_text"]
+__all__ = ["check_writable", "json_text", "save_figure", "write_json", "write_text"]
 
 
 def _temp_in(path: Path, suffix: str, key: str | None = None) -> tuple[int, str]:
@@ -58,9 +58,15 @@ def write_text(path: str | Path | None, text: str) -> None:
         raise
 
 
+def json_text(obj: Any) -> str:
+    """``obj`` as the text of magchain's JSON outputs: indented by 2, no NaN, a final newline."""
+    return json.dumps(obj, indent=2, allow_nan=False) + "\n"
+
+
 def write_json(path: str | Path | None, obj: Any) -> None:
-    """Write ``obj`` as indented JSON atomically to ``path`` (standard output when None)."""
-    write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    """Write ``obj`` as indented JSON (:func:`json_text`) atomically to ``path`` (standard output
+    when None)."""
+    write_text(path, json_text(obj))
 
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 150, close: bool = True) -> None:

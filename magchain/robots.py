@@ -6,12 +6,12 @@ A design only says what the robot is made of; :mod:`magchain.models` turns it in
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import InitVar, dataclass
 
 from .errors import InputError
 from .physics.dipole import cylinder_moment, sphere_moment
-from .validate import integer, non_negative, positive
+from .validate import integer, non_negative, one_of, positive
 
 __all__ = [
     "BallChain",
@@ -30,6 +30,22 @@ def _validate(robot: object, positives: Iterable[str], non_negatives: Iterable[s
         object.__setattr__(robot, key, non_negative(key, getattr(robot, key)))
 
 
+def _moment(
+    robot: object,
+    key: str,
+    remanence_key: str,
+    remanence: float | None,
+    moment_of: Callable[[float], float],
+) -> None:
+    """Check and store the moment field ``key``: as given, or ``moment_of(Br)`` from the
+    remanence Br in T given instead (exactly one of the two)."""
+    if one_of(remanence_key, remanence, key, getattr(robot, key)) == remanence_key:
+        value = moment_of(positive(remanence_key, remanence))
+    else:
+        value = getattr(robot, key)
+    object.__setattr__(robot, key, positive(key, value))
+
+
 def tube_second_moment(inner_diameter: float, outer_diameter: float) -> float:
     """Second moment of area of a tube, I = π(OD⁴ − ID⁴)/64, in m⁴ (diameters in m)."""
     return math.pi * (outer_diameter**4 - inner_diameter**4) / 64.0
@@ -40,7 +56,9 @@ class BallChain:
     """A chain of identical, uniformly magnetized spheres in a cylindrical silicone skin.
 
     Sphere 1 is clamped at the base; every sphere's dipole is free to turn (2 DOF) and every
-    sphere but the first is free to roll on its neighbour.
+    sphere but the first is free to roll on its neighbour. The keywords are the ``[robot]``
+    keys of a scene file, checked the same way (:class:`~magchain.errors.InputError` naming
+    the key), e.g. ``BallChain(spheres=10, sphere_diameter=3.175e-3, sphere_remanence=1.32)``.
 
     Attributes
     ----------
@@ -49,32 +67,40 @@ class BallChain:
     sphere_diameter : float
         Sphere diameter d in m.
     sphere_moment : float
-        Magnitude of each sphere's dipole moment in A m². Use :meth:`from_remanence` to give
-        the remanence instead.
+        Magnitude of each sphere's dipole moment in A m²; give it or ``sphere_remanence``.
     sphere_mass : float
         Mass of each sphere in kg (default 0).
     skin_youngs_modulus : float
         Young's modulus E of the skin in Pa (default 0: no skin).
     skin_thickness : float
         Wall thickness t of the skin in m; required (> 0) when the modulus is > 0.
+    sphere_remanence : float, optional (keyword only on construction)
+        Remanence Br of the spheres in T instead of ``sphere_moment``, which becomes
+        Br·(πd³/6)/μ0. Not stored.
     """
 
     spheres: int
     sphere_diameter: float
-    sphere_moment: float
+    sphere_moment: float | None = None
     sphere_mass: float = 0.0
     skin_youngs_modulus: float = 0.0
     skin_thickness: float = 0.0
+    sphere_remanence: InitVar[float | None] = None
 
     design = "ball_chain"
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, sphere_remanence: float | None) -> None:
         object.__setattr__(self, "spheres", integer("spheres", self.spheres, 2))
-        _validate(
+        _validate(self, ("sphere_diameter",), ())
+        d = self.sphere_diameter
+        _moment(
             self,
-            ("sphere_diameter", "sphere_moment"),
-            ("sphere_mass", "skin_youngs_modulus", "skin_thickness"),
+            "sphere_moment",
+            "sphere_remanence",
+            sphere_remanence,
+            lambda br: sphere_moment(d, br),
         )
+        _validate(self, (), ("sphere_mass", "skin_youngs_modulus", "skin_thickness"))
         if self.skin_youngs_modulus > 0.0 and self.skin_thickness <= 0.0:
             raise InputError("skin_thickness", "must be > 0 when skin_youngs_modulus is > 0")
 
@@ -83,9 +109,7 @@ class BallChain:
         cls, spheres: int, sphere_diameter: float, sphere_remanence: float, **kwargs: float
     ) -> BallChain:
         """A chain whose sphere moment is Br·V/μ0 (remanence in T, diameter in m)."""
-        d = positive("sphere_diameter", sphere_diameter)
-        br = positive("sphere_remanence", sphere_remanence)
-        return cls(spheres, d, sphere_moment(d, br), **kwargs)
+        return cls(spheres, sphere_diameter, sphere_remanence=sphere_remanence, **kwargs)
 
     @property
     def skin_bending_stiffness(self) -> float:
@@ -124,12 +148,16 @@ class TipMagnetRod:
     magnet_diameter, magnet_length : float
         Size of the cylinder magnet in m.
     magnet_moment : float
-        Magnitude of the magnet's dipole moment in A m²; :meth:`from_remanence` computes it
-        as Br·(πD²L/4)/μ0.
+        Magnitude of the magnet's dipole moment in A m²; give it or ``magnet_remanence``.
     mass_per_length : float
         Linear density of the rod in kg/m (default 0).
     magnet_mass : float
         Mass of the magnet in kg (default 0).
+    magnet_remanence : float, optional (keyword only on construction)
+        Remanence Br of the magnet in T instead of ``magnet_moment``, which becomes
+        Br·(πD²L/4)/μ0. Not stored.
+
+    The keywords are the ``[robot]`` keys of a scene file, checked the same way.
     """
 
     length: float
@@ -137,27 +165,30 @@ class TipMagnetRod:
     youngs_modulus: float
     magnet_diameter: float
     magnet_length: float
-    magnet_moment: float
+    magnet_moment: float | None = None
     mass_per_length: float = 0.0
     magnet_mass: float = 0.0
+    magnet_remanence: InitVar[float | None] = None
 
     design = "tip_magnet_rod"
     magnet_nodes = 1
     """Rod nodes on the rigid magnet besides the one where it is attached (its distal end)."""
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, magnet_remanence: float | None) -> None:
         _validate(
             self,
-            (
-                "length",
-                "outer_diameter",
-                "youngs_modulus",
-                "magnet_diameter",
-                "magnet_length",
-                "magnet_moment",
-            ),
-            ("mass_per_length", "magnet_mass"),
+            ("length", "outer_diameter", "youngs_modulus", "magnet_diameter", "magnet_length"),
+            (),
         )
+        dm, lm = self.magnet_diameter, self.magnet_length
+        _moment(
+            self,
+            "magnet_moment",
+            "magnet_remanence",
+            magnet_remanence,
+            lambda br: cylinder_moment(dm, lm, br),
+        )
+        _validate(self, (), ("mass_per_length", "magnet_mass"))
         if self.length <= self.magnet_length:
             raise InputError(
                 "length",
@@ -183,16 +214,13 @@ class TipMagnetRod:
         **kwargs: float,
     ) -> TipMagnetRod:
         """A rod whose magnet moment is Br·(πD²L/4)/μ0 (remanence in T, sizes in m)."""
-        dm = positive("magnet_diameter", magnet_diameter)
-        lm = positive("magnet_length", magnet_length)
-        br = positive("magnet_remanence", magnet_remanence)
         return cls(
             length,
             outer_diameter,
             youngs_modulus,
-            dm,
-            lm,
-            cylinder_moment(dm, lm, br),
+            magnet_diameter,
+            magnet_length,
+            magnet_remanence=magnet_remanence,
             **kwargs,
         )
 
@@ -220,26 +248,38 @@ class ParticleRod:
     youngs_modulus : float
         Young's modulus E of the composite in Pa (> 0).
     moment_per_length : float
-        Magnetic moment per unit length along the local tangent in A m (A m² per m);
-        :meth:`from_remanence` computes it as Br·(πD²/4)/μ0.
+        Magnetic moment per unit length along the local tangent in A m (A m² per m); give it
+        or ``remanence``.
     mass_per_length : float
         Linear density in kg/m (default 0).
+    remanence : float, optional (keyword only on construction)
+        Remanence Br of the composite in T instead of ``moment_per_length``, which becomes
+        Br·(πD²/4)/μ0. Not stored.
+
+    The keywords are the ``[robot]`` keys of a scene file, checked the same way.
     """
 
     length: float
     outer_diameter: float
     youngs_modulus: float
-    moment_per_length: float
+    moment_per_length: float | None = None
     mass_per_length: float = 0.0
+    remanence: InitVar[float | None] = None
 
     design = "particle_rod"
 
-    def __post_init__(self) -> None:
-        _validate(
+    def __post_init__(self, remanence: float | None) -> None:
+        _validate(self, ("length", "outer_diameter", "youngs_modulus"), ())
+        d = self.outer_diameter
+        # the moment of a 1 m length of the rod
+        _moment(
             self,
-            ("length", "outer_diameter", "youngs_modulus", "moment_per_length"),
-            ("mass_per_length",),
+            "moment_per_length",
+            "remanence",
+            remanence,
+            lambda br: cylinder_moment(d, 1.0, br),
         )
+        _validate(self, (), ("mass_per_length",))
 
     @classmethod
     def from_remanence(
@@ -251,10 +291,7 @@ class ParticleRod:
         **kwargs: float,
     ) -> ParticleRod:
         """A rod whose moment per length is Br·(πD²/4)/μ0 (remanence in T, diameter in m)."""
-        d = positive("outer_diameter", outer_diameter)
-        br = positive("remanence", remanence)
-        # the moment of a 1 m length of the rod
-        return cls(length, d, youngs_modulus, cylinder_moment(d, 1.0, br), **kwargs)
+        return cls(length, outer_diameter, youngs_modulus, remanence=remanence, **kwargs)
 
     @property
     def rod_length(self) -> float:

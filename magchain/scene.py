@@ -5,6 +5,7 @@ TOML is parsed elsewhere (:mod:`magchain.scene_io`); everything here can also be
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -74,45 +75,61 @@ class UniformField:
 class Magnet:
     """An axially magnetized cylinder permanent magnet, modelled as a point dipole at its centre.
 
+    The keywords are the ``[magnet]`` keys of a scene file, checked the same way
+    (:class:`~magchain.errors.InputError` naming the key), e.g. ``Magnet(diameter=76.2e-3,
+    length=38.1e-3, remanence=1.48, position=(0.35, 0.0, -0.05), direction=(1.0, 0.0, 0.0))``.
+
     Attributes
     ----------
     diameter, length : float
         Cylinder size in m (> 0).
     moment : float
-        Dipole moment magnitude in A m² (> 0); :meth:`from_remanence` computes it from Br.
+        Dipole moment magnitude in A m² (> 0). Give it or ``remanence``: from a remanence Br
+        it is Br·(πD²L/4)/μ0 (both may be given only when they agree).
     position : tuple of 3 floats
-        Centre in m.
+        Centre in m (required).
     direction : tuple of 3 floats
-        Unit dipole direction (along the cylinder axis).
+        Unit dipole direction (along the cylinder axis; required, normalized on construction).
     remanence : float or None
         Remanence in T when known (used by the exact cylinder field), else None.
     """
 
     diameter: float
     length: float
-    moment: float
-    position: tuple[float, float, float]
-    direction: tuple[float, float, float]
+    moment: float | None = None
+    position: tuple[float, float, float] | None = None
+    direction: tuple[float, float, float] | None = None
     remanence: float | None = None
 
     def __post_init__(self) -> None:
         _set(self, "diameter", positive("diameter", self.diameter))
         _set(self, "length", positive("length", self.length))
-        _set(self, "moment", positive("moment", self.moment))
-        _set(self, "position", vector3("position", self.position))
-        _set(self, "direction", unit_vector("direction", self.direction))
         if self.remanence is not None:
             _set(self, "remanence", positive("remanence", self.remanence))
+        if self.moment is None:
+            if self.remanence is None:
+                raise InputError("remanence", "missing (or give moment)")
+            _set(self, "moment", cylinder_moment(self.diameter, self.length, self.remanence))
+        else:
+            _set(self, "moment", positive("moment", self.moment))
+            # both: only as this class pairs them (a magnet made from a remanence, then moved)
+            implied = None
+            if self.remanence is not None:
+                implied = cylinder_moment(self.diameter, self.length, self.remanence)
+            if implied is not None and not math.isclose(self.moment, implied, rel_tol=1e-12):
+                raise InputError("moment", "give remanence or moment, not both")
+        for key in ("position", "direction"):
+            if getattr(self, key) is None:
+                raise InputError(key, "missing")
+        _set(self, "position", vector3("position", self.position))
+        _set(self, "direction", unit_vector("direction", self.direction))
 
     @classmethod
     def from_remanence(
         cls, diameter: float, length: float, remanence: float, position: Any, direction: Any
     ) -> Magnet:
         """A magnet whose moment is Br·(πD²L/4)/μ0."""
-        d = positive("diameter", diameter)
-        ln = positive("length", length)
-        br = positive("remanence", remanence)
-        return cls(d, ln, cylinder_moment(d, ln, br), position, direction, br)
+        return cls(diameter, length, position=position, direction=direction, remanence=remanence)
 
     @property
     def moment_vector(self) -> NDArray[np.float64]:

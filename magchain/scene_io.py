@@ -75,16 +75,12 @@ def _string(table: Mapping[str, Any], key: str, default: str) -> str:
     return string(key, table.get(key, default))
 
 
-def _one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
-    """Which of two alternative keys ``t`` has (exactly one is required)."""
-    if given in t and derived in t:
-        raise InputError(derived, f"give {given} or {derived}, not both")
-    if given not in t and derived not in t:
-        raise InputError(given, f"missing (or give {derived})")
-    return given if given in t else derived
+def _keywords(t: Mapping[str, Any]) -> dict[str, Any]:
+    """A design's table as keyword arguments of its class (without ``design``)."""
+    return {k: v for k, v in t.items() if k != "design"}
 
 
-# -- robots ---------------------------------------------------------------------------------
+# -- robots: each class takes its table's keys and checks them (alternatives included) --------
 def _ball_chain(t: Mapping[str, Any]) -> BallChain:
     _check_keys(
         t,
@@ -101,11 +97,7 @@ def _ball_chain(t: Mapping[str, Any]) -> BallChain:
         "",
         ("spheres", "sphere_diameter"),
     )
-    extra = {k: t[k] for k in ("sphere_mass", "skin_youngs_modulus", "skin_thickness") if k in t}
-    args = (t["spheres"], t["sphere_diameter"])
-    if _one_of(t, "sphere_remanence", "sphere_moment") == "sphere_remanence":
-        return BallChain.from_remanence(*args, t["sphere_remanence"], **extra)
-    return BallChain(*args, t["sphere_moment"], **extra)
+    return BallChain(**_keywords(t))
 
 
 def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
@@ -116,21 +108,13 @@ def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
         "",
         base,
     )
-    extra = {k: t[k] for k in ("mass_per_length", "magnet_mass") if k in t}
-    args = [t[k] for k in base]
-    if _one_of(t, "magnet_remanence", "magnet_moment") == "magnet_remanence":
-        return TipMagnetRod.from_remanence(*args, t["magnet_remanence"], **extra)
-    return TipMagnetRod(*args, t["magnet_moment"], **extra)
+    return TipMagnetRod(**_keywords(t))
 
 
 def _particle_rod(t: Mapping[str, Any]) -> ParticleRod:
     base = ("length", "outer_diameter", "youngs_modulus")
     _check_keys(t, {"design", *base, "remanence", "moment_per_length", "mass_per_length"}, "", base)
-    extra = {k: t[k] for k in ("mass_per_length",) if k in t}
-    args = [t[k] for k in base]
-    if _one_of(t, "remanence", "moment_per_length") == "remanence":
-        return ParticleRod.from_remanence(*args, t["remanence"], **extra)
-    return ParticleRod(*args, t["moment_per_length"], **extra)
+    return ParticleRod(**_keywords(t))
 
 
 ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
@@ -169,10 +153,7 @@ def _magnet(t: Mapping[str, Any]) -> Magnet:
         "",
         ("diameter", "length", "position", "direction"),
     )
-    size, pose = (t["diameter"], t["length"]), (t["position"], t["direction"])
-    if _one_of(t, "remanence", "moment") == "remanence":
-        return Magnet.from_remanence(*size, t["remanence"], *pose)
-    return Magnet(*size, t["moment"], *pose)
+    return Magnet(**t)
 
 
 def _gravity(t: Mapping[str, Any]) -> Gravity:

@@ -9,7 +9,16 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["finite", "integer", "non_negative", "positive", "string", "unit_vector", "vector3"]
+__all__ = [
+    "finite",
+    "integer",
+    "non_negative",
+    "one_of",
+    "positive",
+    "string",
+    "unit_vector",
+    "vector3",
+]
 
 
 def _number(key: str, value: object) -> float:
@@ -77,3 +86,13 @@ def unit_vector(key: str, value: object) -> tuple[float, float, float]:
         raise InputError(key, f"must be a non-zero direction; instead received {list(value)!r}")
     u = v / norm
     return (float(u[0]), float(u[1]), float(u[2]))
+
+
+def one_of(key: str, value: object, other_key: str, other: object) -> str:
+    """Which of two alternative values is given (exactly one must be, the other being None):
+    ``key`` or ``other_key``; e.g. a remanence or a moment."""
+    if value is not None and other is not None:
+        raise InputError(other_key, f"give {key} or {other_key}, not both")
+    if value is None and other is None:
+        raise InputError(key, f"missing (or give {other_key})")
+    return key if value is not None else other_key

@@ -11,8 +11,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from magchain import api
 from magchain.cli import main
-from magchain.commands import solve as solve_command
 from magchain.scene_io import load_scene
 from magchain.scenes import solve as scene_solve
 from magchain.solve.forward import SolverOptions
@@ -220,7 +220,7 @@ def test_non_converging_solve_exits_1_with_failure_json(tmp_path, monkeypatch, c
     limited = functools.partial(
         scene_solve.solve_scene, options=SolverOptions(max_iter=1, descent_max_iter=1)
     )
-    monkeypatch.setattr(solve_command, "solve_scene", limited)
+    monkeypatch.setattr(api, "solve_scene", limited)
     out = tmp_path / "out.json"
     assert main(["solve", str(scene), "--out", str(out)]) == 1
     data = json.loads(out.read_text())
@@ -261,7 +261,7 @@ def test_unwritable_output_is_bad_input_before_solving(tmp_path, capsys, monkeyp
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     called = []
-    monkeypatch.setattr(solve_command, "solve_scene", lambda *a, **k: called.append(a))
+    monkeypatch.setattr(api, "solve_scene", lambda *a, **k: called.append(a))
     for option, target in (("--out", blocker / "x.json"), ("--plot", tmp_path)):
         code = main([command, str(scene), option, str(target)])
         err = capsys.readouterr().err

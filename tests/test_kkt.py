@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg
 
-import magchain.solve.stability as stability
 from magchain.bench.loads import uniform_path
+from magchain.solve import stability
 from magchain.solve.continuation import solve_path
 from magchain.solve.kkt import constrained_response, kkt_factor
 from magchain.solve.stability import (

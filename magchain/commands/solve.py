@@ -1,4 +1,4 @@
-"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``."""
+"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``: :func:`magchain.solve`."""
 
 from __future__ import annotations
 
@@ -6,9 +6,7 @@ import argparse
 import sys
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_json
-from ..scene_io import load_scene
-from ..scenes.solve import scene_json, solve_scene
+from ..outputs import check_writable, save_figure, write_text
 
 __all__ = ["register", "run"]
 
@@ -24,18 +22,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
+    from .. import api
+    from ..scene_io import load_scene
+
     scene = load_scene(args.scene)
     check_writable(args.out, "--out")
     check_writable(args.plot, "--plot")
     try:
-        result = solve_scene(scene)
+        result = api.solve(scene)
     except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
         raise err.in_file(args.scene) from None
-    write_json(args.out, scene_json(result))
-    for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
+    write_text(args.out, result.to_json())
+    for note in result.warnings:  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
     if args.plot:
-        from ..plots.scene import solve_figure
-
-        save_figure(solve_figure(scene, result.steps), args.plot)
+        save_figure(result.plot(), args.plot)
     return 0 if result.success else 1

@@ -8,9 +8,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
@@ -21,7 +18,7 @@ from numpy.typing import NDArray
 from ..results import Equilibrium
 from ..scene import Environment, Scene
 
-__all__ = ["VIEWS", "band", "draw_robot", "draw_source_arrow", "solve_figure"]
+__all__ = ["VIEWS", "band", "draw_robot", "draw_source_arrow", "draw_steps", "solve_figure"]
 
 VIEWS = {"side": (0, 2, "x (mm)", "z (mm)"), "top": (0, 1, "x (mm)", "y (mm)")}
 """View name -> (horizontal axis, vertical axis, labels)."""
@@ -149,24 +146,31 @@ def draw_source_arrow(ax: Axes, env: Environment, eq: Equilibrium, view: str = "
     ax.text(x0 + 0.1, y0, text, transform=ax.transAxes, fontsize=7, color="navy", va="center")
 
 
+def draw_steps(ax: Axes, scene: Scene, steps: Sequence[Equilibrium], view: str = "side") -> None:
+    """Every step of a solved scene in one view (``"side"``: x-z, ``"top"``: x-y), overlaid
+    (coloured by step when there are several), with the external field at the base of the last
+    step."""
+    colors = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(steps), 1)))
+    for k, (env, eq) in enumerate(zip(scene.steps, steps, strict=True)):
+        lab = env.label or (f"step {k + 1}" if len(steps) > 1 else None)
+        if not eq.success:
+            lab = f"{lab or 'step'} (not converged)"
+        elif not eq.stable:
+            lab = f"{lab or 'step'} (unstable)"
+        draw_robot(
+            ax, eq, scene.robot, view, color=colors[k] if len(steps) > 1 else None, label=lab
+        )
+    draw_source_arrow(ax, scene.steps[-1], steps[-1], view)
+    ax.set_title(f"{view} view")
+    ax.autoscale_view()
+    ax.grid(alpha=0.3)
+
+
 def solve_figure(scene: Scene, steps: Sequence[Equilibrium], *, title: str | None = None) -> Figure:
     """Side (x-z) and top (x-y) views of every step of a solved scene, overlaid."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
-    colors = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(steps), 1)))
     for ax, view in zip(axes, ("side", "top"), strict=True):
-        for k, (env, eq) in enumerate(zip(scene.steps, steps, strict=True)):
-            lab = env.label or (f"step {k + 1}" if len(steps) > 1 else None)
-            if not eq.success:
-                lab = f"{lab or 'step'} (not converged)"
-            elif not eq.stable:
-                lab = f"{lab or 'step'} (unstable)"
-            draw_robot(
-                ax, eq, scene.robot, view, color=colors[k] if len(steps) > 1 else None, label=lab
-            )
-        draw_source_arrow(ax, scene.steps[-1], steps[-1], view)
-        ax.set_title(f"{view} view")
-        ax.autoscale_view()
-        ax.grid(alpha=0.3)
+        draw_steps(ax, scene, steps, view)
     if len(steps) > 1 or steps[0].success is False:
         axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle(title or scene.name)
