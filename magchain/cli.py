@@ -17,7 +17,7 @@ from .errors import InputError
 
 __all__ = ["main"]
 
-COMMANDS = ("solve", "plan", "workspace", "bench")
+COMMANDS = ("solve", "plan", "workspace", "bench", "fit")
 """Subcommand modules under magchain.commands, each with ``register(subparsers)``."""
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    if "matplotlib" not in sys.modules:  # figures only go to files: no window system needed
+        os.environ.setdefault("MPLBACKEND", "Agg")
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args))
