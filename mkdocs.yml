@@ -33,8 +33,11 @@ plugins:
           paths: [.]
           options:
             docstring_style: numpy
-            show_submodules: true
+            show_submodules: false
             members_order: source
+            filters: ["!^_"]
+            show_signature_annotations: true
+            separate_signature: true
             show_source: false
             heading_level: 2
 validation:

@@ -4,6 +4,7 @@ README's quick start and Python example as CI runs them."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import re
 import subprocess
 import sys
@@ -94,10 +95,18 @@ def test_readme_is_short_and_its_quick_start_is_what_ci_runs():
 
 
 def test_readme_python_example_runs(tmp_path, monkeypatch):
+    """The README's example, run as a user would from the repository root (here a copy of its
+    layout in a temporary directory, so the files it writes go there)."""
+    import matplotlib.pyplot as plt
+
     (code,) = _readme_block("python")
-    monkeypatch.chdir(ROOT)
+    (tmp_path / "problems").symlink_to(ROOT / "problems")
+    monkeypatch.chdir(tmp_path)
     namespace: dict = {}
     exec(compile(code, "README.md", "exec"), namespace)
+    plt.close("all")
+    for path in tmp_path.glob("*.json"):  # what the example writes is the command's JSON
+        assert json.loads(path.read_text())["steps"]
 
 
 def test_repository_names_no_file_outside_it():
