@@ -44,6 +44,10 @@ _EXPORTS: dict[str, str] = {
     # computations and their results
     "solve": "api",
     "SolveResult": "api",
+    "plan": "api",
+    "PlanResult": "api",
+    "TargetPlan": "plan.problem",
+    "Pose": "plan.problem",
     "Equilibrium": "results",
     # errors
     "InputError": "errors",
@@ -62,18 +66,23 @@ __all__ = [
     "Magnet",
     "ModelSettings",
     "ParticleRod",
+    "PlanResult",
     "PlanSettings",
+    "Pose",
     "Scene",
     "SolveResult",
+    "TargetPlan",
     "TipMagnetRod",
     "UniformField",
     "load_scene",
+    "plan",
     "solve",
 ]
 
 if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __getattr__
-    from .api import SolveResult, solve
+    from .api import PlanResult, SolveResult, plan, solve
     from .errors import InputError, MagchainError
+    from .plan.problem import Pose, TargetPlan
     from .results import Equilibrium
     from .robots import BallChain, ParticleRod, TipMagnetRod
     from .scene import (

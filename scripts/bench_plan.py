@@ -88,17 +88,16 @@ def exact_targets(planner: ExactFieldPlanner, start, legs, chained: bool) -> lis
 
 def timed(plan, targets, start, chained: bool) -> tuple[list, list[float]]:
     """Plan every target (from ``start``, or each from the previous result when ``chained``);
-    the results and their wall times. ``plan(target, state)`` returns the result, or (result,
-    next state)."""
+    the results and their wall times. ``plan(target, state)`` returns the result, whose
+    ``state`` the next plan starts from."""
     results, times, st = [], [], start
     for tgt in targets:
         t0 = time.perf_counter()
-        got = plan(tgt, st)
+        res = plan(tgt, st)
         times.append(time.perf_counter() - t0)
-        res, nxt = got if isinstance(got, tuple) else (got, got.state)
         results.append(res)
         if chained:
-            st = nxt
+            st = res.state
     return results, times
 
 
@@ -188,8 +187,7 @@ def main() -> None:
     runs = [(name, planner.plan, targets, path, start) for name, planner in planners.items()]
     # the shipped default (fidelity = "auto"): outer on the dipole model, realized and corrected
     # on the exact field, on targets the exact field reaches
-    exact_plan = lambda t, st: exact.plan(t, st)[:2]  # noqa: E731
-    runs.append(("outer, exact field", exact_plan, xtargets, xpath, xstart))
+    runs.append(("outer, exact field", exact.plan, xtargets, xpath, xstart))
     for name, plan, cold_targets, traj_targets, first in runs:
         cold = summary(*timed(plan, cold_targets, first, chained=False))
         traj = summary(*timed(plan, traj_targets, first, chained=True))

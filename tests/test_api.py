@@ -216,3 +216,55 @@ def test_solve_rung_override_and_bad_rung(validation_down):
     with pytest.raises(mc.InputError) as info:
         mc.solve(scene, fidelity="k0")
     assert info.value.key == "model.fidelity"
+
+
+# -- planning: one result type for both planners -------------------------------------------------
+@pytest.fixture(scope="module")
+def planned() -> mc.PlanResult:
+    return mc.plan(mc.load_scene(PROBLEMS / "plan_validation.toml"))
+
+
+def test_plan_json_is_the_command_lines(planned, tmp_path):
+    code, text = _cli_json(tmp_path, "plan", str(PROBLEMS / "plan_validation.toml"))
+    assert code == 0 and planned.reached and planned.status == "reached"
+    assert _untimed(planned.to_json()) == _untimed(text)
+    assert planned.model["name"] == "exact"  # the shipped scene asks for the exact field
+    (only,) = planned.plans
+    assert isinstance(only, mc.TargetPlan) and only.corrections >= 1
+    np.testing.assert_array_equal(planned.tips[0], only.tip)
+    target = np.asarray(mc.load_scene(PROBLEMS / "plan_validation.toml").plan.target)
+    assert np.linalg.norm(planned.tips[0] - target) <= 1e-4
+    assert planned.magnet_positions.shape == planned.magnet_directions.shape == (1, 3)
+
+
+def test_trajectory_json_is_the_command_lines_on_the_dipole_model(tmp_path):
+    """A two-target trajectory on the dipole model (``fidelity = "full"``): the same result
+    type as the exact-field plans, and the JSON of ``magchain plan --targets``."""
+    text = (PROBLEMS / "plan_validation.toml").read_text()
+    path = tmp_path / "dipole.toml"
+    path.write_text(text.replace('fidelity = "auto"', 'fidelity = "full"'))
+    targets = [[0.0257, 0.0031, -0.0145], [0.0262, 0.0015, -0.0140]]
+    csv = tmp_path / "targets.csv"
+    csv.write_text("x,y,z\n" + "\n".join(",".join(map(str, t)) for t in targets) + "\n")
+    code, cli = _cli_json(tmp_path, "plan", str(path), "--targets", str(csv))
+    result = mc.plan(mc.load_scene(path), targets=targets)
+    assert (code == 0) == result.reached
+    assert _untimed(result.to_json()) == _untimed(cli)
+    assert result.trajectory and result.model["name"] == "full"
+    assert all(isinstance(p, mc.TargetPlan) and p.corrections is None for p in result.plans)
+    for p, t in zip(result.plans, targets, strict=True):
+        assert p.reached and np.linalg.norm(p.tip - t) <= 1e-4
+    with pytest.raises(mc.InputError, match="not both"):
+        mc.plan(result.scene, targets[0], targets=targets)
+    with pytest.raises(mc.InputError) as info:
+        mc.plan(result.scene, targets=[1.0, 2.0])
+    assert info.value.key == "targets"
+
+
+def test_plan_plot_draws_the_chain_before_and_after(planned):
+    fig = planned.plot()
+    assert isinstance(fig, Figure) and len(fig.axes) == 3
+    # overview, chain side, chain top: the chain at the start and at the planned pose
+    assert _circles(fig) == 3 * 2 * 10
+    fig2, ax = plt.subplots()
+    assert planned.plot(ax) is fig2 and _circles(fig2) == 2 * 10

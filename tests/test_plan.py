@@ -413,21 +413,21 @@ def test_exact_field_plan_lands_on_the_target(scene, planner, start, exact_plann
     assert dipole_plan.reached
     miss = np.linalg.norm(_exact_walk(scene, planner, dipole_plan.path).tip - target)
     assert miss > tol
-    res, nxt, corrections = exact_planner.plan(target, exact_planner.start_state())
-    assert res.status == "reached" and corrections >= 1, res.message
+    res = exact_planner.plan(target, exact_planner.start_state())
+    assert res.status == "reached" and res.corrections >= 1, res.message
     ref = _exact_walk(scene, planner, res.path)
     assert ref.success and ref.stable
     np.testing.assert_allclose(res.tip, ref.tip, atol=1e-6)
     assert np.linalg.norm(ref.tip - target) <= tol
     assert np.linalg.norm(res.planned_tip - res.tip) > 0.5 * miss  # the models do differ
-    assert nxt.exact is res.equilibrium
+    assert res.state.exact is res.equilibrium
 
 
 def test_exact_field_round_trips(scene, planner, start, exact_planner):
     """Random reachable targets: every exact-field plan reached, constraints kept."""
     st0 = exact_planner.start_state()
     for target in _random_targets(planner, start, 4, seed=11):
-        res, _, _ = exact_planner.plan(target, st0)
+        res = exact_planner.plan(target, st0)
         assert res.status == "reached", res.message
         assert res.tip_error <= scene.plan.tolerance and res.stable
         dist = np.linalg.norm(res.equilibrium.positions - res.pose.position, axis=1)

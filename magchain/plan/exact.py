@@ -35,11 +35,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import InputError
 from ..results import Equilibrium
 from ..solve.continuation import continue_to
 from ..validate import vector3
 from .planner import Planner
-from .problem import PlanResult, PlanState, Pose
+from .problem import PlanState, Pose, TargetPlan
 
 __all__ = ["MAX_CORRECTIONS", "ExactFieldPlanner", "ExactStart"]
 
@@ -61,6 +62,11 @@ class ExactStart:
     planning: PlanState
     exact: Equilibrium
 
+    @property
+    def equilibrium(self) -> Equilibrium:
+        """The chain's exact-field equilibrium at this pose (``exact``)."""
+        return self.exact
+
 
 def _decimate(path: Sequence[Pose], legs: int = MAX_LEGS) -> list[Pose]:
     """At most ``legs`` + 1 poses of ``path``, evenly spread, first and last kept (the
@@ -75,9 +81,9 @@ class ExactFieldPlanner:
     """Plans with ``planner`` (dipole model) and realizes on ``exact`` (the exact-field solver of
     the same robot, :func:`magchain.scenes.ladder.rung_solver` at rung ``exact``).
 
-    The interface is :class:`~magchain.plan.planner.Planner`'s: :meth:`start_state`,
-    :meth:`plan`, :meth:`plan_trajectory`; the states passed between them are
-    :class:`ExactStart`.
+    The interface and the results are :class:`~magchain.plan.planner.Planner`'s:
+    :meth:`start_state`, :meth:`plan` and :meth:`plan_trajectory` return the same types; the
+    states passed between them (``TargetPlan.state``) are :class:`ExactStart`.
     """
 
     def __init__(self, planner: Planner, exact: Any, max_corrections: int = MAX_CORRECTIONS):
@@ -111,21 +117,22 @@ class ExactFieldPlanner:
 
     def plan(
         self, target: Sequence[float] | NDArray[np.float64], start: ExactStart | None = None
-    ) -> tuple[PlanResult, ExactStart, int]:
+    ) -> TargetPlan:
         """Plan ``target`` (m) from ``start`` (default: :meth:`start_state`).
 
-        Returns the result (its tip, shape, stability and status those of the exact field), the
-        state the next plan starts from, and the number of corrections made.
+        Returns the result: its tip, shape, stability and status those of the exact field, its
+        ``corrections`` the number of aim corrections made, its ``state`` where the next plan
+        starts.
         """
         t0 = time.perf_counter()
         target = np.asarray(vector3("target", target), dtype=float)
         start = start or self.start_state()
         tol = self.constraints.tolerance
         aim = target.copy()
-        best: tuple[float, PlanResult, Equilibrium, bool, float] | None = None
+        best: tuple[float, TargetPlan, Equilibrium, bool, float] | None = None
         solves = corrections = 0
         last: tuple[Equilibrium, Pose] | None = None
-        prev: PlanResult | None = None
+        prev: TargetPlan | None = None
         for k in range(self.max_corrections + 1):
             if prev is None or prev.state is None:
                 res = self.planner.plan(aim, start.planning)
@@ -160,8 +167,13 @@ class ExactFieldPlanner:
                 break  # the dipole model is far from its aim (out of reach), or no progress
             aim = aim - (eq.tip - target)
         if best is None:  # nothing realized: report the dipole plan as it failed
-            failed = replace(res, target=target, solve_time_s=time.perf_counter() - t0)
-            return failed, start, 0
+            return replace(
+                res,
+                target=target,
+                solve_time_s=time.perf_counter() - t0,
+                corrections=0,
+                state=start,
+            )
         err, res, eq, snap, clear = best
         if not eq.stable:
             status = "failed" if snap else "unreachable"
@@ -172,7 +184,8 @@ class ExactFieldPlanner:
         message = res.message
         if corrections:
             message += f"; exact field: {corrections} aim correction(s)"
-        out = replace(
+        nxt = ExactStart(res.state, eq) if res.state is not None else start
+        return replace(
             res,
             status=status,
             target=target,
@@ -186,24 +199,23 @@ class ExactFieldPlanner:
             snap=res.snap or snap,
             clearance=float(clear),
             message=message,
+            corrections=corrections,
+            state=nxt,
         )
-        nxt = ExactStart(res.state, eq) if res.state is not None else start
-        return out, nxt, corrections
 
     def plan_trajectory(
-        self, targets: Sequence[Sequence[float]] | NDArray[np.float64], start: ExactStart | None
-    ) -> tuple[list[PlanResult], list[int]]:
-        """Plan ``targets`` (shape (k, 3), m) in order, each from the previous pose and shapes;
-        the results and each one's number of corrections."""
-        from ..errors import InputError
-
-        out, corr = [], []
+        self,
+        targets: Sequence[Sequence[float]] | NDArray[np.float64],
+        start: ExactStart | None = None,
+    ) -> list[TargetPlan]:
+        """Plan ``targets`` (shape (k, 3), m) in order, each from the previous pose and shapes."""
+        out: list[TargetPlan] = []
         st = start or self.start_state()
         for k, t in enumerate(targets):
             try:
-                res, st, c = self.plan(t, st)
+                res = self.plan(t, st)
             except InputError as err:
                 raise err.within(f"targets[{k}]") from None
             out.append(res)
-            corr.append(c)
-        return out, corr
+            st = res.state
+        return out

@@ -7,12 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from .problem import PlanResult
+from .problem import TargetPlan
 
-__all__ = ["plan_json", "trajectory_json"]
+__all__ = ["plan_json", "trajectory_json", "trajectory_status"]
 
 
-def plan_json(result: PlanResult) -> dict[str, Any]:
+def plan_json(result: TargetPlan) -> dict[str, Any]:
     """The JSON object of ``magchain plan`` for one target (CONTRACT.md keys first)."""
     eq = result.equilibrium
     return {
@@ -40,16 +40,21 @@ def plan_json(result: PlanResult) -> dict[str, Any]:
     }
 
 
-def trajectory_json(results: Sequence[PlanResult], scene: str = "") -> dict[str, Any]:
+def trajectory_status(results: Sequence[TargetPlan]) -> str:
+    """``"failed"`` if any target failed, else ``"reached"`` if every one was, else
+    ``"unreachable"``."""
+    if any(r.status == "failed" for r in results):
+        return "failed"
+    return "reached" if all(r.reached for r in results) else "unreachable"
+
+
+def trajectory_json(results: Sequence[TargetPlan], scene: str = "") -> dict[str, Any]:
     """The JSON object of ``magchain plan --targets``: one :func:`plan_json` entry per target."""
     entries = [plan_json(r) for r in results]
     reached = sum(r.reached for r in results)
-    status = "reached" if reached == len(results) else "unreachable"
-    if any(r.status == "failed" for r in results):
-        status = "failed"
     return {
         "scene": scene,
-        "status": status,
+        "status": trajectory_status(results),
         "reached": int(reached),
         "count": len(results),
         "solve_time_s": float(sum(r.solve_time_s for r in results)),

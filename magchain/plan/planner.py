@@ -13,7 +13,7 @@ from ..solve.threads import single_threaded
 from ..validate import vector3
 from .kkt import KKTMethod
 from .outer import OuterMethod
-from .problem import PlanResult, PlanState, Pose
+from .problem import PlanState, Pose, TargetPlan
 
 __all__ = ["Planner"]
 
@@ -39,7 +39,7 @@ class Planner(OuterMethod, KKTMethod):
         self,
         target: Sequence[float] | NDArray[np.float64],
         start: PlanState | None = None,
-    ) -> PlanResult:
+    ) -> TargetPlan:
         """Plan the magnet pose that brings the tip to ``target`` (m, world frame).
 
         Parameters
@@ -48,7 +48,7 @@ class Planner(OuterMethod, KKTMethod):
             Tip target in m.
         start : PlanState or None
             Where the magnet and the chain start (:meth:`start_state`, or a previous result's
-            :attr:`PlanResult.state`); None: the environment's magnet pose and its equilibrium
+            :attr:`TargetPlan.state`); None: the environment's magnet pose and its equilibrium
             solved from straight.
         """
         t0 = time.perf_counter()
@@ -88,7 +88,7 @@ class Planner(OuterMethod, KKTMethod):
             status = "reached"
         else:
             status = "unreachable"
-        return PlanResult(
+        return TargetPlan(
             status=status,
             target=target,
             tip=st.eq.tip,
@@ -113,9 +113,9 @@ class Planner(OuterMethod, KKTMethod):
         self,
         targets: Sequence[Sequence[float]] | NDArray[np.float64],
         start: PlanState | None = None,
-    ) -> list[PlanResult]:
+    ) -> list[TargetPlan]:
         """Plan ``targets`` (shape (k, 3), m) in order, each from the previous pose and shape."""
-        out: list[PlanResult] = []
+        out: list[TargetPlan] = []
         st = start
         for k, t in enumerate(targets):
             try:

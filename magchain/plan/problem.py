@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,9 +19,9 @@ __all__ = [
     "POSE_REACH",
     "PlanConstraints",
     "PlanOptions",
-    "PlanResult",
     "PlanState",
     "Pose",
+    "TargetPlan",
 ]
 
 DEFAULT_METHOD = "outer"
@@ -165,8 +166,8 @@ class PlanOptions:
 
 
 @dataclass(frozen=True)
-class PlanResult:
-    """The outcome of planning one target.
+class TargetPlan:
+    """The outcome of planning one target, by either planner (dipole model or exact field).
 
     Attributes
     ----------
@@ -204,8 +205,13 @@ class PlanResult:
         ``min_distance`` (m; >= 0 when the constraint held everywhere).
     message : str
         Why the plan ended as it did.
-    state : PlanState or None
-        The final pose with its equilibrium and derivatives: the start of the next plan.
+    corrections : int or None
+        Aim corrections made for the exact field of the magnet (``tip``, ``equilibrium``,
+        ``stable`` and ``status`` are then the exact field's, :mod:`magchain.plan.exact`);
+        None: planned and realized on the dipole model alone.
+    state : PlanState, ExactStart or None
+        Where the next plan by the same planner starts: the final pose with its equilibrium
+        (and that equilibrium's derivatives).
     """
 
     status: str
@@ -225,7 +231,8 @@ class PlanResult:
     snap: bool = False
     clearance: float = 0.0
     message: str = ""
-    state: PlanState | None = field(default=None, repr=False)
+    corrections: int | None = None
+    state: Any = field(default=None, repr=False)
 
     @property
     def reached(self) -> bool:
@@ -251,3 +258,9 @@ class PlanState:
     p: NDArray[np.float64]
     eq: Equilibrium
     sens: EquilibriumSensitivity
+
+    @property
+    def equilibrium(self) -> Equilibrium:
+        """The chain's equilibrium at ``pose`` (``eq``; the exact-field planner's states
+        name theirs the same way)."""
+        return self.eq

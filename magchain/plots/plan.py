@@ -20,7 +20,14 @@ from ..results import Equilibrium
 from ..scene import Magnet, Scene
 from .scene import VIEWS, draw_robot
 
-__all__ = ["draw_magnet", "draw_targets", "magnet_outline", "plan_figure"]
+__all__ = [
+    "draw_chain",
+    "draw_magnet",
+    "draw_overview",
+    "draw_targets",
+    "magnet_outline",
+    "plan_figure",
+]
 
 MAGNET = "#c0504d"
 PATH = "#4f81bd"
@@ -119,6 +126,56 @@ def _path_points(results: Sequence[Any]) -> np.ndarray:
     return 1e3 * np.asarray(pts)
 
 
+def draw_overview(
+    ax: Axes,
+    scene: Scene,
+    results: Sequence[Any],
+    start: Equilibrium | None = None,
+    view: str = "side",
+) -> None:
+    """The magnet at its start and planned poses (to scale), the path of its centre, the chain
+    before (faint) and after, and the targets, in one view (mm)."""
+    magnet = scene.steps[0].magnet
+    final = results[-1]
+    first = results[0].path[0]
+    i, j, _, _ = VIEWS[view]
+    draw_magnet(
+        ax, magnet, first.position, first.direction, view, alpha=0.4, label="magnet at start"
+    )
+    draw_magnet(ax, magnet, final.pose.position, final.pose.direction, view, label="magnet planned")
+    pts = _path_points(results)
+    ax.plot(pts[:, i], pts[:, j], ".-", color=PATH, lw=0.8, ms=2, label="magnet path (centre)")
+    if start is not None:
+        draw_robot(ax, start, scene.robot, view, arrows=False, alpha=0.3)
+    draw_robot(ax, final.equilibrium, scene.robot, view, arrows=False)
+    draw_targets(ax, np.array([r.target for r in results]), None, view)
+    ax.set_title(f"{view} view: magnet and its path")
+    ax.autoscale_view()
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
+def draw_chain(
+    ax: Axes,
+    scene: Scene,
+    results: Sequence[Any],
+    start: Equilibrium | None = None,
+    view: str = "side",
+) -> None:
+    """The chain close up: before planning (grey), at each earlier target (faint), at the last
+    one, with the targets and the tips reached, in one view (mm)."""
+    if start is not None:
+        draw_robot(ax, start, scene.robot, view, color="0.6", arrows=False, alpha=0.5)
+    for r in results[:-1]:
+        draw_robot(ax, r.equilibrium, scene.robot, view, arrows=False, alpha=0.25)
+    draw_robot(ax, results[-1].equilibrium, scene.robot, view)
+    targets = np.array([r.target for r in results])
+    draw_targets(ax, targets, np.array([r.tip for r in results]), view)
+    ax.set_title(f"{view} view: chain")
+    ax.autoscale_view()
+    ax.grid(alpha=0.3)
+
+
 def plan_figure(
     scene: Scene,
     results: Sequence[Any],
@@ -132,43 +189,17 @@ def plan_figure(
     ----------
     scene : Scene
         The robot and the magnet (its size) come from here.
-    results : sequence of PlanResult
+    results : sequence of TargetPlan
         One per target, in order (a trajectory) or a single plan.
     start : Equilibrium or None
         The chain before planning (drawn faint).
     """
-    magnet = scene.steps[0].magnet
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), constrained_layout=True)
-    targets = np.array([r.target for r in results])
-    tips = np.array([r.tip for r in results])
-    final = results[-1]
-    # overview: magnet path and poses
-    ax = axes[0]
-    first = results[0].path[0]
-    draw_magnet(ax, magnet, first.position, first.direction, alpha=0.4, label="magnet at start")
-    draw_magnet(ax, magnet, final.pose.position, final.pose.direction, label="magnet planned")
-    pts = _path_points(results)
-    ax.plot(pts[:, 0], pts[:, 2], ".-", color=PATH, lw=0.8, ms=2, label="magnet path (centre)")
-    if start is not None:
-        draw_robot(ax, start, scene.robot, "side", arrows=False, alpha=0.3)
-    draw_robot(ax, final.equilibrium, scene.robot, "side", arrows=False)
-    draw_targets(ax, targets, None, "side")
-    ax.set_title("side view: magnet and its path")
-    ax.autoscale_view()
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    # close-ups of the chain
+    draw_overview(axes[0], scene, results, start, "side")
     for ax, view in zip(axes[1:], ("side", "top"), strict=True):
-        if start is not None:
-            draw_robot(ax, start, scene.robot, view, color="0.6", arrows=False, alpha=0.5)
-        for r in results[:-1]:
-            draw_robot(ax, r.equilibrium, scene.robot, view, arrows=False, alpha=0.25)
-        draw_robot(ax, final.equilibrium, scene.robot, view)
-        draw_targets(ax, targets, tips, view)
-        ax.set_title(f"{view} view: chain")
-        ax.autoscale_view()
-        ax.grid(alpha=0.3)
+        draw_chain(ax, scene, results, start, view)
     axes[1].legend(fontsize=7, loc="best")
+    final = results[-1]
     reached = sum(r.reached for r in results)
     worst = max(r.tip_error for r in results)
     what = (
