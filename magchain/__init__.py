@@ -47,6 +47,13 @@ _EXPORTS: dict[str, str] = {
     "plan": "api",
     "PlanResult": "api",
     "TargetPlan": "plan.problem",
+    "workspace": "api",
+    "WorkspaceResult": "api",
+    "WorkspaceSettings": "workspace",
+    "WorkspaceStudy": "workspace",
+    "load_workspace": "workspace",
+    "fit": "fitting.estimate",
+    "FitResult": "fitting.result",
     "Pose": "plan.problem",
     "Equilibrium": "results",
     # errors
@@ -60,6 +67,7 @@ __all__ = [
     "Base",
     "Environment",
     "Equilibrium",
+    "FitResult",
     "Gravity",
     "InputError",
     "MagchainError",
@@ -74,14 +82,22 @@ __all__ = [
     "TargetPlan",
     "TipMagnetRod",
     "UniformField",
+    "WorkspaceResult",
+    "WorkspaceSettings",
+    "WorkspaceStudy",
+    "fit",
     "load_scene",
+    "load_workspace",
     "plan",
     "solve",
+    "workspace",
 ]
 
 if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __getattr__
-    from .api import PlanResult, SolveResult, plan, solve
+    from .api import PlanResult, SolveResult, WorkspaceResult, plan, solve, workspace
     from .errors import InputError, MagchainError
+    from .fitting.estimate import fit
+    from .fitting.result import FitResult
     from .plan.problem import Pose, TargetPlan
     from .results import Equilibrium
     from .robots import BallChain, ParticleRod, TipMagnetRod
@@ -96,6 +112,7 @@ if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __g
         UniformField,
     )
     from .scene_io import load_scene
+    from .workspace import WorkspaceSettings, WorkspaceStudy, load_workspace
 
 
 _FUNCTIONS_OVER_PACKAGES = frozenset({"solve", "plan", "workspace"})

@@ -25,7 +25,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -39,7 +39,7 @@ from .executor import SerialExecutor
 from .models.base import pack_params
 from .models.factory import build_model
 from .physics.bending import bend_angle
-from .scene import Base, Environment, UniformField
+from .scene import Base, Environment, Scene, UniformField
 from .scene_io import ROBOT_PARSERS, parse_scene, read_toml
 from .scenes.solvers import solver_for
 from .solve.continuation import ContinuationOptions, solve_path
@@ -48,11 +48,12 @@ from .validate import positive, string
 __all__ = [
     "LENGTH_SETTERS",
     "DesignWorkspace",
+    "StudyResult",
     "SweepResult",
-    "WorkspaceResult",
     "WorkspaceSettings",
     "WorkspaceStudy",
     "boundary_polygon",
+    "design_study",
     "load_workspace",
     "polygon_area",
     "polygon_first_moment",
@@ -62,6 +63,8 @@ __all__ = [
     "revolution_volume_sliced",
     "robot_at_length",
     "run_workspace",
+    "study_from_scene",
+    "summary_table",
     "sweep",
     "turning_radii",
     "workspace_json",
@@ -534,7 +537,7 @@ class DesignWorkspace:
 
 
 @dataclass(frozen=True)
-class WorkspaceResult:
+class StudyResult:
     """A whole study's workspaces, in the study's design order."""
 
     study: WorkspaceStudy
@@ -600,7 +603,7 @@ def run_workspace(
     study: WorkspaceStudy,
     executor: Executor | None = None,
     on_done: Callable[[SweepResult], None] | None = None,
-) -> WorkspaceResult:
+) -> StudyResult:
     """Every design's workspace: one :func:`sweep` task per design and length.
 
     Parameters
@@ -629,7 +632,7 @@ def run_workspace(
         _design_workspace(key, template.design, label, done[key])
         for key, template, label, _rung in study.designs
     )
-    return WorkspaceResult(study, designs, time.perf_counter() - t0)
+    return StudyResult(study, designs, time.perf_counter() - t0)
 
 
 # -- JSON -----------------------------------------------------------------------------------
@@ -637,7 +640,7 @@ def _mm(a: NDArray[np.float64]) -> list:
     return np.round(1e3 * np.asarray(a, dtype=float), 9).tolist()
 
 
-def workspace_json(result: WorkspaceResult) -> dict[str, Any]:
+def workspace_json(result: StudyResult) -> dict[str, Any]:
     """The JSON object of ``magchain workspace`` (docs/json.md: its keys first, then extensions)."""
     s = result.study.settings
     bound = revolute_bound(s.full_length)
@@ -686,6 +689,26 @@ def workspace_json(result: WorkspaceResult) -> dict[str, Any]:
     }
     out.update(result.extra)
     return out
+
+
+def summary_table(data: Mapping[str, Any]) -> str:
+    """A plain-text table of the headline numbers of :func:`workspace_json`'s object."""
+    bound = data["revolute_bound_mm2"]
+    rows = [
+        f"{'design':<16}{'area mm2':>10}{'of bound':>10}{'volume mm3':>12}"
+        f"{'r_min C mm':>12}{'r_min B mm':>12}{'U-turn mm':>11}  status"
+    ]
+    for key, d in data["designs"].items():
+        status = "ok" if d["converged"] and d["stable"] else "NOT CONVERGED/STABLE"
+        if d["snaps"]:
+            status += f", {d['snaps']} snap(s)"
+        rows.append(
+            f"{key:<16}{d['area_mm2']:>10.1f}{d['area_fraction']:>10.1%}{d['volume_mm3']:>12.0f}"
+            f"{d['min_turning_radius_mm']:>12.3f}{d['full_length_turning_radius_mm']:>12.3f}"
+            f"{d['u_turn_radius_mm']:>11.3f}  {status}"
+        )
+    rows.append(f"revolute-joint bound pi L^2/2 = {bound:.1f} mm2; {data['time_s']:.1f} s")
+    return "\n".join(rows) + "\n"
 
 
 # -- files ----------------------------------------------------------------------------------
@@ -761,8 +784,13 @@ def _default_lengths(robot: Any) -> tuple[float, ...]:
     return tuple(robot.length * (i + 1) / 20.0 for i in range(20))
 
 
-def _study_from_scene(data: Mapping[str, Any], name: str) -> WorkspaceStudy:
-    scene = parse_scene(data, default_name=name)
+def study_from_scene(scene: Scene) -> WorkspaceStudy:
+    """The workspace of an ordinary scene's robot: in the strongest uniform field of its steps
+    (their directions are ignored: the workspace turns the field itself), at the robot's length
+    in 20 steps (a ball chain sphere by sphere), with the default angle steps.
+
+    Raises :class:`InputError` when the scene has a magnet or gravity, or no field.
+    """
     for env in scene.steps:
         for key, value in (("magnet", env.magnet), ("gravity", env.gravity)):
             if value is not None:
@@ -782,6 +810,49 @@ def _study_from_scene(data: Mapping[str, Any], name: str) -> WorkspaceStudy:
         settings,
         ((robot.design, robot, robot.design, rung),),
     )
+
+
+def design_study(
+    designs: Sequence[Any],
+    field_strength: float,
+    lengths: Sequence[float] | None = None,
+    fidelity: str = "full",
+    name: str = "workspace",
+) -> WorkspaceStudy:
+    """The workspace study of robot designs built in code, each keyed by its design name.
+
+    Parameters
+    ----------
+    designs : sequence of robot designs
+        At most one of each design (their lengths are set by ``lengths``).
+    field_strength : float
+        |B| of the turning uniform field in T.
+    lengths : sequence of float or None
+        Robot lengths in m, increasing; None: the first design's length in 20 steps (a ball
+        chain sphere by sphere).
+    fidelity : str
+        The model rung of every design (``"auto"`` is ``"full"``).
+    """
+    if not designs:
+        raise InputError("designs", "must hold at least one robot design")
+    entries = []
+    for i, robot in enumerate(designs):
+        key = getattr(robot, "design", None)
+        if key not in ROBOT_PARSERS:
+            raise InputError(f"designs[{i}]", f"must be a robot design; instead received {robot!r}")
+        if any(key == e[0] for e in entries):
+            raise InputError(f"designs[{i}].design", f"{key!r} appears twice")
+        try:
+            rung = _checked_rung(robot, fidelity)
+        except InputError as err:
+            raise err.within(f"designs[{i}]") from None
+        entries.append((key, robot, key, rung))
+    settings = WorkspaceSettings(field_strength, tuple(lengths or _default_lengths(designs[0])))
+    return WorkspaceStudy(name, "", settings, tuple(entries))
+
+
+def _study_from_scene(data: Mapping[str, Any], name: str) -> WorkspaceStudy:
+    return study_from_scene(parse_scene(data, default_name=name))
 
 
 def parse_workspace(data: Mapping[str, Any], name: str = "workspace") -> WorkspaceStudy:

@@ -268,3 +268,62 @@ def test_plan_plot_draws_the_chain_before_and_after(planned):
     assert _circles(fig) == 3 * 2 * 10
     fig2, ax = plt.subplots()
     assert planned.plot(ax) is fig2 and _circles(fig2) == 2 * 10
+
+
+# -- workspace ---------------------------------------------------------------------------------
+SMALL_CHAIN = """\
+name = "small-chain"
+[robot]
+spheres = 3
+sphere_diameter = 0.9e-3
+sphere_remanence = 1.48
+skin_youngs_modulus = 42.7e3
+skin_thickness = 0.05e-3
+[field]
+strength = 0.04
+direction = [1.0, 0.0, 0.0]
+"""
+
+
+def test_workspace_json_is_the_command_lines_and_designs_in_code_agree(tmp_path):
+    """The workspace of a 3-sphere chain scene: the API's JSON is ``magchain workspace``'s;
+    the same chain given in code with the field strength has the same workspace."""
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL_CHAIN)
+    code, cli = _cli_json(tmp_path, "workspace", str(path), "--workers", "0", "--quiet")
+    seen = []
+    result = mc.workspace(mc.load_scene(path), progress=lambda done, total: seen.append(done))
+    assert code == 0 and result.success
+    assert _untimed(result.to_json()) == _untimed(cli)
+    assert seen == [1, 2]  # one sweep per length: 2 and 3 spheres
+    chain = mc.BallChain(spheres=3, sphere_diameter=0.9e-3, sphere_remanence=1.48,
+                         skin_youngs_modulus=42.7e3, skin_thickness=0.05e-3)  # fmt: skip
+    in_code = mc.workspace(chain, field_strength=0.04)
+    assert in_code.areas == result.areas
+    (ws,) = in_code.designs
+    assert 0.0 < ws.area < 0.5 * np.pi * chain.length**2  # below the revolute-joint bound
+    assert "ball_chain" in in_code.summary()
+    with pytest.raises(mc.InputError) as info:
+        mc.workspace(chain)
+    assert info.value.key == "field_strength"
+    with pytest.raises(mc.InputError) as info:
+        mc.workspace([chain, chain], field_strength=0.04)
+    assert info.value.key == "designs[1].design"
+
+
+def test_workspace_plot_draws_the_sampled_chains(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL_CHAIN)
+    result = mc.workspace(mc.load_scene(path), angle_step_deg=15.0)
+    assert result.study.settings.angle_step_deg == 15.0
+    fig = result.plot()
+    # the comparison: 3 spheres at 45, 90, 135 and 180 deg, the 2-sphere chain at 180 deg;
+    # the close-up: the full chain at 180 deg
+    assert isinstance(fig, Figure) and _circles(fig) == (4 * 3 + 2) + 3
+    fig2, ax = plt.subplots()
+    assert result.plot(ax) is fig2 and _circles(fig2) == 4 * 3 + 2
+
+
+def test_fit_is_public():
+    assert mc.fit.__module__ == "magchain.fitting.estimate"
+    assert {"to_json", "plot"} <= set(dir(mc.FitResult))

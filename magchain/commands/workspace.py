@@ -10,24 +10,13 @@ standard error (the bar only on a terminal, neither with ``--quiet``).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from dataclasses import replace
 
-from tqdm import tqdm
-
 from ..errors import InputError
-from ..executor import make_executor
-from ..outputs import check_writable, save_figure, write_json
-from ..workspace import (
-    WorkspaceSettings,
-    load_workspace,
-    run_workspace,
-    workspace_json,
-    workspace_tasks,
-)
+from ..outputs import check_writable, save_figure, write_text
 
-__all__ = ["register", "run", "summary_table"]
+__all__ = ["register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -61,36 +50,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def summary_table(data: dict) -> str:
-    """A plain-text table of the workspace JSON's headline numbers."""
-    bound = data["revolute_bound_mm2"]
-    rows = [
-        f"{'design':<16}{'area mm2':>10}{'of bound':>10}{'volume mm3':>12}"
-        f"{'r_min C mm':>12}{'r_min B mm':>12}{'U-turn mm':>11}  status"
-    ]
-    for key, d in data["designs"].items():
-        status = "ok" if d["converged"] and d["stable"] else "NOT CONVERGED/STABLE"
-        if d["snaps"]:
-            status += f", {d['snaps']} snap(s)"
-        rows.append(
-            f"{key:<16}{d['area_mm2']:>10.1f}{d['area_fraction']:>10.1%}{d['volume_mm3']:>12.0f}"
-            f"{d['min_turning_radius_mm']:>12.3f}{d['full_length_turning_radius_mm']:>12.3f}"
-            f"{d['u_turn_radius_mm']:>11.3f}  {status}"
-        )
-    rows.append(f"revolute-joint bound pi L^2/2 = {bound:.1f} mm2; {data['time_s']:.1f} s")
-    return "\n".join(rows) + "\n"
-
-
-def _where(args: argparse.Namespace) -> str:
-    if args.scheduler:
-        return f"dask scheduler {args.scheduler}"
-    if args.workers == 0:
-        return "serial"
-    return f"{args.workers or os.cpu_count() or 1} local processes"
-
-
 def run(args: argparse.Namespace) -> int:
-    """Compute, write the JSON (and the figure); 0 if every solve converged to a stable shape."""
+    """Compute (:func:`magchain.workspace`), write the JSON (and the figure); 0 if every solve
+    converged to a stable shape."""
+    from tqdm import tqdm
+
+    from .. import api
+    from ..workspace import WorkspaceSettings, load_workspace
+
     study = load_workspace(args.scene)
     check_writable(args.out, "--out")
     check_writable(args.plot, "--plot")
@@ -103,24 +70,18 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("--angle-step", err.message) from None
         study = replace(study, settings=settings)
     show = not args.quiet and sys.stderr.isatty()
-    with (
-        make_executor(args.workers, args.scheduler) as executor,
-        tqdm(
-            total=len(workspace_tasks(study)),
-            desc="workspace",
-            unit="sweep",
-            file=sys.stderr,
-            disable=not show,
-        ) as bar,
-    ):
-        result = run_workspace(study, executor, on_done=lambda _r: bar.update())
-    result = replace(result, executor=_where(args))
-    data = workspace_json(result)
-    write_json(args.out, data)
-    if args.plot:
-        from ..plots.workspace import workspace_figure
+    with tqdm(desc="workspace", unit="sweep", file=sys.stderr, disable=not show) as bar:
 
-        save_figure(workspace_figure(result), args.plot)
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        result = api.workspace(
+            study, workers=args.workers, scheduler=args.scheduler, progress=progress
+        )
+    write_text(args.out, result.to_json())
+    if args.plot:
+        save_figure(result.plot(), args.plot)
     if not args.quiet:
-        sys.stderr.write(summary_table(data))
+        sys.stderr.write(result.summary())
     return 0 if result.success else 1

@@ -15,12 +15,13 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
-from ..workspace import DesignWorkspace, WorkspaceResult, revolute_bound
+from ..workspace import DesignWorkspace, StudyResult, revolute_bound
 from .scene import band
 
 __all__ = [
     "COLORS",
     "convergence_figure",
+    "draw_comparison",
     "draw_shape",
     "draw_workspace",
     "shapes_figure",
@@ -98,7 +99,7 @@ def _sampled(ws: DesignWorkspace, angles: Sequence[float], lengths: int) -> list
 
 
 def shapes_figure(
-    result: WorkspaceResult,
+    result: StudyResult,
     angles: Sequence[float] = (0, 30, 60, 90, 120, 150, 180),
     lengths: int = 5,
 ) -> Figure:
@@ -136,13 +137,9 @@ def _axes_style(ax: Axes) -> None:
     ax.axhline(0.0, color="k", lw=0.5)
 
 
-def workspace_figure(result: WorkspaceResult) -> Figure:
-    """The paper's workspace comparison: each design's region A → B → C with sampled shapes,
-    against the revolute-joint bound; below, a close-up of the turn at the base (the shapes at
-    180°, which give boundary C) and a table of the numbers."""
-    fig = plt.figure(figsize=(12, 7.6), constrained_layout=True)
-    grid = fig.add_gridspec(2, 2, height_ratios=[2.2, 1.0], width_ratios=[1.0, 1.25])
-    ax = fig.add_subplot(grid[0, :])
+def draw_comparison(ax: Axes, result: StudyResult) -> None:
+    """Each design's region A → B → C with sampled shapes (the field at 45, 90, 135 and 180°)
+    against the revolute-joint bound, in mm."""
     robots = {key: robot for key, robot, _l, _r in result.study.designs}
     length = result.study.settings.full_length
     for ws in result.designs:
@@ -160,6 +157,17 @@ def workspace_figure(result: WorkspaceResult) -> Figure:
         f"lengths {1e3 * s.lengths[0]:g} → {1e3 * length:g} mm",
         fontsize=10,
     )
+
+
+def workspace_figure(result: StudyResult) -> Figure:
+    """The paper's workspace comparison: each design's region A → B → C with sampled shapes,
+    against the revolute-joint bound; below, a close-up of the turn at the base (the shapes at
+    180°, which give boundary C) and a table of the numbers."""
+    fig = plt.figure(figsize=(12, 7.6), constrained_layout=True)
+    grid = fig.add_gridspec(2, 2, height_ratios=[2.2, 1.0], width_ratios=[1.0, 1.25])
+    draw_comparison(fig.add_subplot(grid[0, :]), result)
+    robots = {key: robot for key, robot, _l, _r in result.study.designs}
+    length = result.study.settings.full_length
     zoom = fig.add_subplot(grid[1, 0])
     for ws in result.designs:
         draw_workspace(zoom, ws)
