@@ -6,6 +6,7 @@ TOML is parsed elsewhere (:mod:`magchain.scene_io`); everything here can also be
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -17,13 +18,16 @@ from .physics.dipole import cylinder_moment, cylinder_remanence
 from .validate import non_negative, positive, string, unit_vector, vector3
 
 __all__ = [
+    "FIT_PARAMETERS",
     "PLAN_METHODS",
     "STEP_STARTS",
     "Base",
     "Environment",
+    "FitSettings",
     "Gravity",
     "Magnet",
     "ModelSettings",
+    "ParameterBounds",
     "PlanSettings",
     "Scene",
     "UniformField",
@@ -251,6 +255,74 @@ class PlanSettings:
             _set(self, "regularization", non_negative("regularization", self.regularization))
 
 
+FIT_PARAMETERS: dict[str, int] = {
+    "robot.sphere_remanence": 1,
+    "robot.sphere_moment": 1,
+    "robot.sphere_mass": 1,
+    "robot.skin_youngs_modulus": 1,
+    "robot.skin_thickness": 1,
+    "magnet.remanence": 1,
+    "magnet.moment": 1,
+    "magnet.offset": 3,
+    "field.strength": 1,
+    "gravity.acceleration": 3,
+    "base.position": 3,
+    "base.rotation": 3,
+}
+"""Parameters a fit can estimate -> number of components (:class:`FitSettings`)."""
+
+
+@dataclass(frozen=True)
+class ParameterBounds:
+    """Bounds of one fit parameter, one value per component (SI, the parameter's unit)."""
+
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The ``[fit]`` table: where the measured shapes are and what to estimate.
+
+    The parameters that can be estimated (:data:`FIT_PARAMETERS`), each a scene value or a
+    correction of one, within ``lower <= value <= upper``:
+
+    ==============================  =====  ======  =================================================
+    key                             size   unit    meaning
+    ==============================  =====  ======  =================================================
+    ``robot.sphere_remanence``      1      T       remanence of every sphere (or ``sphere_moment``)
+    ``robot.sphere_moment``         1      A m²    moment of every sphere
+    ``robot.sphere_mass``           1      kg      mass of every sphere
+    ``robot.skin_youngs_modulus``   1      Pa      Young's modulus of the skin
+    ``robot.skin_thickness``        1      m       wall thickness of the skin
+    ``magnet.remanence``            1      T       remanence of the external magnet (or ``moment``)
+    ``magnet.moment``               1      A m²    moment of the external magnet
+    ``magnet.offset``               3      m       translation added to the magnet's every position
+    ``field.strength``              1      T       the uniform field of every step, scaled by
+                                                   value / the scene's ``[field] strength``
+    ``gravity.acceleration``        3      m/s²    gravity of every step
+    ``base.position``               3      m       centre of the clamped first sphere
+    ``base.rotation``               3      rad     rotation vector (axis × angle, |angle| <= 0.5)
+                                                   turning the scene's base direction about the
+                                                   base centre; its component along the base
+                                                   direction moves nothing: hold it (bounds 0, 0)
+    ==============================  =====  ======  =================================================
+
+    A component whose ``lower`` equals its ``upper`` is held at that value, not estimated.
+
+    Attributes
+    ----------
+    measured : str or None
+        CSV file of the measured centrelines (``[fit] measured``; :func:`magchain.scene_io.
+        load_scene` makes a relative path relative to the scene file), or None.
+    parameters : dict of str to ParameterBounds
+        What to estimate, in the order given.
+    """
+
+    measured: str | None = None
+    parameters: Mapping[str, ParameterBounds] = field(default_factory=dict)
+
+
 FIDELITIES = ("auto", "full")
 
 
@@ -290,7 +362,7 @@ class Scene:
     plan : PlanSettings
     model : ModelSettings
     fit : FitSettings or None
-        The ``[fit]`` table (:class:`magchain.fitting.settings.FitSettings`), if any.
+        The ``[fit]`` table, if any.
     """
 
     robot: Any
@@ -300,7 +372,7 @@ class Scene:
     description: str = ""
     plan: PlanSettings = field(default_factory=PlanSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
-    fit: Any = None
+    fit: FitSettings | None = None
 
     def __post_init__(self) -> None:
         _set(self, "steps", tuple(self.steps))

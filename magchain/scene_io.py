@@ -13,23 +13,25 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from .errors import InputError, SceneError
-from .fitting.settings import parse_fit
 from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
+    FIT_PARAMETERS,
     Base,
     Environment,
+    FitSettings,
     Gravity,
     Magnet,
     ModelSettings,
+    ParameterBounds,
     PlanSettings,
     Scene,
     UniformField,
 )
-from .validate import string
+from .validate import finite, string
 
 T = TypeVar("T")
 
-__all__ = ["ROBOT_PARSERS", "load_scene", "parse_scene", "read_toml"]
+__all__ = ["ROBOT_PARSERS", "load_scene", "parse_fit", "parse_scene", "read_toml"]
 
 _TOP = {
     "name",
@@ -207,6 +209,82 @@ def _plan(t: Mapping[str, Any]) -> PlanSettings:
 def _model(t: Mapping[str, Any]) -> ModelSettings:
     _check_keys(t, {"fidelity", "tolerance"}, "")
     return ModelSettings(**dict(t))
+
+
+# -- [fit] ---------------------------------------------------------------------------------
+FIT_NOT_ESTIMABLE: dict[str, str] = {
+    "robot.design": "is not a number",
+    "robot.spheres": "is an integer, not a continuous value",
+    "robot.sphere_diameter": "sets the model's length scale and contact geometry; it is not "
+    "estimated",
+    "magnet.position": "differs per step; estimate magnet.offset (added to every position)",
+    "magnet.direction": "is a unit vector per step; not estimated",
+    "magnet.diameter": "enters the dipole model only through the moment; estimate "
+    "magnet.remanence or magnet.moment",
+    "magnet.length": "enters the dipole model only through the moment; estimate "
+    "magnet.remanence or magnet.moment",
+    "field.direction": "is a unit vector per step; not estimated",
+    "base.direction": "is a unit vector; estimate base.rotation",
+}
+"""Scene values that exist but are not fit parameters, and why."""
+
+MAX_BASE_ROTATION = 0.5
+"""Largest |component| of ``base.rotation`` bounds in rad (a small rotation)."""
+
+
+def _fit_components(key: str, value: Any, size: int) -> tuple[float, ...]:
+    if size == 1:
+        if isinstance(value, list | tuple):
+            raise InputError(key, f"must be a number; instead received {value!r}")
+        return (finite(key, value),)
+    if not isinstance(value, list | tuple) or len(value) != size:
+        raise InputError(key, f"must be a list of {size} numbers; instead received {value!r}")
+    return tuple(finite(f"{key}[{i}]", v) for i, v in enumerate(value))
+
+
+def _fit_bounds(name: str, table: Any) -> ParameterBounds:
+    if name not in FIT_PARAMETERS:
+        if name in FIT_NOT_ESTIMABLE:
+            raise InputError(name, f"cannot be estimated: it {FIT_NOT_ESTIMABLE[name]}")
+        raise InputError(name, f"unknown parameter (estimable: {', '.join(FIT_PARAMETERS)})")
+    if not isinstance(table, Mapping):
+        raise InputError(name, f"must be a table {{lower = ..., upper = ...}}; got {table!r}")
+    for k in table:
+        if k not in ("lower", "upper"):
+            raise InputError(f"{name}.{k}", "unknown key (allowed: lower, upper)")
+    for k in ("lower", "upper"):
+        if k not in table:
+            raise InputError(f"{name}.{k}", "missing")
+    size = FIT_PARAMETERS[name]
+    lo = _fit_components(f"{name}.lower", table["lower"], size)
+    hi = _fit_components(f"{name}.upper", table["upper"], size)
+    for i, (a, b) in enumerate(zip(lo, hi, strict=True)):
+        if a > b:
+            sub = f"[{i}]" if size > 1 else ""
+            raise InputError(f"{name}.lower{sub}", f"must be <= upper ({b!r}); instead {a!r}")
+    if name == "base.rotation" and any(abs(v) > MAX_BASE_ROTATION for v in lo + hi):
+        raise InputError(
+            name, f"bounds must lie within ±{MAX_BASE_ROTATION} rad (a small rotation)"
+        )
+    return ParameterBounds(lo, hi)
+
+
+def parse_fit(table: Mapping[str, Any]) -> FitSettings:
+    """A :class:`FitSettings` from the ``[fit]`` table; raises InputError naming the key."""
+    for k in table:
+        if k not in ("measured", "parameters"):
+            raise InputError(k, "unknown key (allowed: measured, parameters)")
+    measured = string("measured", table["measured"]) if "measured" in table else None
+    params = table.get("parameters", {})
+    if not isinstance(params, Mapping):
+        raise InputError("parameters", "must be a table of parameter = {lower, upper}")
+    out: dict[str, ParameterBounds] = {}
+    for name, spec in params.items():
+        try:
+            out[name] = _fit_bounds(name, spec)
+        except InputError as err:
+            raise err.within("parameters") from None
+    return FitSettings(measured, out)
 
 
 def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:

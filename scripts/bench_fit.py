@@ -30,9 +30,8 @@ sys.path.insert(0, str(ROOT))
 
 from magchain.fitting.estimate import RESIDUAL_SCALE, FitProblem, estimate  # noqa: E402
 from magchain.fitting.measured import read_measured  # noqa: E402
-from magchain.fitting.settings import parse_fit  # noqa: E402
 from magchain.outputs import write_text  # noqa: E402
-from magchain.scene_io import load_scene  # noqa: E402
+from magchain.scene_io import load_scene, parse_fit  # noqa: E402
 
 PARAMS = {
     "robot.skin_thickness": {"lower": 0.2e-3, "upper": 1.0e-3},

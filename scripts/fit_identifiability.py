@@ -30,10 +30,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from magchain.fitting.estimate import CORRELATION_LIMIT, FitProblem, fit  # noqa: E402
-from magchain.fitting.settings import parse_fit  # noqa: E402
 from magchain.fitting.synthetic import WEBCAM, camera_centreline, true_centreline  # noqa: E402
 from magchain.outputs import write_text  # noqa: E402
-from magchain.scene_io import load_scene  # noqa: E402
+from magchain.scene_io import load_scene, parse_fit  # noqa: E402
 
 CANDIDATES = {
     "robot.skin_thickness": ({"lower": 0.1e-3, "upper": 2.0e-3}, "skin wall", 1e3, "mm"),

@@ -18,11 +18,10 @@ from magchain.fitting.estimate import FitProblem, fit, image_plane
 from magchain.fitting.measured import parse_measured, read_measured, write_measured
 from magchain.fitting.metric import closest_points, sphere_errors, summary
 from magchain.fitting.parameters import factored_model
-from magchain.fitting.settings import parse_fit
 from magchain.fitting.synthetic import camera_centreline, true_centreline
 from magchain.models.factory import build_model
 from magchain.robots import BallChain
-from magchain.scene_io import load_scene, parse_scene
+from magchain.scene_io import load_scene, parse_fit, parse_scene
 
 # a short chain, a magnet on a gimbal below it at three poses, gravity: small and quick
 SCENE: dict[str, Any] = {

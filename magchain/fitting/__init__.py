@@ -1,6 +1,7 @@
 """Fitting the model to measured shapes: the paper's validation metric and parameter estimation.
 
-Modules: :mod:`~magchain.fitting.settings` (the ``[fit]`` table), :mod:`~magchain.fitting.measured`
+The ``[fit]`` table is scene data (:class:`magchain.scene.FitSettings`). Modules:
+:mod:`~magchain.fitting.measured`
 (the CSV of measured centrelines), :mod:`~magchain.fitting.metric` (distances to a centreline),
 :mod:`~magchain.fitting.parameters` (how each parameter enters the model),
 :mod:`~magchain.fitting.estimate` (bounded least squares with implicit-function sensitivities),

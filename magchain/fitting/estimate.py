@@ -60,7 +60,8 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..models.factory import build_model
 from ..results import Equilibrium
-from ..scene import Scene
+from ..scene import FitSettings, ParameterBounds, Scene
+from ..scene_io import parse_fit
 from ..solve.continuation import continue_to, solve_path
 from ..solve.forward import SolverOptions
 from ..solve.methods import DEFAULT_METHOD, make_method
@@ -69,7 +70,6 @@ from .measured import read_measured
 from .metric import closest_points, summary
 from .parameters import ParameterMap, factored_model
 from .result import Confounded, FitResult, ParameterEstimate, StepFit
-from .settings import FitSettings, ParameterBounds
 
 __all__ = [
     "CONDITION_LIMIT",
@@ -451,7 +451,7 @@ def fit(
     Parameters
     ----------
     scene : Scene
-        With a ``[fit]`` table (:class:`magchain.fitting.settings.FitSettings`) or not.
+        With a ``[fit]`` table (:class:`magchain.scene.FitSettings`) or not.
     measured : path, sequence of arrays (k_i, 3) in m, or None
         The measured centreline of every step: a CSV file ``step,x,y,z``
         (:mod:`magchain.fitting.measured`) or the arrays; None: the scene's ``[fit] measured``.
@@ -483,8 +483,6 @@ def fit(
     if parameters is None:
         bounds = settings.parameters or {}
     else:
-        from .settings import parse_fit
-
         bounds = (
             parse_fit({"parameters": {k: _plain(v) for k, v in parameters.items()}}).parameters
             or {}

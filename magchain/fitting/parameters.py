@@ -39,8 +39,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel, pack_params
 from ..physics.dipole import MU_0
-from ..scene import Scene
-from .settings import ParameterBounds
+from ..scene import ParameterBounds, Scene
 
 __all__ = [
     "TERM_FACTORS",
@@ -121,7 +120,7 @@ class FitParameter:
     Attributes
     ----------
     name : str
-        Its key (:data:`magchain.fitting.settings.PARAMETERS`).
+        Its key (:data:`magchain.scene.FIT_PARAMETERS`).
     start, lower, upper : ndarray, shape (size,)
         The scene's value and the bounds, SI (the unit in :attr:`unit`).
     unit : str
