@@ -44,6 +44,17 @@ _EXPORTS: dict[str, str] = {
     # computations and their results
     "solve": "api",
     "SolveResult": "api",
+    "plan": "api",
+    "PlanResult": "api",
+    "TargetPlan": "plan.problem",
+    "workspace": "api",
+    "WorkspaceResult": "api",
+    "WorkspaceSettings": "workspace",
+    "WorkspaceStudy": "workspace",
+    "load_workspace": "workspace",
+    "fit": "fitting.estimate",
+    "FitResult": "fitting.result",
+    "Pose": "plan.problem",
     "Equilibrium": "results",
     # errors
     "InputError": "errors",
@@ -56,24 +67,38 @@ __all__ = [
     "Base",
     "Environment",
     "Equilibrium",
+    "FitResult",
     "Gravity",
     "InputError",
     "MagchainError",
     "Magnet",
     "ModelSettings",
     "ParticleRod",
+    "PlanResult",
     "PlanSettings",
+    "Pose",
     "Scene",
     "SolveResult",
+    "TargetPlan",
     "TipMagnetRod",
     "UniformField",
+    "WorkspaceResult",
+    "WorkspaceSettings",
+    "WorkspaceStudy",
+    "fit",
     "load_scene",
+    "load_workspace",
+    "plan",
     "solve",
+    "workspace",
 ]
 
 if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __getattr__
-    from .api import SolveResult, solve
+    from .api import PlanResult, SolveResult, WorkspaceResult, plan, solve, workspace
     from .errors import InputError, MagchainError
+    from .fitting.estimate import fit
+    from .fitting.result import FitResult
+    from .plan.problem import Pose, TargetPlan
     from .results import Equilibrium
     from .robots import BallChain, ParticleRod, TipMagnetRod
     from .scene import (
@@ -87,6 +112,7 @@ if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __g
         UniformField,
     )
     from .scene_io import load_scene
+    from .workspace import WorkspaceSettings, WorkspaceStudy, load_workspace
 
 
 _FUNCTIONS_OVER_PACKAGES = frozenset({"solve", "plan", "workspace"})

@@ -216,3 +216,114 @@ def test_solve_rung_override_and_bad_rung(validation_down):
     with pytest.raises(mc.InputError) as info:
         mc.solve(scene, fidelity="k0")
     assert info.value.key == "model.fidelity"
+
+
+# -- planning: one result type for both planners -------------------------------------------------
+@pytest.fixture(scope="module")
+def planned() -> mc.PlanResult:
+    return mc.plan(mc.load_scene(PROBLEMS / "plan_validation.toml"))
+
+
+def test_plan_json_is_the_command_lines(planned, tmp_path):
+    code, text = _cli_json(tmp_path, "plan", str(PROBLEMS / "plan_validation.toml"))
+    assert code == 0 and planned.reached and planned.status == "reached"
+    assert _untimed(planned.to_json()) == _untimed(text)
+    assert planned.model["name"] == "exact"  # the shipped scene asks for the exact field
+    (only,) = planned.plans
+    assert isinstance(only, mc.TargetPlan) and only.corrections >= 1
+    np.testing.assert_array_equal(planned.tips[0], only.tip)
+    target = np.asarray(mc.load_scene(PROBLEMS / "plan_validation.toml").plan.target)
+    assert np.linalg.norm(planned.tips[0] - target) <= 1e-4
+    assert planned.magnet_positions.shape == planned.magnet_directions.shape == (1, 3)
+
+
+def test_trajectory_json_is_the_command_lines_on_the_dipole_model(tmp_path):
+    """A two-target trajectory on the dipole model (``fidelity = "full"``): the same result
+    type as the exact-field plans, and the JSON of ``magchain plan --targets``."""
+    text = (PROBLEMS / "plan_validation.toml").read_text()
+    path = tmp_path / "dipole.toml"
+    path.write_text(text.replace('fidelity = "auto"', 'fidelity = "full"'))
+    targets = [[0.0257, 0.0031, -0.0145], [0.0262, 0.0015, -0.0140]]
+    csv = tmp_path / "targets.csv"
+    csv.write_text("x,y,z\n" + "\n".join(",".join(map(str, t)) for t in targets) + "\n")
+    code, cli = _cli_json(tmp_path, "plan", str(path), "--targets", str(csv))
+    result = mc.plan(mc.load_scene(path), targets=targets)
+    assert (code == 0) == result.reached
+    assert _untimed(result.to_json()) == _untimed(cli)
+    assert result.trajectory and result.model["name"] == "full"
+    assert all(isinstance(p, mc.TargetPlan) and p.corrections is None for p in result.plans)
+    for p, t in zip(result.plans, targets, strict=True):
+        assert p.reached and np.linalg.norm(p.tip - t) <= 1e-4
+    with pytest.raises(mc.InputError, match="not both"):
+        mc.plan(result.scene, targets[0], targets=targets)
+    with pytest.raises(mc.InputError) as info:
+        mc.plan(result.scene, targets=[1.0, 2.0])
+    assert info.value.key == "targets"
+
+
+def test_plan_plot_draws_the_chain_before_and_after(planned):
+    fig = planned.plot()
+    assert isinstance(fig, Figure) and len(fig.axes) == 3
+    # overview, chain side, chain top: the chain at the start and at the planned pose
+    assert _circles(fig) == 3 * 2 * 10
+    fig2, ax = plt.subplots()
+    assert planned.plot(ax) is fig2 and _circles(fig2) == 2 * 10
+
+
+# -- workspace ---------------------------------------------------------------------------------
+SMALL_CHAIN = """\
+name = "small-chain"
+[robot]
+spheres = 3
+sphere_diameter = 0.9e-3
+sphere_remanence = 1.48
+skin_youngs_modulus = 42.7e3
+skin_thickness = 0.05e-3
+[field]
+strength = 0.04
+direction = [1.0, 0.0, 0.0]
+"""
+
+
+def test_workspace_json_is_the_command_lines_and_designs_in_code_agree(tmp_path):
+    """The workspace of a 3-sphere chain scene: the API's JSON is ``magchain workspace``'s;
+    the same chain given in code with the field strength has the same workspace."""
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL_CHAIN)
+    code, cli = _cli_json(tmp_path, "workspace", str(path), "--workers", "0", "--quiet")
+    seen = []
+    result = mc.workspace(mc.load_scene(path), progress=lambda done, total: seen.append(done))
+    assert code == 0 and result.success
+    assert _untimed(result.to_json()) == _untimed(cli)
+    assert seen == [1, 2]  # one sweep per length: 2 and 3 spheres
+    chain = mc.BallChain(spheres=3, sphere_diameter=0.9e-3, sphere_remanence=1.48,
+                         skin_youngs_modulus=42.7e3, skin_thickness=0.05e-3)  # fmt: skip
+    in_code = mc.workspace(chain, field_strength=0.04)
+    assert in_code.areas == result.areas
+    (ws,) = in_code.designs
+    assert 0.0 < ws.area < 0.5 * np.pi * chain.length**2  # below the revolute-joint bound
+    assert "ball_chain" in in_code.summary()
+    with pytest.raises(mc.InputError) as info:
+        mc.workspace(chain)
+    assert info.value.key == "field_strength"
+    with pytest.raises(mc.InputError) as info:
+        mc.workspace([chain, chain], field_strength=0.04)
+    assert info.value.key == "designs[1].design"
+
+
+def test_workspace_plot_draws_the_sampled_chains(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL_CHAIN)
+    result = mc.workspace(mc.load_scene(path), angle_step_deg=15.0)
+    assert result.study.settings.angle_step_deg == 15.0
+    fig = result.plot()
+    # the comparison: 3 spheres at 45, 90, 135 and 180 deg, the 2-sphere chain at 180 deg;
+    # the close-up: the full chain at 180 deg
+    assert isinstance(fig, Figure) and _circles(fig) == (4 * 3 + 2) + 3
+    fig2, ax = plt.subplots()
+    assert result.plot(ax) is fig2 and _circles(fig2) == 4 * 3 + 2
+
+
+def test_fit_is_public():
+    assert mc.fit.__module__ == "magchain.fitting.estimate"
+    assert {"to_json", "plot"} <= set(dir(mc.FitResult))
