@@ -1,4 +1,4 @@
-"""Scene files (TOML, CONTRACT.md) to validated :class:`magchain.scene.Scene` objects.
+"""Scene files (TOML, docs/scenes.md) to validated :class:`magchain.scene.Scene` objects.
 
 Every error names the file and the dotted key: ``problems/x.toml: robot.spheres: must be >= 2;
 instead received 0``. Unknown keys are errors, not silently ignored.
@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from .errors import InputError, SceneError
+from .fitting.settings import parse_fit
 from .lumen.parse import parse_lumen
 from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
@@ -43,6 +44,7 @@ _TOP = {
     "plan",
     "model",
     "lumen",
+    "fit",
 }
 
 
@@ -77,16 +79,12 @@ def _string(table: Mapping[str, Any], key: str, default: str) -> str:
     return string(key, table.get(key, default))
 
 
-def _one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
-    """Which of two alternative keys ``t`` has (exactly one is required)."""
-    if given in t and derived in t:
-        raise InputError(derived, f"give {given} or {derived}, not both")
-    if given not in t and derived not in t:
-        raise InputError(given, f"missing (or give {derived})")
-    return given if given in t else derived
+def _keywords(t: Mapping[str, Any]) -> dict[str, Any]:
+    """A design's table as keyword arguments of its class (without ``design``)."""
+    return {k: v for k, v in t.items() if k != "design"}
 
 
-# -- robots ---------------------------------------------------------------------------------
+# -- robots: each class takes its table's keys and checks them (alternatives included) --------
 def _ball_chain(t: Mapping[str, Any]) -> BallChain:
     _check_keys(
         t,
@@ -103,11 +101,7 @@ def _ball_chain(t: Mapping[str, Any]) -> BallChain:
         "",
         ("spheres", "sphere_diameter"),
     )
-    extra = {k: t[k] for k in ("sphere_mass", "skin_youngs_modulus", "skin_thickness") if k in t}
-    args = (t["spheres"], t["sphere_diameter"])
-    if _one_of(t, "sphere_remanence", "sphere_moment") == "sphere_remanence":
-        return BallChain.from_remanence(*args, t["sphere_remanence"], **extra)
-    return BallChain(*args, t["sphere_moment"], **extra)
+    return BallChain(**_keywords(t))
 
 
 def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
@@ -118,21 +112,13 @@ def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
         "",
         base,
     )
-    extra = {k: t[k] for k in ("mass_per_length", "magnet_mass") if k in t}
-    args = [t[k] for k in base]
-    if _one_of(t, "magnet_remanence", "magnet_moment") == "magnet_remanence":
-        return TipMagnetRod.from_remanence(*args, t["magnet_remanence"], **extra)
-    return TipMagnetRod(*args, t["magnet_moment"], **extra)
+    return TipMagnetRod(**_keywords(t))
 
 
 def _particle_rod(t: Mapping[str, Any]) -> ParticleRod:
     base = ("length", "outer_diameter", "youngs_modulus")
     _check_keys(t, {"design", *base, "remanence", "moment_per_length", "mass_per_length"}, "", base)
-    extra = {k: t[k] for k in ("mass_per_length",) if k in t}
-    args = [t[k] for k in base]
-    if _one_of(t, "remanence", "moment_per_length") == "remanence":
-        return ParticleRod.from_remanence(*args, t["remanence"], **extra)
-    return ParticleRod(*args, t["moment_per_length"], **extra)
+    return ParticleRod(**_keywords(t))
 
 
 ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
@@ -171,10 +157,7 @@ def _magnet(t: Mapping[str, Any]) -> Magnet:
         "",
         ("diameter", "length", "position", "direction"),
     )
-    size, pose = (t["diameter"], t["length"]), (t["position"], t["direction"])
-    if _one_of(t, "remanence", "moment") == "remanence":
-        return Magnet.from_remanence(*size, t["remanence"], *pose)
-    return Magnet(*size, t["moment"], *pose)
+    return Magnet(**t)
 
 
 def _gravity(t: Mapping[str, Any]) -> Gravity:
@@ -278,6 +261,7 @@ def parse_scene(
         if "lumen" in data
         else None
     )
+    fit = _within("fit", lambda: parse_fit(_table(data["fit"], ""))) if "fit" in data else None
     return Scene(
         robot=robot,
         base=base,
@@ -287,6 +271,7 @@ def parse_scene(
         plan=plan,
         model=model,
         lumen=lumen,
+        fit=fit,
     )
 
 
@@ -318,6 +303,13 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
+    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key.
+
+    A relative ``[fit] measured`` path (and a lumen branch's CSV) is taken relative to the scene
+    file's folder."""
     base_dir = Path(path).parent
-    return read_toml(path, lambda data, stem: parse_scene(data, stem, base_dir))
+    scene = read_toml(path, lambda data, stem: parse_scene(data, stem, base_dir))
+    if scene.fit is not None and scene.fit.measured is not None:
+        where = base_dir / scene.fit.measured
+        scene = replace(scene, fit=replace(scene.fit, measured=str(where)))
+    return scene
