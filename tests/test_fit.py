@@ -222,18 +222,24 @@ def test_noise_free_data_recover_the_true_values(true_shapes):
 
 
 def test_uncertainties_are_calibrated_over_noise_draws(true_shapes):
-    """With camera noise, every draw's estimate is within three of its reported standard
-    deviations of the truth, and the spread of the estimates is that standard deviation."""
+    """With camera-like noise, every draw's estimate is within three of its reported standard
+    deviations of the truth, and the spread of the estimates is that standard deviation.
+
+    The noise is 0.01 mm: with a webcam's 0.15 mm the five-sphere chain's standard deviations
+    exceed the bound range, the bounds hold the estimates and the check could not fail. (Over 30
+    draws the RMS of the normalized errors is 1.24; Student's t with the 10 degrees of freedom of
+    this problem gives 1.12.)"""
     z = []
     for seed in range(6):
         rng = np.random.default_rng(100 + seed)
-        lines = [camera_centreline(eq.positions, eq.tip, rng) for eq in true_shapes]
+        lines = [camera_centreline(eq.positions, eq.tip, rng, sigma=1e-5) for eq in true_shapes]
         result = fit(_scene(), lines, BOUNDS)
         assert result.status == "converged"
         z.append([(result.value(k)[0] - v) / result.std(k)[0] for k, v in TRUTH.items()])
     z = np.abs(np.array(z))
     assert np.all(z < 3.0)
-    assert 0.2 < np.sqrt(np.mean(z**2)) < 2.0  # neither far too wide nor too narrow
+    assert 0.5 < np.sqrt(np.mean(z**2)) < 2.0  # neither far too wide nor too narrow
+    assert result.std("robot.skin_thickness")[0] < 0.1 * (1.0e-3 - 0.2e-3)  # bounds far away
 
 
 def test_skin_modulus_and_wall_are_confounded(true_shapes):
