@@ -9,8 +9,11 @@ per method, log-log). Everything of one table comes from the same run, so its ra
 meaningful even on a busy machine; the absolute times are not (the script prints the load
 average it started with).
 
-The compiled methods (``*-codegen``) compile C code on their first use on a machine (tens of
-seconds, then cached, see :mod:`magchain.solve.codegen`); their build time is that of the run.
+The default method ``newton`` is run twice, interpreted (``MAGCHAIN_COMPILE=off``) and compiled
+(``newton (compiled)``, where :mod:`magchain.solve.codegen` compiles it): its first compile is
+timed in an empty cache directory, and the row's build is then the start with that cache warm.
+The explicit ``*-codegen`` methods, which compile IPOPT's functions too (minutes for the
+validation chain), run only when named with ``--methods``.
 """
 
 from __future__ import annotations
@@ -19,49 +22,64 @@ import argparse
 import io
 import math
 import os
+import shutil
 import sys
+import tempfile
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from magchain.bench.loads import SpeedRow, measure, reference_path, uniform_path, validation_path
 from magchain.bench.runner import csv_text
 from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
+from magchain.solve.codegen import COMPILE_ENV, NEWTON_FUNCTIONS, cache_dir
 from magchain.solve.forward import model_functions
-from magchain.solve.methods import METHODS
+from magchain.solve.methods import METHODS, make_method
 
 ROOT = Path(__file__).resolve().parents[1]
 SLOW = {"scipy-slsqp", "scipy-trust-constr", "ipopt-lbfgs"}
+EXPLICIT = {"ipopt-codegen", "newton-codegen"}
+COMPILED = "newton (compiled)"
 
 
 @dataclass(frozen=True)
 class Case:
-    """What to measure for one method on one path."""
+    """What to measure for one method on one path (``compiled``: the default method's compiled
+    path, :data:`COMPILED`; otherwise interpreted)."""
 
     method: str
     cold: tuple[float, ...]
     warm: tuple[float, ...]
     repeats: int = 3
+    compiled: bool = False
+
+    @property
+    def label(self) -> str:
+        """The row's name."""
+        return COMPILED if self.compiled else self.method
 
 
 def _steps(last: int) -> tuple[float, ...]:
     return tuple(float(a) for a in range(last + 1))
 
 
-def plan(quick: bool) -> list[tuple[str, int, list[Case]]]:
+def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list[Case]]]:
     """(family, spheres, cases) to run."""
     cold4 = (0.0, 30.0, 60.0, 90.0)
     if quick:
         v10 = [
             Case("newton", cold4, _steps(90)),
+            Case("newton", cold4, _steps(90), compiled=True),
             Case("ipopt", cold4, _steps(90)),
             Case("sqp", cold4, _steps(30)),
             Case("ipopt-lbfgs", cold4, ()),
             Case("scipy-slsqp", cold4, ()),
         ]
         return [("validation", 10, v10), ("uniform", 20, [Case("newton", (30.0,), _steps(10))])]
-    v10 = [Case(m, cold4, _steps(90)) for m in METHODS if m not in SLOW]
+    v10 = [Case(m, cold4, _steps(90)) for m in METHODS if m not in SLOW | EXPLICIT]
+    v10.insert(1, Case("newton", cold4, _steps(90), compiled=True))
+    v10 += [Case(m, cold4, _steps(90)) for m in sorted(EXPLICIT & (only or set()))]
     v10 += [
         Case("ipopt-lbfgs", cold4, _steps(10)),
         Case("scipy-slsqp", cold4, _steps(10)),
@@ -70,6 +88,8 @@ def plan(quick: bool) -> list[tuple[str, int, list[Case]]]:
     runs = [("validation", 10, v10)]
     for n, last in ((5, 30), (10, 30), (20, 30), (50, 10)):
         cases = [Case(m, (30.0,), _steps(last)) for m in ("newton", "ipopt")]
+        if n <= 10:  # larger graphs are above the size the default method compiles
+            cases.insert(1, Case("newton", (30.0,), _steps(last), compiled=True))
         if n <= 20:  # sqp: one cold solve of 50 spheres ran for minutes (dense QPs)
             cases.append(Case("sqp", (30.0,), _steps(last)))
             cases.append(Case("scipy-slsqp", (30.0,), ()))
@@ -78,11 +98,36 @@ def plan(quick: bool) -> list[tuple[str, int, list[Case]]]:
     return runs
 
 
-def run(quick: bool, only: set[str] | None) -> tuple[list[SpeedRow], dict[tuple[str, int], float]]:
+def first_compile(model) -> tuple[float, str, int]:
+    """Build the compiled default method in an empty cache: (wall s, its codegen, the compiled
+    functions' SX instructions)."""
+    size = sum(int(model_functions(model)[n].n_instructions()) for n in NEWTON_FUNCTIONS)
+    with tempfile.TemporaryDirectory() as tmp:
+        old = os.environ.get("MAGCHAIN_CACHE_DIR")
+        os.environ["MAGCHAIN_CACHE_DIR"] = tmp
+        try:
+            t = time.perf_counter()
+            solver = make_method("newton", model)
+            secs = time.perf_counter() - t
+        finally:
+            if old is None:
+                del os.environ["MAGCHAIN_CACHE_DIR"]
+            else:
+                os.environ["MAGCHAIN_CACHE_DIR"] = old
+        cache_dir().mkdir(parents=True, exist_ok=True)
+        for lib in Path(tmp).glob("*.so"):  # into the run's cache: compiled once per run
+            shutil.copy2(lib, cache_dir() / lib.name)
+    return secs, solver.codegen, size
+
+
+def run(
+    quick: bool, only: set[str] | None
+) -> tuple[list[SpeedRow], dict[tuple[str, int], float], dict[tuple[str, int], tuple]]:
     rows: list[SpeedRow] = []
     model_build: dict[tuple[str, int], float] = {}
-    for family, n, cases in plan(quick):
-        cases = [c for c in cases if only is None or c.method in only]
+    compiles: dict[tuple[str, int], tuple] = {}
+    for family, n, cases in plan(quick, only):
+        cases = [c for c in cases if only is None or c.method in only or c.label in only]
         if not cases:
             continue
         scene = ROOT / "problems" / "validation_down.toml"
@@ -97,16 +142,21 @@ def run(quick: bool, only: set[str] | None) -> tuple[list[SpeedRow], dict[tuple[
         for c in cases:
             t = time.perf_counter()
             repeats = 1 if c.method in SLOW or n > 20 else c.repeats
+            os.environ[COMPILE_ENV] = "auto" if c.compiled else "off"
+            if c.compiled:  # first compile in an empty cache; then the cached start below
+                compiles[(family, n)] = first_compile(model)
             row = measure(c.method, model, path, ref, c.cold, c.warm, repeats=repeats)
+            os.environ[COMPILE_ENV] = "off"
+            row = replace(row, method=c.label)
             rows.append(row)
             print(
-                f"{family:10s} n={n:3d} {c.method:19s} build {row.build_s:6.2f} s  "
+                f"{family:10s} n={n:3d} {c.label:19s} build {row.build_s:6.2f} s  "
                 f"cold {row.cold_ms:9.2f} ms  warm {row.warm_ms:8.3f} ms  "
                 f"err {row.error_m:.1e} m  ({time.perf_counter() - t:.1f} s)",
                 file=sys.stderr,
                 flush=True,
             )
-    return rows, model_build
+    return rows, model_build, compiles
 
 
 def _fmt(v: float, digits: int = 3) -> str:
@@ -115,9 +165,27 @@ def _fmt(v: float, digits: int = 3) -> str:
     return f"{v:.{digits}g}"
 
 
-def markdown(rows: list[SpeedRow], model_build: dict, header: str) -> str:
+def markdown(rows: list[SpeedRow], model_build: dict, header: str, compiles: dict) -> str:
     out = io.StringIO()
     out.write(header)
+    if compiles:
+        out.write(
+            "\nFirst compile of the default method's functions (empty cache; generating, compiling"
+            " and loading the C code), then a start with the cache warm is the row's build:\n\n"
+        )
+        for (family, n), (secs, how, size) in sorted(compiles.items()):
+            start = next(
+                (
+                    r.build_s
+                    for r in rows
+                    if r.family == family and r.spheres == n and r.method == COMPILED
+                ),
+                float("nan"),
+            )
+            out.write(
+                f"- {family}, {n} spheres: {size} SX instructions, first compile {secs:.2f} s"
+                f" ({how}); cached start {1e3 * start:.0f} ms\n"
+            )
     val = [r for r in rows if r.family == "validation"]
     if val:
         by = {r.method: r for r in val}
@@ -206,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
-    rows, model_build = run(args.quick, set(args.methods) if args.methods else None)
+    rows, model_build, compiles = run(args.quick, set(args.methods) if args.methods else None)
     wall = time.perf_counter() - t0
     header = (
         f"Measured by `scripts/bench_forward.py{' --quick' if args.quick else ''}` in"
@@ -217,13 +285,13 @@ def main(argv: list[str] | None = None) -> int:
     columns = [f.name for f in fields(SpeedRow)] if rows else []
     text = csv_text(rows, columns, lambda v: f"{v:.6g}" if isinstance(v, float) else v)
     write_text(args.out_dir / f"forward{suffix}.csv", text)
-    write_text(args.out_dir / f"forward{suffix}.md", markdown(rows, model_build, header))
+    write_text(args.out_dir / f"forward{suffix}.md", markdown(rows, model_build, header, compiles))
     if any(r.family == "uniform" for r in rows):
         fig_path = args.figure
         if args.quick:
             fig_path = fig_path.with_name(fig_path.stem + "_quick" + fig_path.suffix)
         figure(rows, fig_path)
-    print(markdown(rows, model_build, header))
+    print(markdown(rows, model_build, header, compiles))
     return 0 if all(r.success for r in rows) else 1
 
 

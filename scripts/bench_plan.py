@@ -38,6 +38,7 @@ from magchain.plan.problem import PlanConstraints, PlanOptions, Pose
 from magchain.scene_io import load_scene
 from magchain.scenes.ladder import rung_solver
 from magchain.scenes.solvers import solver_for
+from magchain.solve.codegen import COMPILE_ENV, POLICIES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "plan_validation.toml"
@@ -132,7 +133,11 @@ def main() -> None:
     ap.add_argument("--trajectory", type=int, default=40, help="points of the trajectory")
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--out", default=str(ROOT / "bench" / "plan"), help="output stem")
+    ap.add_argument(
+        "--compile", choices=POLICIES, default="auto", help="the forward solvers' functions"
+    )
     args = ap.parse_args()
+    os.environ[COMPILE_ENV] = args.compile
     load = os.getloadavg()[0]
     print(f"load average at start: {load:.2f} on {os.cpu_count()} cores")
 
@@ -183,6 +188,10 @@ def main() -> None:
             "exact_field_solver_and_start": build_exact,
         },
         "start_equilibrium_s": start_s,
+        "codegen": {
+            "dipole": getattr(solver, "codegen", "interpreted"),
+            "exact": getattr(getattr(exact_solver, "inner", None), "codegen", "see rung solver"),
+        },
         "methods": {},
     }
     runs = [(name, planner.plan, targets, path, start) for name, planner in planners.items()]
@@ -205,7 +214,8 @@ def table(out: dict) -> str:
     m = out["machine"]
     lines = [
         f"Validation chain + N52 magnet (`{out['scene']}`); load average {m['load_average']:.1f} "
-        f"on {m['cores']} cores at the start of the run.",
+        f"on {m['cores']} cores at the start of the run. Forward solver functions: "
+        f"{out['codegen']['dipole']}.",
         "",
         "| method | targets reached (cold) | without repair | cold plan median / worst (ms) "
         "| trajectory points reached | trajectory point median / worst (ms) "

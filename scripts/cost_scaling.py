@@ -15,6 +15,14 @@ never solves.
 
 Run: ``.venv/bin/python scripts/cost_scaling.py [--csv bench/results.csv] [--out bench/scaling.md]
 [--models full k4]``.
+
+With ``--measure [N ...]`` it measures instead (default 5 10 20 50 100 200 spheres, the all-pairs
+rung ``full``, the default method interpreted): the chain of the design comparison (0.9 mm N52
+spheres in a 0.05 mm skin) in a uniform 10 mT field at 30° from its axis, then turned to 31°.
+*Build* is the symbolic model, its Hessian and the solver; *cold* the solve from the straight
+chain; *warm* the continuation step (bisected where it moves a sphere by more than a quarter
+diameter). It writes the table, the fitted exponents and the graph sizes to ``--out`` (default
+``bench/cost_scaling.md``).
 """
 
 from __future__ import annotations
@@ -22,6 +30,8 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,12 +180,109 @@ def markdown(table: Sequence[Fit], source: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+MEASURE_SIZES = (5, 10, 20, 50, 100, 200)
+
+
+def measure_one(n: int) -> dict[str, float]:
+    """Build, cold and warm wall times (s) of the default method, interpreted, on ``n`` spheres
+    of the design-comparison chain, and the size of its graphs (module doc)."""
+    os.environ["MAGCHAIN_COMPILE"] = "off"
+    from magchain.models.base import pack_params
+    from magchain.models.factory import build_model
+    from magchain.robots import BallChain
+    from magchain.scene import Base, Environment, UniformField
+    from magchain.solve.continuation import continue_to
+    from magchain.solve.forward import model_functions
+    from magchain.solve.methods import make_method
+
+    def params(deg: float) -> np.ndarray:
+        a = math.radians(deg)
+        return pack_params(
+            Base(), Environment(field=UniformField(0.01, (math.cos(a), 0, math.sin(a))))
+        )
+
+    robot = BallChain.from_remanence(
+        n, 0.9e-3, 1.48, skin_youngs_modulus=42.7e3, skin_thickness=0.05e-3
+    )
+    t0 = time.perf_counter()
+    model = build_model(robot)
+    t1 = time.perf_counter()
+    funcs = model_functions(model)
+    t2 = time.perf_counter()
+    solver = make_method("newton", model)
+    t3 = time.perf_counter()
+    cold = solver.solve(params(30.0))
+    t4 = time.perf_counter()
+    warm = continue_to(solver, params(30.0), cold, params(31.0))
+    t5 = time.perf_counter()
+    return {
+        "n": n,
+        "model_s": t1 - t0,
+        "functions_s": t2 - t1,
+        "build_s": t3 - t0,
+        "cold_s": t4 - t3,
+        "warm_s": t5 - t4,
+        "cold_iterations": cold.iterations,
+        "cold_status": cold.status,
+        "warm_solves": warm.substeps,
+        "ok": cold.success and warm.success and cold.stable and warm.stable,
+        "kkt_instructions": int(funcs["kkt"].n_instructions()),
+    }
+
+
+def measured_markdown(rows: Sequence[dict], header: str) -> str:
+    """The measured table and the log-log slopes of build, cold and warm."""
+    lines = [
+        header,
+        "",
+        "| spheres n | model (s) | Hessian and functions (s) | build (s) | cold (s) "
+        "| cold iterations | warm step (s) | solves / step | KKT graph (instructions) | ok |",
+        "|---:|---:|---:|---:|---:|---|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['n']} | {r['model_s']:.3g} | {r['functions_s']:.3g} | {r['build_s']:.3g} "
+            f"| {r['cold_s']:.3g} | {r['cold_iterations']} ({r['cold_status']}) "
+            f"| {r['warm_s']:.3g} | {r['warm_solves']} | {r['kkt_instructions']} "
+            f"| {'yes' if r['ok'] else 'NO'} |"
+        )
+    sizes = [r["n"] for r in rows]
+    lines += ["", "| series | exponent b (t ∝ nᵇ), all n | from n = 20 on |", "|---|---:|---:|"]
+    for key in ("build_s", "functions_s", "cold_s", "warm_s", "kkt_instructions"):
+        tail = [(n, r[key]) for n, r in zip(sizes, rows, strict=True) if n >= 20]
+        b_tail = loglog_slope([n for n, _ in tail], [v for _, v in tail]) if tail else math.nan
+        b_all = loglog_slope(sizes, [r[key] for r in rows])
+        lines.append(f"| {key} | {_exp(b_all)} | {_exp(b_tail)} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--csv", type=Path, default=ROOT / "bench" / "results.csv")
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "scaling.md")
+    ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS), metavar="RUNG")
+    ap.add_argument("--measure", nargs="*", type=int, metavar="N", help="measure (module doc)")
     args = ap.parse_args(argv)
+    if args.measure is not None:
+        sizes = args.measure or list(MEASURE_SIZES)
+        load = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        measure_one(3)  # untimed: first calls load libraries and allocate
+        rows = []
+        for n in sizes:
+            rows.append(measure_one(n))
+            print(rows[-1], flush=True)
+        header = (
+            f"Measured by `scripts/cost_scaling.py --measure {' '.join(map(str, sizes))}` in "
+            f"{time.perf_counter() - t0:.0f} s on {os.cpu_count()} cores (1-minute load average "
+            f"{load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end; wall times). The "
+            "default method, interpreted, all pairs (`full`): 0.9 mm N52 spheres in a 0.05 mm "
+            "skin, uniform 10 mT field at 30° from the axis (cold), then turned to 31° (warm)."
+        )
+        text = measured_markdown(rows, header)
+        print(text, end="")
+        write_text(args.out or ROOT / "bench" / "cost_scaling.md", text)
+        return 0
     table = fits(read_rows(args.csv), args.models)
     try:
         source = args.csv.resolve().relative_to(ROOT).as_posix()
@@ -183,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         source = args.csv.name
     text = markdown(table, source)
     print(text, end="")
-    write_text(args.out, text)
+    write_text(args.out or ROOT / "bench" / "scaling.md", text)
     return 0
 
 

@@ -7,6 +7,10 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the default method compiles its functions where a C compiler exists; the suite runs the
+# interpreted graphs unless asked (MAGCHAIN_COMPILE=auto|on), and tests/test_codegen.py
+# exercises the compiled path, its cache and its fallback explicitly
+os.environ.setdefault("MAGCHAIN_COMPILE", "off")
 
 import matplotlib.pyplot as plt
 import numpy as np

@@ -1,20 +1,29 @@
-"""C code generated from the CasADi graphs, compiled once and cached on disk.
+"""C code generated from the CasADi graphs, compiled once per model structure and cached on disk.
 
 CasADi's SX virtual machine interprets the expression graph one instruction at a time; the same
-graph generated as C and compiled evaluates several times faster (the Hessian of the Lagrangian of
-the 10-sphere chain: about 10×). :class:`CodegenIpopt` (``"ipopt-codegen"``) and
-:class:`CodegenNewton` (``"newton-codegen"``) are the IPOPT and Newton methods with every function
-they evaluate (IPOPT's objective, constraints and derivatives, the KKT and shape functions of the
-stability test and of Newton's method) compiled.
+graph generated as C and compiled evaluates several times faster. Two uses:
 
-The shared object of a graph is cached under :func:`cache_dir` (``$MAGCHAIN_CACHE_DIR``, else
-``$XDG_CACHE_HOME/magchain``, else ``~/.cache/magchain``), named by a hash of the generated
-source, the compiler and its flags, so a graph is compiled once per machine and any change of the
-model makes a new one. Compiling takes tens of seconds (35 s for the 10-sphere chain at ``-O1``
-on a busy 2-core machine, 3 s for 4 spheres); a graph larger than :data:`MAX_INSTRUCTIONS` is
-not compiled. Without a C compiler (``$CC``, else ``gcc`` or ``cc`` on the path), or when
-compiling fails, the methods fall back to the interpreted graphs and say so in
-:attr:`CompiledMixin.codegen` and in each result's ``extra["codegen"]``.
+- **The default method** (``"newton"``, :class:`AutoNewton`): the functions its Newton steps and
+  its projected descent evaluate (the KKT matrices, the residual, constraints, objective and
+  shape) are compiled when a C compiler is found and the graph is small enough to compile in
+  seconds (:data:`AUTO_MAX_INSTRUCTIONS`); its IPOPT fallback runs on the graphs. The policy is
+  ``$MAGCHAIN_COMPILE`` (:func:`compile_policy`): ``auto`` (the default), ``on`` (compile up to
+  :data:`MAX_INSTRUCTIONS`) or ``off`` (the interpreted graphs, exactly as before). Every result
+  says which path ran in ``extra["codegen"]``: ``"compiled"`` or ``"interpreted: why"``.
+- ``"ipopt-codegen"`` and ``"newton-codegen"`` (:class:`CodegenIpopt`, :class:`CodegenNewton`):
+  every function the method evaluates, IPOPT's included, compiled whatever the policy; without a
+  compiler they fall back to the graphs and say so in :attr:`CompiledMixin.codegen`.
+
+Libraries live under :func:`cache_dir` (``$MAGCHAIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/magchain``,
+else ``~/.cache/magchain``). A library is written to a temporary file in that directory and
+renamed into place, so processes that build the same one concurrently do not race. The default
+method's libraries are named by a *probe key* (:func:`probe_key`): a hash of the functions'
+names and sparsity, their values at a fixed pseudo-random point, CasADi's version, the compiler
+and its flags, so that a start with a warm cache neither generates nor hashes C code (generating
+it takes longer than the cached start may). Any change of the model changes the values, hence
+the key. A library that does not load, or whose functions disagree with the graphs at the probe
+point (a truncated or foreign file), is deleted and rebuilt. The explicit ``*-codegen``
+methods name theirs by a hash of the generated source.
 """
 
 from __future__ import annotations
@@ -24,29 +33,53 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
+from ..errors import InputError
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions
 from .newton import NewtonSolver
 
 __all__ = [
+    "AUTO_MAX_INSTRUCTIONS",
+    "COMPILE_ENV",
     "MAX_INSTRUCTIONS",
+    "NEWTON_FUNCTIONS",
+    "POLICIES",
+    "AutoNewton",
     "CodegenIpopt",
     "CodegenNewton",
     "CodegenUnavailable",
     "cache_dir",
     "compile_functions",
+    "compile_policy",
     "compiler",
+    "load_library",
+    "probe_key",
 ]
 
 MAX_INSTRUCTIONS = 400_000
 """Largest graph (SX instructions, all functions together) that is compiled."""
+AUTO_MAX_INSTRUCTIONS = 150_000
+"""Largest graph the default method compiles under the ``auto`` policy (a few seconds of
+compiling at ``-O0``; larger graphs run interpreted unless the policy is ``on``)."""
+O1_MAX_INSTRUCTIONS = 20_000
+"""Graphs up to this size are compiled at ``-O1`` by the default method, larger ones at ``-O0``
+(gcc's time at ``-O1`` grows fast with the size of CasADi's single-block functions)."""
 FLAGS = ("-O1", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 600.0
+COMPILE_ENV = "MAGCHAIN_COMPILE"
+"""Environment variable of the compile policy (:func:`compile_policy`)."""
+POLICIES = ("auto", "on", "off")
+NEWTON_FUNCTIONS = ("kkt", "shape", "residual", "constraints", "objective")
+"""The functions of :func:`magchain.solve.forward.model_functions` the default method compiles."""
+PROBE_SEED = 20_261_217
+PROBE_RTOL = 1e-9
 
 
 class CodegenUnavailable(RuntimeError):
@@ -60,6 +93,22 @@ def cache_dir() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "magchain"
+
+
+def compile_policy() -> str:
+    """``$MAGCHAIN_COMPILE``: ``"auto"`` (default), ``"on"`` or ``"off"``.
+
+    Raises
+    ------
+    InputError
+        Any other value (key ``MAGCHAIN_COMPILE``).
+    """
+    value = os.environ.get(COMPILE_ENV, "").strip().lower() or "auto"
+    if value not in POLICIES:
+        raise InputError(
+            COMPILE_ENV, f"must be one of {', '.join(POLICIES)}; instead received {value!r}"
+        )
+    return value
 
 
 def compiler() -> str | None:
@@ -91,11 +140,12 @@ def _cached(source: str, name: str) -> bool:
     return _target(source, name).exists()
 
 
-def _compile(source: str, name: str) -> Path:
+def _build(source: str, name: str, target: Path, flags: tuple[str, ...]) -> None:
+    """Compile ``source`` into ``target``: in a temporary directory beside it, then an atomic
+    rename, so that concurrent builders of one library agree and a reader never sees half."""
     cc = compiler()
-    target = _target(source, name)
-    if target.exists():
-        return target
+    if cc is None:
+        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         src = Path(tmp, f"{name}.c")
@@ -103,7 +153,7 @@ def _compile(source: str, name: str) -> Path:
         out = Path(tmp, f"{name}.so")
         try:
             done = subprocess.run(
-                [str(cc), *FLAGS, "-o", str(out), str(src), "-lm"],
+                [str(cc), *flags, "-o", str(out), str(src), "-lm"],
                 capture_output=True,
                 text=True,
                 timeout=COMPILE_TIMEOUT_S,
@@ -113,7 +163,13 @@ def _compile(source: str, name: str) -> Path:
         if done.returncode != 0:
             first = (done.stderr.strip().splitlines() or ["?"])[0]
             raise CodegenUnavailable(f"compiler failed: {first[:200]}")
-        os.replace(out, target)  # atomic: concurrent builders of one graph agree
+        os.replace(out, target)
+
+
+def _compile(source: str, name: str) -> Path:
+    target = _target(source, name)
+    if not target.exists():
+        _build(source, name, target, FLAGS)
     return target
 
 
@@ -129,6 +185,106 @@ def compile_functions(functions: list[ca.Function], name: str) -> Path:
     if size > MAX_INSTRUCTIONS:
         raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
     return _compile(_generate(functions, name), name)
+
+
+def _probe_inputs(functions: list[ca.Function]) -> list[list[ca.DM]]:
+    rng = np.random.default_rng(PROBE_SEED)
+    return [
+        [ca.DM(rng.uniform(0.5, 1.5, int(f.numel_in(i)))) for i in range(f.n_in())]
+        for f in functions
+    ]
+
+
+def _outputs(f: ca.Function, args: list[ca.DM]) -> list[np.ndarray]:
+    return [np.asarray(v.nonzeros(), dtype=float) for v in f.call(args)]
+
+
+def probe_key(functions: list[ca.Function], flags: tuple[str, ...]) -> str:
+    """Cache key of a library of ``functions``: a hash of their names, sparsity patterns and
+    values at a fixed pseudo-random point, with CasADi's version, the compiler and ``flags``.
+
+    Two graphs that differ anywhere give different values there (with probability one), so the
+    key identifies the generated code without generating it.
+    """
+    h = hashlib.sha256()
+    h.update("\0".join([ca.__version__, str(compiler()), *flags]).encode())
+    for f, args in zip(functions, _probe_inputs(functions), strict=True):
+        h.update(f.name().encode())
+        for i in range(f.n_in()):
+            h.update(f.sparsity_in(i).serialize().encode())
+        for i, out in enumerate(_outputs(f, args)):
+            h.update(f.sparsity_out(i).serialize().encode())
+            h.update(out.tobytes())
+    return h.hexdigest()[:24]
+
+
+def _agrees(loaded: list[ca.Function], functions: list[ca.Function]) -> bool:
+    """Whether the loaded functions give the graphs' values at the probe point."""
+    for got_f, want_f, args in zip(loaded, functions, _probe_inputs(functions), strict=True):
+        if got_f.n_out() != want_f.n_out():
+            return False
+        for got, want in zip(_outputs(got_f, args), _outputs(want_f, args), strict=True):
+            if got.shape != want.shape:
+                return False
+            scale = float(np.max(np.abs(want), initial=1.0))
+            if not np.allclose(got, want, rtol=PROBE_RTOL, atol=PROBE_RTOL * scale, equal_nan=True):
+                return False
+    return True
+
+
+def _load(functions: list[ca.Function], target: Path, fresh: bool) -> list[ca.Function]:
+    """The functions of the library ``target``; ``fresh``: through a path new to this process,
+    since the dynamic loader hands back a library it mapped before under the same name."""
+    if not fresh:
+        return [ca.external(f.name(), str(target)) for f in functions]
+    link = target.with_name(f".{target.stem}-{os.getpid()}-{time.monotonic_ns()}.so")
+    os.symlink(target.name, link)
+    try:
+        return [ca.external(f.name(), str(link)) for f in functions]
+    finally:
+        link.unlink(missing_ok=True)
+
+
+def load_library(
+    functions: list[ca.Function], name: str, max_instructions: int = MAX_INSTRUCTIONS
+) -> tuple[list[ca.Function], bool]:
+    """``functions`` compiled (or loaded from the cache, by :func:`probe_key`).
+
+    Returns
+    -------
+    loaded : list of casadi.Function
+        The compiled functions, in order.
+    cached : bool
+        Whether the library came from the cache (False: compiled now).
+
+    Raises
+    ------
+    CodegenUnavailable
+        The graph is larger than ``max_instructions``, there is no compiler, compiling failed,
+        or the library built here does not agree with the graphs.
+    """
+    size = sum(int(f.n_instructions()) for f in functions if f.is_a("SXFunction"))
+    if size > max_instructions:
+        raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
+    if compiler() is None:
+        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
+    flags = ("-O1" if size <= O1_MAX_INSTRUCTIONS else "-O0", "-shared", "-fPIC")
+    target = cache_dir() / f"{name}-{probe_key(functions, flags)}.so"
+    cached = target.exists()
+    why = ""
+    for attempt in range(2):
+        if not target.exists():
+            _build(_generate(functions, name), name, target, flags)
+        try:
+            loaded = _load(functions, target, fresh=attempt > 0)
+        except RuntimeError as exc:  # not a library (a truncated or damaged file)
+            why = f"does not load ({str(exc).strip().splitlines()[-1][:120]})"
+        else:
+            if _agrees(loaded, functions):
+                return loaded, cached and attempt == 0
+            why = "disagrees with the graphs"
+        target.unlink(missing_ok=True)  # rebuilt once
+    raise CodegenUnavailable(f"the library {target.name} {why}")
 
 
 class CompiledMixin:
@@ -161,11 +317,17 @@ class CompiledMixin:
             source = _generate(deps + funcs, "magchain_forward")
             cached = _cached(source, "magchain_forward")
             self._so = _compile(source, "magchain_forward")
-            loaded = [ca.external(f.name(), str(self._so)) for f in funcs]
+            try:
+                loaded = [ca.external(f.name(), str(self._so)) for f in funcs]
+            except RuntimeError:  # a damaged cache file: rebuilt once
+                self._so.unlink(missing_ok=True)
+                cached = False
+                self._so = _compile(source, "magchain_forward")
+                loaded = [ca.external(f.name(), str(self._so)) for f in funcs]
         except CodegenUnavailable as exc:
             self._unavailable(str(exc))
             return
-        except RuntimeError as exc:  # a library that does not load (e.g. a damaged cache file)
+        except RuntimeError as exc:  # a library that does not load even when rebuilt
             self._unavailable(f"cannot load {self._so}: {str(exc).strip().splitlines()[-1]}")
             return
         for n, compiled in zip(names, loaded, strict=True):
@@ -201,3 +363,40 @@ class CodegenNewton(CompiledMixin, NewtonSolver):
     (``"newton-codegen"``)."""
 
     method = "newton-codegen"
+
+
+class AutoNewton(NewtonSolver):
+    """The default method: :class:`magchain.solve.newton.NewtonSolver` with the functions of
+    its Newton steps and descent compiled where the policy allows (module doc).
+
+    Attributes
+    ----------
+    codegen : str
+        ``"compiled"``, or ``"interpreted: why"``; also every result's ``extra["codegen"]``.
+    library_cached : bool
+        Whether the compiled library came from the disk cache.
+    """
+
+    method = "newton"
+    library_cached = False
+
+    def _build_functions(self) -> None:
+        super()._build_functions()
+        self.codegen = self._compiled_or_why()
+        self.result_extra = {"codegen": self.codegen}
+
+    def _compiled_or_why(self) -> str:
+        policy = compile_policy()
+        if policy == "off":
+            return f"interpreted: switched off ({COMPILE_ENV}=off)"
+        shared = model_functions(self.model)
+        funcs = [shared[n] for n in NEWTON_FUNCTIONS]
+        limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
+        try:
+            loaded, self.library_cached = load_library(funcs, "magchain_newton", limit)
+        except CodegenUnavailable as exc:
+            return f"interpreted: {exc}"
+        for n, compiled in zip(NEWTON_FUNCTIONS, loaded, strict=True):
+            setattr(self, f"_{n}", compiled)
+            setattr(self, f"_{n}_call", DenseCall(compiled))
+        return "compiled"

@@ -10,7 +10,8 @@ name                what it is
 newton              (default) Newton steps on the KKT system of the previous solution's active set
                     for continuation steps, projected Newton descent for cold solves
                     (:mod:`~magchain.solve.descent`), IPOPT as the fallback of both
-                    (:class:`~magchain.solve.newton.NewtonSolver`)
+                    (:class:`~magchain.solve.newton.NewtonSolver`); its functions compiled where
+                    a C compiler is found (:class:`~magchain.solve.codegen.AutoNewton`)
 ipopt               IPOPT, exact Hessian, tuned warm starts
                     (:class:`~magchain.solve.forward.ForwardSolver`)
 ipopt-lbfgs         IPOPT with its limited-memory (L-BFGS) Hessian
@@ -41,9 +42,8 @@ from ..errors import InputError
 from ..models.base import SymbolicModel
 from ..results import Equilibrium
 from .baselines import ScipySolver
-from .codegen import CodegenIpopt, CodegenNewton
+from .codegen import AutoNewton, CodegenIpopt, CodegenNewton
 from .forward import ForwardSolver, SolverOptions
-from .newton import NewtonSolver
 from .sqp import SqpSolver
 from .stability import StabilityVerdict
 
@@ -106,7 +106,7 @@ METHODS: dict[str, Callable[..., Method]] = {
     "ipopt": ForwardSolver,
     "ipopt-lbfgs": _ipopt_lbfgs,
     "sqp": SqpSolver,
-    "newton": NewtonSolver,
+    "newton": AutoNewton,
     "ipopt-codegen": CodegenIpopt,
     "newton-codegen": CodegenNewton,
     "scipy-slsqp": partial(ScipySolver, algorithm="slsqp"),

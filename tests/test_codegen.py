@@ -1,0 +1,148 @@
+"""The default method's compiled path: cache hits and misses, damaged entries, the fallback."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magchain.errors import InputError
+from magchain.models.base import pack_params
+from magchain.models.factory import build_model
+from magchain.robots import BallChain
+from magchain.scene import Base, Environment, Gravity, UniformField
+from magchain.solve import codegen
+from magchain.solve.methods import make_method
+
+ROOT = Path(__file__).resolve().parents[1]
+needs_cc = pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture(scope="module")
+def model():
+    robot = BallChain.from_remanence(
+        3, 3.175e-3, 1.32, sphere_mass=0.13e-3, skin_youngs_modulus=42.7e3, skin_thickness=5e-4
+    )
+    return build_model(robot)
+
+
+def _params(angle_deg: float) -> np.ndarray:
+    a = np.radians(angle_deg)
+    env = Environment(
+        field=UniformField(0.02, (np.cos(a), 0.0, np.sin(a))), gravity=Gravity((0.0, 0.0, -9.81))
+    )
+    return pack_params(Base(), env)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "auto")
+    return tmp_path
+
+
+def _path_of_two_steps(solver):
+    cold = solver.solve(_params(60.0))
+    warm = solver.solve(_params(65.0), cold.x, cold.lam_g)
+    return cold, warm
+
+
+@pytest.fixture(scope="module")
+def interpreted(model):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAGCHAIN_COMPILE", "off")
+        solver = make_method("newton", model)
+    assert solver.codegen.startswith("interpreted: switched off")
+    return _path_of_two_steps(solver)
+
+
+@needs_cc
+def test_compiled_on_a_miss_cached_on_a_hit_and_equal_to_interpreted(model, cache, interpreted):
+    first = make_method("newton", model)
+    assert first.codegen == "compiled" and not first.library_cached
+    libs = list(cache.glob("magchain_newton-*.so"))
+    assert len(libs) == 1
+    second = make_method("newton", model)
+    assert second.codegen == "compiled" and second.library_cached
+    assert list(cache.glob("magchain_newton-*.so")) == libs  # the same key, no rebuild
+    for solver in (first, second):
+        for got, want in zip(_path_of_two_steps(solver), interpreted, strict=True):
+            assert got.success and got.stable == want.stable and got.status == want.status
+            np.testing.assert_allclose(got.positions, want.positions, rtol=0, atol=1e-9)
+            assert got.extra["codegen"] == "compiled"
+
+
+@needs_cc
+def test_a_damaged_library_is_rebuilt(model, cache, interpreted):
+    make_method("newton", model)
+    (lib,) = cache.glob("magchain_newton-*.so")
+    lib.write_bytes(b"\x7fELF but truncated")
+    solver = make_method("newton", model)
+    assert solver.codegen == "compiled" and not solver.library_cached
+    assert lib.stat().st_size > 1000
+    got = solver.solve(_params(60.0))
+    np.testing.assert_allclose(got.positions, interpreted[0].positions, rtol=0, atol=1e-9)
+
+
+@needs_cc
+def test_a_library_of_another_model_under_the_key_is_detected_and_rebuilt(model, cache):
+    other = build_model(BallChain.from_remanence(3, 3.175e-3, 1.0))
+    make_method("newton", other)
+    (foreign,) = cache.glob("magchain_newton-*.so")
+    make_method("newton", model)
+    mine = next(p for p in cache.glob("magchain_newton-*.so") if p != foreign)
+    mine.write_bytes(foreign.read_bytes())  # a stale entry: loads, but computes another model
+    solver = make_method("newton", model)
+    assert solver.codegen == "compiled" and not solver.library_cached
+    ref = make_method("newton", model)
+    assert ref.library_cached  # the rebuilt entry is the right one now
+    x = model.initial(_params(60.0))
+    lam = np.ones(model.lbg.shape[0])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAGCHAIN_COMPILE", "off")
+        graph = make_method("newton", model)
+    p = _params(60.0)
+    for got, want in zip(solver.kkt(x, p, lam), graph.kkt(x, p, lam), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_without_a_compiler_the_interpreted_path_runs(model, cache, interpreted, monkeypatch):
+    monkeypatch.setenv("CC", str(cache / "no-such-compiler"))
+    assert codegen.compiler() is None
+    solver = make_method("newton", model)
+    assert solver.codegen.startswith("interpreted: no C compiler")
+    assert list(cache.glob("*.so")) == []
+    for got, want in zip(_path_of_two_steps(solver), interpreted, strict=True):
+        np.testing.assert_array_equal(got.positions, want.positions)  # the very same path
+        assert got.extra["codegen"] == solver.codegen
+
+
+def test_graphs_above_the_auto_limit_run_interpreted(model, cache, monkeypatch):
+    monkeypatch.setattr(codegen, "AUTO_MAX_INSTRUCTIONS", 10)
+    solver = make_method("newton", model)
+    assert solver.codegen.startswith("interpreted: graph of") and "too large" in solver.codegen
+
+
+def test_an_unknown_policy_is_bad_input(model, monkeypatch):
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "sometimes")
+    with pytest.raises(InputError, match="MAGCHAIN_COMPILE"):
+        make_method("newton", model)
+
+
+def test_cli_compile_option_and_the_json_field(tmp_path):
+    out = tmp_path / "out.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MAGCHAIN_CACHE_DIR": str(tmp_path)}
+    scene = ROOT / "problems" / "tip_magnet_rod.toml"
+    cmd = [sys.executable, "-m", "magchain.cli", "solve", str(scene), "--out", str(out)]
+    done = subprocess.run([*cmd, "--compile", "off"], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    steps = json.loads(out.read_text())["steps"]
+    assert all(s["codegen"].startswith("interpreted: switched off") for s in steps)
+    env["MAGCHAIN_COMPILE"] = "never"
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert done.returncode == 2 and "MAGCHAIN_COMPILE" in done.stderr
