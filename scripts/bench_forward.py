@@ -105,18 +105,23 @@ def first_compile(model) -> tuple[float, str, int]:
     with tempfile.TemporaryDirectory() as tmp:
         old = os.environ.get("MAGCHAIN_CACHE_DIR")
         os.environ["MAGCHAIN_CACHE_DIR"] = tmp
+        os.environ[COMPILE_ENV] = "on"  # compile now and wait (auto would queue larger graphs)
         try:
             t = time.perf_counter()
             solver = make_method("newton", model)
             secs = time.perf_counter() - t
         finally:
+            os.environ[COMPILE_ENV] = "auto"
             if old is None:
                 del os.environ["MAGCHAIN_CACHE_DIR"]
             else:
                 os.environ["MAGCHAIN_CACHE_DIR"] = old
         cache_dir().mkdir(parents=True, exist_ok=True)
         for lib in Path(tmp).glob("*.so"):  # into the run's cache: compiled once per run
-            shutil.copy2(lib, cache_dir() / lib.name)
+            dest = cache_dir() / lib.name
+            if not dest.exists():  # never over a library this process has mapped
+                shutil.copy2(lib, dest.with_suffix(".part"))
+                os.replace(dest.with_suffix(".part"), dest)
     return secs, solver.codegen, size
 
 

@@ -134,7 +134,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--out", default=str(ROOT / "bench" / "plan"), help="output stem")
     ap.add_argument(
-        "--compile", choices=POLICIES, default="auto", help="the forward solvers' functions"
+        "--compile",
+        choices=POLICIES,
+        default="on",
+        help="the forward solvers' functions (default on: compiled before the timings)",
     )
     args = ap.parse_args()
     os.environ[COMPILE_ENV] = args.compile

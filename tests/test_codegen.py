@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,13 @@ def cache(tmp_path, monkeypatch):
     return tmp_path
 
 
+def _replace(path: Path, data: bytes) -> None:
+    """Put ``data`` at ``path`` as a new file (a library mapped by this process stays intact)."""
+    tmp = path.with_suffix(".part")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
 def _path_of_two_steps(solver):
     cold = solver.solve(_params(60.0))
     warm = solver.solve(_params(65.0), cold.x, cold.lam_g)
@@ -81,7 +89,7 @@ def test_compiled_on_a_miss_cached_on_a_hit_and_equal_to_interpreted(model, cach
 def test_a_damaged_library_is_rebuilt(model, cache, interpreted):
     make_method("newton", model)
     (lib,) = cache.glob("magchain_newton-*.so")
-    lib.write_bytes(b"\x7fELF but truncated")
+    _replace(lib, b"\x7fELF but truncated")
     solver = make_method("newton", model)
     assert solver.codegen == "compiled" and not solver.library_cached
     assert lib.stat().st_size > 1000
@@ -96,7 +104,7 @@ def test_a_library_of_another_model_under_the_key_is_detected_and_rebuilt(model,
     (foreign,) = cache.glob("magchain_newton-*.so")
     make_method("newton", model)
     mine = next(p for p in cache.glob("magchain_newton-*.so") if p != foreign)
-    mine.write_bytes(foreign.read_bytes())  # a stale entry: loads, but computes another model
+    _replace(mine, foreign.read_bytes())  # a stale entry: loads, but computes another model
     solver = make_method("newton", model)
     assert solver.codegen == "compiled" and not solver.library_cached
     ref = make_method("newton", model)
@@ -120,6 +128,23 @@ def test_without_a_compiler_the_interpreted_path_runs(model, cache, interpreted,
     for got, want in zip(_path_of_two_steps(solver), interpreted, strict=True):
         np.testing.assert_array_equal(got.positions, want.positions)  # the very same path
         assert got.extra["codegen"] == solver.codegen
+
+
+@needs_cc
+def test_larger_graphs_compile_in_the_background_for_the_next_run(model, cache, monkeypatch):
+    monkeypatch.setattr(codegen, "SYNC_MAX_INSTRUCTIONS", 10)
+    first = make_method("newton", model)
+    assert (
+        first.codegen == "interpreted: compiling in the background, compiled from the next run on"
+    )
+    marker = cache / "pending" / ".worker"
+    for _ in range(600):  # the detached compiler: at most a minute on a busy machine
+        if not marker.exists():
+            break
+        time.sleep(0.1)
+    assert not marker.exists() and list((cache / "pending").glob("*.c")) == []
+    later = make_method("newton", model)
+    assert later.codegen == "compiled" and later.library_cached
 
 
 def test_graphs_above_the_auto_limit_run_interpreted(model, cache, monkeypatch):

@@ -5,11 +5,19 @@ graph generated as C and compiled evaluates several times faster. Two uses:
 
 - **The default method** (``"newton"``, :class:`AutoNewton`): the functions its Newton steps and
   its projected descent evaluate (the KKT matrices, the residual, constraints, objective and
-  shape) are compiled when a C compiler is found and the graph is small enough to compile in
-  seconds (:data:`AUTO_MAX_INSTRUCTIONS`); its IPOPT fallback runs on the graphs. The policy is
-  ``$MAGCHAIN_COMPILE`` (:func:`compile_policy`): ``auto`` (the default), ``on`` (compile up to
-  :data:`MAX_INSTRUCTIONS`) or ``off`` (the interpreted graphs, exactly as before). Every result
-  says which path ran in ``extra["codegen"]``: ``"compiled"`` or ``"interpreted: why"``.
+  shape) are compiled when a C compiler is found; its IPOPT fallback runs on the graphs. The
+  policy is ``$MAGCHAIN_COMPILE`` (:func:`compile_policy`):
+
+  - ``auto`` (the default): a graph of up to :data:`SYNC_MAX_INSTRUCTIONS` is compiled before
+    the first solve (a second or two); a larger one, up to :data:`AUTO_MAX_INSTRUCTIONS`, is
+    queued for a compiler that runs detached in the background, one library after the other,
+    so that no run waits for it: this process runs on the graphs, the next ones find the
+    library. Larger graphs run on the graphs.
+  - ``on``: compile up to :data:`MAX_INSTRUCTIONS` before the first solve, waiting for it.
+  - ``off``: the interpreted graphs, exactly as before.
+
+  Every result says which path ran in ``extra["codegen"]``: ``"compiled"`` or
+  ``"interpreted: why"``.
 - ``"ipopt-codegen"`` and ``"newton-codegen"`` (:class:`CodegenIpopt`, :class:`CodegenNewton`):
   every function the method evaluates, IPOPT's included, compiled whatever the policy; without a
   compiler they fall back to the graphs and say so in :attr:`CompiledMixin.codegen`.
@@ -30,6 +38,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -68,6 +77,11 @@ MAX_INSTRUCTIONS = 400_000
 AUTO_MAX_INSTRUCTIONS = 150_000
 """Largest graph the default method compiles under the ``auto`` policy (a few seconds of
 compiling at ``-O0``; larger graphs run interpreted unless the policy is ``on``)."""
+SYNC_MAX_INSTRUCTIONS = 20_000
+"""Under the ``auto`` policy, graphs up to this size are compiled before the first solve (a second
+or two); larger ones by a compiler in the background, for the next process (module doc)."""
+WORKER_STALE_S = 3600.0
+"""Age in s after which the background compiler's marker counts as left by a killed one."""
 O1_MAX_INSTRUCTIONS = 20_000
 """Graphs up to this size are compiled at ``-O1`` by the default method, larger ones at ``-O0``
 (gcc's time at ``-O1`` grows fast with the size of CasADi's single-block functions)."""
@@ -245,10 +259,71 @@ def _load(functions: list[ca.Function], target: Path, fresh: bool) -> list[ca.Fu
         link.unlink(missing_ok=True)
 
 
+_WORKER = r"""
+dir=$1; cc=$2
+cd "$dir/pending" || exit 0
+trap 'rm -f .worker' EXIT
+while :; do
+  found=
+  for src in *.c; do
+    [ -e "$src" ] || continue
+    found=1
+    stem=${src%.c}
+    flags=$(cat "$stem.flags" 2>/dev/null)
+    if "$cc" $flags -o "$stem.so.tmp" "$src" -lm >/dev/null 2>&1; then
+      mv -f "$stem.so.tmp" "$dir/$stem.so"
+    fi
+    rm -f "$src" "$stem.flags" "$stem.so.tmp"
+  done
+  [ -n "$found" ] || break
+done
+"""
+"""The background compiler: compiles every source queued in ``pending/`` one after the other,
+moving each library into the cache when it is complete, until the queue is empty."""
+
+
+def _queue(source: str, target: Path, flags: tuple[str, ...]) -> None:
+    """Queue ``source`` to be compiled into ``target`` by the background compiler, and start
+    it unless it runs: one compiler at a time per cache, detached, so that it outlives this
+    process and a machine is not flooded by the workers of a study."""
+    pending = target.parent / "pending"
+    pending.mkdir(parents=True, exist_ok=True)
+    for suffix, text in ((".flags", " ".join(flags)), (".c", source)):  # the source last
+        fd, tmp = tempfile.mkstemp(dir=pending, suffix=".part")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, pending / f"{target.stem}{suffix}")
+    marker = pending / ".worker"
+    try:
+        if time.time() - marker.stat().st_mtime > WORKER_STALE_S:  # left by a killed worker
+            marker.unlink(missing_ok=True)
+    except FileNotFoundError:
+        pass
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return  # a worker runs and will find the source
+    script = f'(sh -c {shlex.quote(_WORKER)} sh "$0" "$1") </dev/null >/dev/null 2>&1 &'
+    subprocess.run(
+        ["sh", "-c", script, str(target.parent), str(compiler())],
+        check=False,
+        start_new_session=True,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
 def load_library(
-    functions: list[ca.Function], name: str, max_instructions: int = MAX_INSTRUCTIONS
+    functions: list[ca.Function],
+    name: str,
+    max_instructions: int = MAX_INSTRUCTIONS,
+    wait: bool = True,
 ) -> tuple[list[ca.Function], bool]:
     """``functions`` compiled (or loaded from the cache, by :func:`probe_key`).
+
+    With ``wait`` False, a library not in the cache is queued for the background compiler
+    and :class:`CodegenUnavailable` is raised (the caller runs on the graphs this time).
 
     Returns
     -------
@@ -271,6 +346,9 @@ def load_library(
     flags = ("-O1" if size <= O1_MAX_INSTRUCTIONS else "-O0", "-shared", "-fPIC")
     target = cache_dir() / f"{name}-{probe_key(functions, flags)}.so"
     cached = target.exists()
+    if not cached and not wait:
+        _queue(_generate(functions, name), target, flags)
+        raise CodegenUnavailable("compiling in the background, compiled from the next run on")
     why = ""
     for attempt in range(2):
         if not target.exists():
@@ -392,8 +470,10 @@ class AutoNewton(NewtonSolver):
         shared = model_functions(self.model)
         funcs = [shared[n] for n in NEWTON_FUNCTIONS]
         limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
+        size = sum(int(f.n_instructions()) for f in funcs)
+        wait = policy == "on" or size <= SYNC_MAX_INSTRUCTIONS
         try:
-            loaded, self.library_cached = load_library(funcs, "magchain_newton", limit)
+            loaded, self.library_cached = load_library(funcs, "magchain_newton", limit, wait)
         except CodegenUnavailable as exc:
             return f"interpreted: {exc}"
         for n, compiled in zip(NEWTON_FUNCTIONS, loaded, strict=True):
