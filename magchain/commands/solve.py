@@ -1,4 +1,4 @@
-"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``."""
+"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``: :func:`magchain.solve`."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import os
 import sys
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_json
-from ..scene_io import load_scene
-from ..scenes.solve import scene_json, solve_scene
-from ..solve.codegen import COMPILE_ENV, POLICIES, compile_policy
+from ..outputs import check_writable, save_figure, write_text
 
 __all__ = ["register", "run"]
+
+COMPILE_CHOICES = ("auto", "on", "off")
+"""``--compile``: the policies of :func:`magchain.solve.codegen.compile_policy`."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,15 +23,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", help="draw side and top views into this image file")
     p.add_argument(
         "--compile",
-        choices=POLICIES,
-        help=f"compiled solver functions: auto (default: where a C compiler exists), on, off "
-        f"(interpreted); overrides ${COMPILE_ENV}",
+        choices=COMPILE_CHOICES,
+        help="compiled solver functions: auto (default: where a C compiler exists), on, off "
+        "(interpreted); overrides $MAGCHAIN_COMPILE",
     )
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
+    from .. import api
+    from ..scene_io import load_scene
+    from ..solve.codegen import COMPILE_ENV, compile_policy
+
     if args.compile:
         os.environ[COMPILE_ENV] = args.compile
     compile_policy()  # a bad $MAGCHAIN_COMPILE is bad input, named before any work
@@ -39,14 +43,12 @@ def run(args: argparse.Namespace) -> int:
     check_writable(args.out, "--out")
     check_writable(args.plot, "--plot")
     try:
-        result = solve_scene(scene)
+        result = api.solve(scene)
     except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
         raise err.in_file(args.scene) from None
-    write_json(args.out, scene_json(result))
-    for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
+    write_text(args.out, result.to_json())
+    for note in result.warnings:  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
     if args.plot:
-        from ..plots.scene import solve_figure
-
-        save_figure(solve_figure(scene, result.steps), args.plot)
+        save_figure(result.plot(), args.plot)
     return 0 if result.success else 1
