@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..errors import InputError
 from ..outputs import check_writable, save_figure, write_text
 
 __all__ = ["register", "run"]
+
+COMPILE_CHOICES = ("auto", "on", "off")
+"""``--compile``: the policies of :func:`magchain.solve.codegen.compile_policy`."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,6 +21,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("--out", help="write the JSON here (default: standard output)")
     p.add_argument("--plot", help="draw side and top views into this image file")
+    p.add_argument(
+        "--compile",
+        choices=COMPILE_CHOICES,
+        help="compiled solver functions: auto (default: where a C compiler exists), on, off "
+        "(interpreted); overrides $MAGCHAIN_COMPILE",
+    )
     p.set_defaults(run=run)
 
 
@@ -24,7 +34,11 @@ def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
     from .. import api
     from ..scene_io import load_scene
+    from ..solve.codegen import COMPILE_ENV, compile_policy
 
+    if args.compile:
+        os.environ[COMPILE_ENV] = args.compile
+    compile_policy()  # a bad $MAGCHAIN_COMPILE is bad input, named before any work
     scene = load_scene(args.scene)
     check_writable(args.out, "--out")
     check_writable(args.plot, "--plot")
