@@ -45,8 +45,8 @@ _TOP = {
     "steps",
     "plan",
     "model",
-    "fit",
     "lumen",
+    "fit",
 }
 
 
@@ -336,12 +336,12 @@ def parse_scene(
         if "model" in data
         else ModelSettings()
     )
-    fit = _within("fit", lambda: parse_fit(_table(data["fit"], ""))) if "fit" in data else None
     lumen = (
         _within("lumen", lambda: parse_lumen(_table(data["lumen"], ""), base_dir))
         if "lumen" in data
         else None
     )
+    fit = _within("fit", lambda: parse_fit(_table(data["fit"], ""))) if "fit" in data else None
     return Scene(
         robot=robot,
         base=base,
@@ -350,8 +350,8 @@ def parse_scene(
         description=description,
         plan=plan,
         model=model,
-        fit=fit,
         lumen=lumen,
+        fit=fit,
     )
 
 
@@ -385,8 +385,8 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; raises :class:`SceneError` naming the file and the key.
 
-    Files the scene names (a lumen branch's CSV, a relative ``[fit] measured`` path) are taken
-    relative to the scene file's folder."""
+    A relative ``[fit] measured`` path (and a lumen branch's CSV) is taken relative to the scene
+    file's folder."""
     base_dir = Path(path).parent
     scene = read_toml(path, lambda data, stem: parse_scene(data, stem, base_dir))
     if scene.fit is not None and scene.fit.measured is not None:
