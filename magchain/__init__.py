@@ -37,6 +37,8 @@ _EXPORTS: dict[str, str] = {
     "Magnet": "scene",
     "Gravity": "scene",
     "Environment": "scene",
+    "Lumen": "lumen.geometry",
+    "Branch": "lumen.geometry",
     "PlanSettings": "scene",
     "ModelSettings": "scene",
     "Scene": "scene",
@@ -65,11 +67,13 @@ _EXPORTS: dict[str, str] = {
 __all__ = [
     "BallChain",
     "Base",
+    "Branch",
     "Environment",
     "Equilibrium",
     "FitResult",
     "Gravity",
     "InputError",
+    "Lumen",
     "MagchainError",
     "Magnet",
     "ModelSettings",
@@ -98,6 +102,7 @@ if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __g
     from .errors import InputError, MagchainError
     from .fitting.estimate import fit
     from .fitting.result import FitResult
+    from .lumen.geometry import Branch, Lumen
     from .plan.problem import Pose, TargetPlan
     from .results import Equilibrium
     from .robots import BallChain, ParticleRod, TipMagnetRod

@@ -327,3 +327,21 @@ def test_workspace_plot_draws_the_sampled_chains(tmp_path):
 def test_fit_is_public():
     assert mc.fit.__module__ == "magchain.fitting.estimate"
     assert {"to_json", "plot"} <= set(dir(mc.FitResult))
+
+
+def test_lumen_scene_in_code_keeps_the_spheres_inside():
+    """A field across a straight 5 mm channel pushes the chain onto the wall: every sphere
+    centre stays a radius inside it, and the wall pushes back on the spheres that touch it."""
+    d, width = 3.175e-3, 5e-3
+    lumen = mc.Lumen(branches=[mc.Branch("main", [[-0.005, 0.0, 0.0], [0.03, 0.0, 0.0]])],
+                     cross_section="rectangle", width=width, height=width)  # fmt: skip
+    chain = mc.BallChain(spheres=4, sphere_diameter=d, sphere_remanence=1.32)
+    field = mc.UniformField(strength=0.02, direction=(0.0, 1.0, 0.0))
+    result = mc.solve(mc.Scene(chain, steps=[mc.Environment(field=field)], lumen=lumen))
+    (eq,) = result.steps
+    assert eq.success and eq.stable
+    assert np.all(np.abs(eq.positions[:, 1]) <= 0.5 * (width - d) + 1e-9)
+    assert eq.extra["contacts"]  # the field pushes the chain against the wall
+    with pytest.raises(mc.InputError) as info:
+        mc.Lumen(branches=lumen.branches, cross_section="square")
+    assert info.value.key == "cross_section"
