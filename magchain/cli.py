@@ -2,7 +2,12 @@
 
 Exit status (CONTRACT.md): 0 success; 1 a solve did not converge, a target is unreachable or a
 planning failed (the JSON is still written); 2 bad input (one line on standard error naming the
-file and the key); 3 an internal error (a bug: one line, no traceback unless MAGCHAIN_DEBUG=1).
+file and the key); 3 an internal error (a bug: one line, no traceback unless MAGCHAIN_DEBUG=1);
+130 interrupted (Ctrl-C: queued work cancelled, workers ended, old outputs left as they were).
+
+Every subcommand takes ``--verbose`` (the solvers' own output on standard output, silent
+otherwise); ``solve``, ``plan`` and ``workspace`` take ``--large`` (run a problem above the
+sizes of :data:`magchain.validate.LARGE_LIMITS` instead of refusing it).
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from . import interrupt
 from .errors import InputError
 
 __all__ = ["main"]
@@ -21,6 +27,13 @@ COMMANDS = ("solve", "plan", "workspace", "bench")
 """Subcommand modules under magchain.commands, each with ``register(subparsers)``."""
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_INTERRUPTED = interrupt.EXIT_INTERRUPTED
+
+VERBOSE_VARIABLE = "MAGCHAIN_VERBOSE"
+"""Environment variable ``--verbose`` sets to 1 while a command runs (worker processes inherit
+it); the solver helpers read it when they build a solver."""
+
+LARGE_COMMANDS = ("solve", "plan", "workspace")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -35,12 +48,27 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(f".commands.{name}", __package__).register(sub)
+    for name, command in sub.choices.items():
+        command.add_argument(
+            "--verbose", action="store_true", help="show the solvers' own output (iterations)"
+        )
+        if name in LARGE_COMMANDS:
+            command.add_argument(
+                "--large",
+                action="store_true",
+                help="run a large problem (many spheres, steps, targets or sweeps) instead of "
+                "refusing it",
+            )
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = build_parser().parse_args(argv)
+    restore = interrupt.install()
+    saved = os.environ.get(VERBOSE_VARIABLE)
+    if args.verbose:
+        os.environ[VERBOSE_VARIABLE] = "1"
     try:
         return int(args.run(args))
     except InputError as err:
@@ -48,7 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INPUT
     except KeyboardInterrupt:
         print("magchain: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as err:  # a bug; say so in one line
         if os.environ.get("MAGCHAIN_DEBUG"):
             raise
@@ -58,6 +86,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERNAL
+    finally:
+        if saved is None:
+            os.environ.pop(VERBOSE_VARIABLE, None)
+        else:
+            os.environ[VERBOSE_VARIABLE] = saved
+        restore()
 
 
 if __name__ == "__main__":

@@ -9,6 +9,10 @@ Local workers are started with the ``spawn`` method and with one BLAS thread eac
 (``OPENBLAS_NUM_THREADS`` and friends set to 1 unless already set): a sweep's tasks are small
 dense problems, and on a busy machine a BLAS thread pool per process only oversubscribes the cores
 (we measured 0.05 s instead of 0.7 ms for one null space of a 60 × 132 matrix).
+
+When the body of :func:`make_executor` raises (Ctrl-C included), the queued tasks are cancelled
+and the local worker processes terminated at once instead of finishing their tasks; workers
+ignore SIGINT themselves (:func:`magchain.interrupt.ignore_in_worker`).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from typing import Any
 
+from . import interrupt
 from .errors import InputError, MagchainError
 
 __all__ = ["BLAS_THREAD_VARIABLES", "SerialExecutor", "make_executor"]
@@ -41,6 +46,8 @@ class SerialExecutor(Executor):
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
+        except (KeyboardInterrupt, SystemExit):  # stop the caller, not only this task
+            raise
         except BaseException as err:  # delivered through the future, as any executor does
             future.set_exception(err)
         return future
@@ -106,10 +113,30 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> I
             yield executor
         return
     # processes start on the first submissions: keep the variables set while the pool lives
-    with (
-        _single_blas_thread(),
-        ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn")
-        ) as pool,
-    ):
-        yield pool
+    with _single_blas_thread():
+        pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=interrupt.ignore_in_worker,
+        )
+        try:
+            with interrupt.cleanup(lambda: _terminate(pool)):
+                yield pool
+        except BaseException:
+            _terminate(pool)
+            raise
+        pool.shutdown(wait=True)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued tasks of ``pool`` and end its worker processes now."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # no public accessor
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in processes:
+        proc.join(timeout=1.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=1.0)

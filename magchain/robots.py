@@ -6,12 +6,12 @@ A design only says what the robot is made of; :mod:`magchain.models` turns it in
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from .errors import InputError
 from .physics.dipole import cylinder_moment, sphere_moment
-from .validate import integer, non_negative, positive
+from .validate import count, in_range
 
 __all__ = [
     "BallChain",
@@ -22,12 +22,42 @@ __all__ = [
 ]
 
 
-def _validate(robot: object, positives: Iterable[str], non_negatives: Iterable[str]) -> None:
-    """Check and store the robot's fields: ``positives`` must be > 0, ``non_negatives`` >= 0."""
-    for key in positives:
-        object.__setattr__(robot, key, positive(key, getattr(robot, key)))
-    for key in non_negatives:
-        object.__setattr__(robot, key, non_negative(key, getattr(robot, key)))
+def _validate(robot: object, kinds: Mapping[str, str]) -> None:
+    """Check and store the robot's fields: field name -> kind of value in
+    :data:`magchain.validate.RANGES` (its meaningful range)."""
+    for key, kind in kinds.items():
+        object.__setattr__(robot, key, in_range(key, getattr(robot, key), kind))
+
+
+BALL_CHAIN_KINDS = {
+    "sphere_diameter": "size",
+    "sphere_moment": "moment",
+    "sphere_mass": "mass",
+    "skin_youngs_modulus": "skin_modulus",
+    "skin_thickness": "thickness",
+}
+"""Field of :class:`BallChain` -> kind of value (:data:`magchain.validate.RANGES`)."""
+
+TIP_MAGNET_ROD_KINDS = {
+    "length": "size",
+    "outer_diameter": "size",
+    "youngs_modulus": "modulus",
+    "magnet_diameter": "size",
+    "magnet_length": "size",
+    "magnet_moment": "moment",
+    "mass_per_length": "mass_per_length",
+    "magnet_mass": "mass",
+}
+"""Field of :class:`TipMagnetRod` -> kind of value (:data:`magchain.validate.RANGES`)."""
+
+PARTICLE_ROD_KINDS = {
+    "length": "size",
+    "outer_diameter": "size",
+    "youngs_modulus": "modulus",
+    "moment_per_length": "moment_per_length",
+    "mass_per_length": "mass_per_length",
+}
+"""Field of :class:`ParticleRod` -> kind of value (:data:`magchain.validate.RANGES`)."""
 
 
 def tube_second_moment(inner_diameter: float, outer_diameter: float) -> float:
@@ -69,12 +99,8 @@ class BallChain:
     design = "ball_chain"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "spheres", integer("spheres", self.spheres, 2))
-        _validate(
-            self,
-            ("sphere_diameter", "sphere_moment"),
-            ("sphere_mass", "skin_youngs_modulus", "skin_thickness"),
-        )
+        object.__setattr__(self, "spheres", count("spheres", self.spheres, "spheres"))
+        _validate(self, BALL_CHAIN_KINDS)
         if self.skin_youngs_modulus > 0.0 and self.skin_thickness <= 0.0:
             raise InputError("skin_thickness", "must be > 0 when skin_youngs_modulus is > 0")
 
@@ -83,8 +109,8 @@ class BallChain:
         cls, spheres: int, sphere_diameter: float, sphere_remanence: float, **kwargs: float
     ) -> BallChain:
         """A chain whose sphere moment is Br·V/μ0 (remanence in T, diameter in m)."""
-        d = positive("sphere_diameter", sphere_diameter)
-        br = positive("sphere_remanence", sphere_remanence)
+        d = in_range("sphere_diameter", sphere_diameter, "size")
+        br = in_range("sphere_remanence", sphere_remanence, "remanence")
         return cls(spheres, d, sphere_moment(d, br), **kwargs)
 
     @property
@@ -146,18 +172,7 @@ class TipMagnetRod:
     """Rod nodes on the rigid magnet besides the one where it is attached (its distal end)."""
 
     def __post_init__(self) -> None:
-        _validate(
-            self,
-            (
-                "length",
-                "outer_diameter",
-                "youngs_modulus",
-                "magnet_diameter",
-                "magnet_length",
-                "magnet_moment",
-            ),
-            ("mass_per_length", "magnet_mass"),
-        )
+        _validate(self, TIP_MAGNET_ROD_KINDS)
         if self.length <= self.magnet_length:
             raise InputError(
                 "length",
@@ -183,9 +198,9 @@ class TipMagnetRod:
         **kwargs: float,
     ) -> TipMagnetRod:
         """A rod whose magnet moment is Br·(πD²L/4)/μ0 (remanence in T, sizes in m)."""
-        dm = positive("magnet_diameter", magnet_diameter)
-        lm = positive("magnet_length", magnet_length)
-        br = positive("magnet_remanence", magnet_remanence)
+        dm = in_range("magnet_diameter", magnet_diameter, "size")
+        lm = in_range("magnet_length", magnet_length, "size")
+        br = in_range("magnet_remanence", magnet_remanence, "remanence")
         return cls(
             length,
             outer_diameter,
@@ -235,11 +250,7 @@ class ParticleRod:
     design = "particle_rod"
 
     def __post_init__(self) -> None:
-        _validate(
-            self,
-            ("length", "outer_diameter", "youngs_modulus", "moment_per_length"),
-            ("mass_per_length",),
-        )
+        _validate(self, PARTICLE_ROD_KINDS)
 
     @classmethod
     def from_remanence(
@@ -251,8 +262,8 @@ class ParticleRod:
         **kwargs: float,
     ) -> ParticleRod:
         """A rod whose moment per length is Br·(πD²/4)/μ0 (remanence in T, diameter in m)."""
-        d = positive("outer_diameter", outer_diameter)
-        br = positive("remanence", remanence)
+        d = in_range("outer_diameter", outer_diameter, "size")
+        br = in_range("remanence", remanence, "remanence")
         # the moment of a 1 m length of the rod
         return cls(length, d, youngs_modulus, cylinder_moment(d, 1.0, br), **kwargs)
 

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from .errors import InputError
 from .physics.dipole import cylinder_moment, cylinder_remanence
-from .validate import non_negative, positive, string, unit_vector, vector3
+from .validate import count, in_range, string, unit_vector, vector_in_range
 
 __all__ = [
     "PLAN_METHODS",
@@ -48,7 +48,7 @@ class Base:
     direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        _set(self, "position", vector3("position", self.position))
+        _set(self, "position", vector_in_range("position", self.position, "coordinate"))
         _set(self, "direction", unit_vector("direction", self.direction))
 
 
@@ -60,7 +60,7 @@ class UniformField:
     direction: tuple[float, float, float]
 
     def __post_init__(self) -> None:
-        _set(self, "strength", non_negative("strength", self.strength))
+        _set(self, "strength", in_range("strength", self.strength, "flux_density"))
         _set(self, "direction", unit_vector("direction", self.direction))
 
     @property
@@ -95,22 +95,22 @@ class Magnet:
     remanence: float | None = None
 
     def __post_init__(self) -> None:
-        _set(self, "diameter", positive("diameter", self.diameter))
-        _set(self, "length", positive("length", self.length))
-        _set(self, "moment", positive("moment", self.moment))
-        _set(self, "position", vector3("position", self.position))
+        _set(self, "diameter", in_range("diameter", self.diameter, "size"))
+        _set(self, "length", in_range("length", self.length, "size"))
+        _set(self, "moment", in_range("moment", self.moment, "moment"))
+        _set(self, "position", vector_in_range("position", self.position, "coordinate"))
         _set(self, "direction", unit_vector("direction", self.direction))
         if self.remanence is not None:
-            _set(self, "remanence", positive("remanence", self.remanence))
+            _set(self, "remanence", in_range("remanence", self.remanence, "remanence"))
 
     @classmethod
     def from_remanence(
         cls, diameter: float, length: float, remanence: float, position: Any, direction: Any
     ) -> Magnet:
         """A magnet whose moment is Br·(πD²L/4)/μ0."""
-        d = positive("diameter", diameter)
-        ln = positive("length", length)
-        br = positive("remanence", remanence)
+        d = in_range("diameter", diameter, "size")
+        ln = in_range("length", length, "size")
+        br = in_range("remanence", remanence, "remanence")
         return cls(d, ln, cylinder_moment(d, ln, br), position, direction, br)
 
     @property
@@ -139,7 +139,9 @@ class Gravity:
     acceleration: tuple[float, float, float] = (0.0, 0.0, -9.81)
 
     def __post_init__(self) -> None:
-        _set(self, "acceleration", vector3("acceleration", self.acceleration))
+        _set(
+            self, "acceleration", vector_in_range("acceleration", self.acceleration, "acceleration")
+        )
 
 
 @dataclass(frozen=True)
@@ -200,13 +202,13 @@ class PlanSettings:
 
     def __post_init__(self) -> None:
         if self.target is not None:
-            _set(self, "target", vector3("target", self.target))
+            _set(self, "target", vector_in_range("target", self.target, "coordinate"))
         if self.min_distance is not None:
-            _set(self, "min_distance", positive("min_distance", self.min_distance))
+            _set(self, "min_distance", in_range("min_distance", self.min_distance, "distance"))
         for key in ("position_lower", "position_upper"):
             if getattr(self, key) is not None:
-                _set(self, key, vector3(key, getattr(self, key)))
-        _set(self, "tolerance", positive("tolerance", self.tolerance))
+                _set(self, key, vector_in_range(key, getattr(self, key), "coordinate"))
+        _set(self, "tolerance", in_range("tolerance", self.tolerance, "length_tolerance"))
         lo, hi = self.position_lower, self.position_upper
         if lo is not None and hi is not None and any(a > b for a, b in zip(lo, hi, strict=True)):
             raise InputError("position_lower", "must be <= position_upper in every component")
@@ -216,7 +218,11 @@ class PlanSettings:
                 f"must be one of {', '.join(PLAN_METHODS)}; instead received {self.method!r}",
             )
         if self.regularization is not None:
-            _set(self, "regularization", non_negative("regularization", self.regularization))
+            _set(
+                self,
+                "regularization",
+                in_range("regularization", self.regularization, "regularization"),
+            )
 
 
 FIDELITIES = ("auto", "full")
@@ -240,7 +246,7 @@ class ModelSettings:
 
     def __post_init__(self) -> None:
         _set(self, "fidelity", string("fidelity", self.fidelity))
-        _set(self, "tolerance", positive("tolerance", self.tolerance))
+        _set(self, "tolerance", in_range("tolerance", self.tolerance, "length_tolerance"))
 
 
 @dataclass(frozen=True)
@@ -270,3 +276,4 @@ class Scene:
         _set(self, "steps", tuple(self.steps))
         if not self.steps:
             raise InputError("steps", "must hold at least one step")
+        count("steps", len(self.steps), "steps")

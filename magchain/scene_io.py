@@ -298,6 +298,13 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
         raise SceneError(str(path), "", "no such file") from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(str(path), "", f"not valid TOML ({err})") from None
+    except UnicodeDecodeError as err:
+        raise SceneError(
+            str(path),
+            "",
+            f"not UTF-8 text (byte {err.object[err.start]:#04x} at offset "
+            f"{err.start}); save the file as UTF-8",
+        ) from None
     except OSError as err:
         raise SceneError(str(path), "", f"cannot be read ({err.strerror})") from None
     try:

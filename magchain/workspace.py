@@ -43,7 +43,7 @@ from .scene import Base, Environment, UniformField
 from .scene_io import ROBOT_PARSERS, parse_scene, read_toml
 from .solve.continuation import ContinuationOptions, solve_path
 from .solve.scene_solve import solver_for
-from .validate import positive, string
+from .validate import RANGES, count, in_range, positive, string
 
 __all__ = [
     "LENGTH_SETTERS",
@@ -95,19 +95,20 @@ class WorkspaceSettings:
     c_angle_step_deg: float = 15.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "field_strength", positive("field_strength", self.field_strength))
+        strength = positive("field_strength", self.field_strength)
+        object.__setattr__(
+            self, "field_strength", in_range("field_strength", strength, "flux_density")
+        )
         for key in ("angle_step_deg", "c_angle_step_deg"):
-            step = positive(key, getattr(self, key))
-            if step > 90.0:
-                raise InputError(key, f"must be <= 90; instead received {step!r}")
-            object.__setattr__(self, key, step)
+            object.__setattr__(self, key, in_range(key, getattr(self, key), "angle_step"))
         if isinstance(self.lengths, str | bytes) or not isinstance(self.lengths, Iterable):
             raise InputError(
                 "lengths", f"must be a list of lengths; instead received {self.lengths!r}"
             )
-        lengths = tuple(positive(f"lengths[{i}]", v) for i, v in enumerate(self.lengths))
+        lengths = tuple(in_range(f"lengths[{i}]", v, "size") for i, v in enumerate(self.lengths))
         if not lengths:
             raise InputError("lengths", "must hold at least one length")
+        count("lengths", len(lengths), "lengths")
         if any(b <= a for a, b in itertools.pairwise(lengths)):
             raise InputError("lengths", "must increase strictly")
         object.__setattr__(self, "lengths", lengths)
@@ -714,8 +715,14 @@ def _settings(t: Mapping[str, Any]) -> WorkspaceSettings:
         for k in ("length_step", "max_length"):
             if k not in t:
                 raise InputError(k, "missing (or give lengths)")
-        step = positive("length_step", t["length_step"])
-        top = positive("max_length", t["max_length"])
+        step = in_range("length_step", t["length_step"], "size")
+        top = in_range("max_length", t["max_length"], "size")
+        if top / step > RANGES["lengths"].high:
+            raise InputError(
+                "length_step",
+                f"gives {top / step:.0f} lengths up to max_length; at most "
+                f"{RANGES['lengths'].high:g} are allowed",
+            )
         n = round(top / step)
         if n < 1 or abs(n * step - top) > 1e-9 * top:
             raise InputError("max_length", "must be a whole multiple of length_step")

@@ -284,11 +284,12 @@ def _cli(capsys, *argv):
     ("args", "words"),
     [
         (["--target", "0.02", "0.0"], "--target: needs 3 numbers"),
-        (["--target", "0.02", "nan", "0.0"], "--target: must be finite"),
-        (["--target", "0.02", "x", "0.0"], "--target: must be numbers"),
+        (["--target", "0.02", "nan", "0.0"], "--target: y must be finite"),
+        (["--target", "0.02", "x", "0.0"], "--target: y must be a number"),
+        (["--target", "1e300", "0", "0"], "--target: x must be a coordinate between"),
         (["--target", "0.02", "0", "0", "--targets", "t.csv"], "not both"),
     ],
-    ids=["count", "nan", "text", "both"],
+    ids=["count", "nan", "text", "huge", "both"],
 )
 def test_cli_bad_target(capsys, args, words):
     rc, out, err = _cli(capsys, "plan", str(SCENE), *args)
@@ -301,7 +302,7 @@ def test_cli_bad_targets_file(capsys, tmp_path):
     f = tmp_path / "t.csv"
     f.write_text("x,y,z\n0.02,0.0,-0.01\n0.02,0.0\n")
     rc, _, err = _cli(capsys, "plan", str(SCENE), "--targets", str(f))
-    assert rc == 2 and f"{f}: row 3" in err and "3 columns" in err
+    assert rc == 2 and f"{f}: line 3" in err and "3 columns" in err
     rc, _, err = _cli(capsys, "plan", str(SCENE), "--targets", str(tmp_path / "none.csv"))
     assert rc == 2 and "no such file" in err
 

@@ -269,7 +269,7 @@ _SAYS = {
     "unknown": "unknown",
     "inf": "must be finite",
     "nan": "must be finite",
-    "negative": "must be >",
+    "negative": "must be",
     "zero": "must be",
     "one": "must be >= 2",
     "tiny": "non-zero direction",

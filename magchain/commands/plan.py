@@ -4,19 +4,17 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import math
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..errors import InputError, SceneError
-from ..outputs import check_writable, save_figure, write_json
+from ..outputs import Outputs, check_outputs
 from ..scene import PLAN_METHODS, Scene
 from ..scene_io import load_scene
+from ..targets import parse_target, read_targets
+from ..validate import check_scene_size
 
 __all__ = ["read_targets", "register", "run"]
 
@@ -40,8 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--targets",
         metavar="FILE.csv",
-        help="a trajectory: one target x,y,z (m) per row, header optional; each planned from "
-        "the previous pose and shape",
+        help="a trajectory: one target x,y,z (m) per line, optional header x,y,z; each planned "
+        "from the previous pose and shape",
     )
     p.add_argument(
         "--method", choices=PLAN_METHODS, help="planning method (default: [plan] method or outer)"
@@ -49,64 +47,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="write the JSON here (default: standard output)")
     p.add_argument("--plot", help="draw the chain, the target(s) and the magnet into this image")
     p.set_defaults(run=run)
-
-
-def _target_arg(values: list[str]) -> NDArray[np.float64]:
-    if len(values) != 3:
-        raise InputError("--target", f"needs 3 numbers X Y Z in m; instead received {len(values)}")
-    out = []
-    for v in values:
-        try:
-            x = float(v)
-        except ValueError:
-            raise InputError("--target", f"must be numbers; instead received {v!r}") from None
-        if not math.isfinite(x):
-            raise InputError("--target", f"must be finite; instead received {v!r}")
-        out.append(x)
-    return np.asarray(out)
-
-
-def read_targets(path: str | Path) -> NDArray[np.float64]:
-    """Targets from a CSV file: columns x, y, z in m, one target per row.
-
-    A first row that is not numeric is a header; blank rows and lines starting with ``#`` are
-    skipped. Raises :class:`InputError` naming the file and the row (counted without them).
-
-    Returns
-    -------
-    ndarray, shape (k, 3)
-        Targets in m (k >= 1).
-    """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise InputError(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(str(path), f"cannot be read ({err})") from None
-    lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith("#")]
-    rows = [r for r in csv.reader(lines) if any(c.strip() for c in r)]
-    out = []
-    for k, row in enumerate(rows, start=1):
-        cells = [c.strip() for c in row]
-        try:
-            values = [float(c) for c in cells]
-        except ValueError:
-            if k == 1 and len(rows) > 1:
-                continue  # a header
-            raise InputError(
-                f"{path}: row {k}", f"must hold 3 numbers x,y,z in m; instead received {row!r}"
-            ) from None
-        if len(values) != 3:
-            raise InputError(
-                f"{path}: row {k}", f"must have 3 columns x,y,z; instead received {len(values)}"
-            )
-        if not all(math.isfinite(v) for v in values):
-            raise InputError(f"{path}: row {k}", f"must be finite; instead received {row!r}")
-        out.append(values)
-    if not out:
-        raise InputError(str(path), "holds no targets")
-    return np.asarray(out, dtype=float)
 
 
 PLAN_FIDELITIES = ("full", "exact", "auto")
@@ -191,10 +131,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.target is not None and args.targets is not None:
         raise InputError("--targets", "give --target or --targets, not both")
+    inputs = [args.scene] + ([args.targets] if args.targets else [])
+    check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], inputs)
     targets = None
     if args.targets is not None:
         targets = read_targets(args.targets)
-    target = _target_arg(args.target) if args.target is not None else None
+    target = parse_target(args.target) if args.target is not None else None
     scene = load_scene(args.scene)
     if targets is None and target is None:
         if scene.plan.target is None:
@@ -202,8 +144,10 @@ def run(args: argparse.Namespace) -> int:
                 args.scene, "plan.target", "missing: give --target X Y Z or a [plan] target"
             )
         target = np.asarray(scene.plan.target)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
+    try:
+        check_scene_size(scene, args.large, 0 if targets is None else len(targets))
+    except InputError as err:
+        raise err if err.key == "--targets" else err.in_file(args.scene) from None
     planner = _planner(scene, args.scene, args.method)
     exact = isinstance(planner, ExactFieldPlanner)
     start = planner.start_state()
@@ -227,10 +171,11 @@ def run(args: argparse.Namespace) -> int:
     out["model"] = _model_json(scene, results, corrections)
     for w in out["model"]["warnings"]:
         print(f"magchain: warning: {args.scene}: {w}", file=sys.stderr)
-    write_json(args.out, out)
-    if args.plot:
-        from ..plot_plan import plan_figure
+    with Outputs() as staged:
+        staged.json(args.out, out)
+        if args.plot:
+            from ..plot_plan import plan_figure
 
-        start_eq = start.exact if exact else start.eq
-        save_figure(plan_figure(scene, results, start_eq), args.plot)
+            start_eq = start.exact if exact else start.eq
+            staged.figure(plan_figure(scene, results, start_eq), args.plot)
     return 0 if all(r.reached for r in results) else 1

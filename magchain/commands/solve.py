@@ -6,9 +6,10 @@ import argparse
 import sys
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_json
+from ..outputs import Outputs, check_outputs
 from ..scene_io import load_scene
 from ..solve.scene_solve import scene_json, solve_scene
+from ..validate import check_scene_size
 
 __all__ = ["register", "run"]
 
@@ -24,18 +25,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
+    check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], [args.scene])
     scene = load_scene(args.scene)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
     try:
+        check_scene_size(scene, getattr(args, "large", False))
         result = solve_scene(scene)
     except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
         raise err.in_file(args.scene) from None
-    write_json(args.out, scene_json(result))
+    with Outputs() as out:
+        out.json(args.out, scene_json(result))
+        if args.plot:
+            from ..plotting import solve_figure
+
+            out.figure(solve_figure(scene, result.steps), args.plot)
     for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
-    if args.plot:
-        from ..plotting import solve_figure
-
-        save_figure(solve_figure(scene, result.steps), args.plot)
     return 0 if result.success else 1

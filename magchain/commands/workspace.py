@@ -18,7 +18,8 @@ from tqdm import tqdm
 
 from ..errors import InputError
 from ..executor import make_executor
-from ..outputs import check_writable, save_figure, write_json
+from ..outputs import Outputs, check_outputs
+from ..validate import check_size
 from ..workspace import (
     WorkspaceSettings,
     load_workspace,
@@ -91,9 +92,8 @@ def _where(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Compute, write the JSON (and the figure); 0 if every solve converged to a stable shape."""
+    check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], [args.scene])
     study = load_workspace(args.scene)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
     if args.angle_step is not None:
         try:
             settings = WorkspaceSettings(
@@ -102,11 +102,14 @@ def run(args: argparse.Namespace) -> int:
         except InputError as err:
             raise InputError("--angle-step", err.message) from None
         study = replace(study, settings=settings)
+    tasks = workspace_tasks(study)
+    solves = sum(len(study.settings.angles_deg(length)) for _, _, length, _ in tasks)
+    check_size(args.scene, solves, "solves", args.large)
     show = not args.quiet and sys.stderr.isatty()
     with (
         make_executor(args.workers, args.scheduler) as executor,
         tqdm(
-            total=len(workspace_tasks(study)),
+            total=len(tasks),
             desc="workspace",
             unit="sweep",
             file=sys.stderr,
@@ -116,11 +119,12 @@ def run(args: argparse.Namespace) -> int:
         result = run_workspace(study, executor, on_done=lambda _r: bar.update())
     result = replace(result, executor=_where(args))
     data = workspace_json(result)
-    write_json(args.out, data)
-    if args.plot:
-        from ..plot_workspace import workspace_figure
+    with Outputs() as out:
+        out.json(args.out, data)
+        if args.plot:
+            from ..plot_workspace import workspace_figure
 
-        save_figure(workspace_figure(result), args.plot)
+            out.figure(workspace_figure(result), args.plot)
     if not args.quiet:
         sys.stderr.write(summary_table(data))
     return 0 if result.success else 1
