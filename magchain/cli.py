@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 from . import interrupt
 from .errors import InputError
+from .solve.ipopt import VERBOSE_VARIABLE  # set to 1 by --verbose; worker processes inherit it
 
 __all__ = ["main"]
 
@@ -28,10 +29,6 @@ COMMANDS = ("solve", "plan", "workspace", "bench")
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 EXIT_INTERRUPTED = interrupt.EXIT_INTERRUPTED
-
-VERBOSE_VARIABLE = "MAGCHAIN_VERBOSE"
-"""Environment variable ``--verbose`` sets to 1 while a command runs (worker processes inherit
-it); the solver helpers read it when they build a solver."""
 
 LARGE_COMMANDS = ("solve", "plan", "workspace")
 

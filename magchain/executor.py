@@ -136,7 +136,10 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
         if proc.is_alive():
             proc.terminate()
     for proc in processes:
-        proc.join(timeout=1.0)
+        proc.join(timeout=0.5)
         if proc.is_alive():
             proc.kill()
-            proc.join(timeout=1.0)
+            proc.join(timeout=0.5)
+    manager = getattr(pool, "_executor_manager_thread", None)  # exits once it sees them gone
+    if manager is not None:
+        manager.join(timeout=0.5)

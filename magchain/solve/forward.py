@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from ..models.base import PARAM_SLICES, SymbolicModel
 from ..results import ENERGY_TERMS, Equilibrium
 from .fastcall import DenseCall
+from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
 from .stability import StabilityVerdict, reduced_hessian_test
 from .threads import single_threaded
 
@@ -53,7 +54,6 @@ __all__ = [
     "reach_box",
 ]
 
-SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _ONE = np.ones(1)
 REACH_MARGIN = 0.5
 """Margin of the reach box beyond the straight configuration, in model lengths."""
@@ -70,6 +70,9 @@ class SolverOptions:
         tolerance, scipy's ``ftol``/``gtol``).
     max_iter : int
         Iteration limit per solve.
+    max_wall_time : float
+        Wall-time limit of each IPOPT call in s (:mod:`magchain.solve.ipopt`); a solve that
+        reaches it ends with the status ``Maximum_WallTime_Exceeded``.
     hessian : str
         ``"exact"`` or ``"limited-memory"`` (IPOPT's quasi-Newton).
     warm_mu : float
@@ -100,6 +103,7 @@ class SolverOptions:
 
     tol: float = 1e-10
     max_iter: int = 500
+    max_wall_time: float = MAX_WALL_TIME_S
     hessian: str = "exact"
     warm_mu: float = 1e-7
     escape_step: float = 0.1
@@ -114,15 +118,12 @@ class SolverOptions:
 
     def ipopt(self, warm: bool) -> dict[str, Any]:
         """The nlpsol options dictionary."""
-        opts: dict[str, Any] = {
-            "print_time": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.tol": self.tol,
-            "ipopt.acceptable_tol": 1e-7,
-            "ipopt.max_iter": self.max_iter,
-            "ipopt.hessian_approximation": self.hessian,
-        }
+        opts = ipopt_options(
+            self.tol,
+            self.max_iter,
+            self.max_wall_time,
+            hessian_approximation=self.hessian,
+        )
         if self.hessian == "limited-memory":  # the default init. stalls on this problem
             opts["ipopt.limited_memory_initialization"] = "scalar2"
         if warm:
@@ -453,8 +454,9 @@ class ForwardSolver:
             args["lam_x0"] = np.zeros(self.model.nx)
         try:
             sol = solver(**args)
-            stats = solver.stats()
+            outcome = nlp_status(solver)
         except RuntimeError as exc:  # a solver that fails by raising, not by a status
+            nlp_status(solver)  # a Ctrl-C that surfaced as the error raises it again
             status = f"Error: {str(exc).strip().splitlines()[-1][:120]}"
             return NlpOutcome(
                 np.array(x0, float),
@@ -466,17 +468,14 @@ class ForwardSolver:
             )
         x = sol["x"].full().ravel()
         g = sol["g"].full().ravel()
-        status = str(stats["return_status"])
-        ok = (status in SUCCESS_STATUSES or bool(stats.get("success", False))) and (
-            self.violation(g) < self.options.feasibility_tol
-        )
+        ok = outcome.success and self.violation(g) < self.options.feasibility_tol
         return NlpOutcome(
             x,
             sol["lam_g"].full().ravel(),
             float(sol["f"]),
             ok,
-            status,
-            int(stats.get("iter_count", -1)),
+            outcome.status,
+            outcome.iterations,
         )
 
     # -- the solve ---------------------------------------------------------------------------

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .forward import ForwardSolver, NlpOutcome
+from .ipopt import quiet_options
 from .stability import active_set
 
 __all__ = ["AUGMENT", "SqpSolver"]
@@ -64,7 +65,7 @@ class SqpSolver(ForwardSolver):
             "max_iter": o.max_iter,
             "tol_pr": o.tol,
             "tol_du": o.tol,
-            "print_time": False,
+            **quiet_options(),
             "print_header": False,
             "print_iteration": False,
             "print_status": False,
