@@ -17,6 +17,7 @@ from .validate import count, in_range, string, unit_vector, vector_in_range
 
 __all__ = [
     "PLAN_METHODS",
+    "STEP_STARTS",
     "Base",
     "Environment",
     "Gravity",
@@ -144,17 +145,31 @@ class Gravity:
         )
 
 
+STEP_STARTS = ("previous", "straight")
+"""Where a step of a scene begins (:attr:`Environment.start`)."""
+
+
 @dataclass(frozen=True)
 class Environment:
     """Everything that loads the robot in one step: optional uniform field, magnet and gravity.
 
-    ``label`` names the step in plots and reports (e.g. ``"psi = 30 deg"``).
+    ``label`` names the step in plots and reports (e.g. ``"psi = 30 deg"``). ``start`` is where a
+    scene's step begins: ``"previous"`` (default) from the previous step's shape, ``"straight"``
+    a new sequence from the straight robot (the first step always starts straight).
     """
 
     field: UniformField | None = None
     magnet: Magnet | None = None
     gravity: Gravity | None = None
     label: str = ""
+    start: str = "previous"
+
+    def __post_init__(self) -> None:
+        if self.start not in STEP_STARTS:
+            raise InputError(
+                "start",
+                f"must be one of {', '.join(STEP_STARTS)}; instead received {self.start!r}",
+            )
 
     @property
     def gravity_vector(self) -> NDArray[np.float64]:
@@ -168,7 +183,7 @@ class Environment:
 
 
 PLAN_METHODS = ("outer", "kkt")
-"""Inverse-planning methods (:mod:`magchain.solve.inverse`)."""
+"""Inverse-planning methods (:mod:`magchain.plan`)."""
 
 
 @dataclass(frozen=True)
@@ -188,7 +203,7 @@ class PlanSettings:
     method : str or None
         Planning method, one of ``PLAN_METHODS``; None: the planner's default.
     regularization : float or None
-        Weight of the pull toward the starting pose (see :mod:`magchain.solve.inverse`);
+        Weight of the pull toward the starting pose (see :mod:`magchain.plan`);
         None: the planner's default.
     """
 
@@ -258,7 +273,8 @@ class Scene:
     robot : a robot design (e.g. :class:`magchain.robots.BallChain`)
     base : Base
     steps : tuple of Environment
-        At least one; solved in order, each from the previous shape.
+        At least one; solved in order, each from the previous shape (or from the straight
+        robot where a step's ``start`` is ``"straight"``).
     name, description : str
     plan : PlanSettings
     model : ModelSettings
@@ -277,3 +293,8 @@ class Scene:
         if not self.steps:
             raise InputError("steps", "must hold at least one step")
         count("steps", len(self.steps), "steps")
+
+    @property
+    def restarts(self) -> tuple[bool, ...]:
+        """Per step: True where it starts from the straight robot (always the first)."""
+        return tuple(i == 0 or env.start == "straight" for i, env in enumerate(self.steps))

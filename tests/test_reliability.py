@@ -239,12 +239,12 @@ def test_out_and_plot_must_differ(tmp_path, capsys, no_solve):
 
 def test_failed_figure_leaves_every_old_output(tmp_path, capsys, monkeypatch):
     """The JSON is held back until the figure is written: a figure that fails keeps both."""
-    import magchain.plotting
+    import magchain.plots.scene
 
     def broken(*args, **kwargs):
         raise RuntimeError("drawing failed")
 
-    monkeypatch.setattr(magchain.plotting, "solve_figure", broken)
+    monkeypatch.setattr(magchain.plots.scene, "solve_figure", broken)
     scene = tmp_path / "s.toml"
     scene.write_text(
         "[robot]\nspheres = 2\nsphere_diameter = 3e-3\nsphere_moment = 0.0176\n"

@@ -8,7 +8,7 @@ import sys
 from ..errors import InputError
 from ..outputs import Outputs, check_outputs
 from ..scene_io import load_scene
-from ..solve.scene_solve import scene_json, solve_scene
+from ..scenes.solve import scene_json, solve_scene
 from ..validate import check_scene_size
 
 __all__ = ["register", "run"]
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     with Outputs() as out:
         out.json(args.out, scene_json(result))
         if args.plot:
-            from ..plotting import solve_figure
+            from ..plots.scene import solve_figure
 
             out.figure(solve_figure(scene, result.steps), args.plot)
     for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range

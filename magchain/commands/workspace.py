@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     with Outputs() as out:
         out.json(args.out, data)
         if args.plot:
-            from ..plot_workspace import workspace_figure
+            from ..plots.workspace import workspace_figure
 
             out.figure(workspace_figure(result), args.plot)
     if not args.quiet:
