@@ -61,12 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
-    args = build_parser().parse_args(argv)
     restore = interrupt.install()
     saved = os.environ.get(VERBOSE_VARIABLE)
-    if args.verbose:
-        os.environ[VERBOSE_VARIABLE] = "1"
     try:
+        args = build_parser().parse_args(argv)
+        if args.verbose:
+            os.environ[VERBOSE_VARIABLE] = "1"
         return int(args.run(args))
     except InputError as err:
         print(f"magchain: error: {err}", file=sys.stderr)

@@ -65,7 +65,9 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _interrupt(tmp_path: Path, *argv: str) -> tuple[int, str, float, list[int]]:
+def _interrupt(tmp_path: Path, *argv: str, workers: int = 0) -> tuple[int, str, float, list[int]]:
+    """Run ``magchain *argv``, wait until it works (and its ``workers`` processes exist), send
+    SIGINT; (exit status, standard error, seconds to exit, child processes at the signal)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "magchain.cli", *argv],
@@ -76,6 +78,11 @@ def _interrupt(tmp_path: Path, *argv: str) -> tuple[int, str, float, list[int]]:
         text=True,
     )
     time.sleep(START_S)
+    deadline = time.perf_counter() + 60.0
+    while workers and len(_children(proc.pid)) < workers and time.perf_counter() < deadline:
+        time.sleep(0.2)  # a loaded machine: wait for the pool's processes
+    if workers:
+        time.sleep(1.0)
     assert proc.poll() is None, "the workload finished before the interrupt"
     children = _children(proc.pid)
     t0 = time.perf_counter()
@@ -112,6 +119,7 @@ def test_ctrl_c_stops_workspace(tmp_path, workers):
         "--workers",
         workers,
         "--quiet",
+        workers=int(workers),
     )
     if workers == "2":
         assert len(children) >= 2  # the pool had started
