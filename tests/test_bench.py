@@ -11,7 +11,12 @@ import pytest
 
 import magchain.bench.failures as failures
 import magchain.bench.suite as suite
-from magchain.bench.charts import pareto_front, time_vs_error_figure, time_vs_length_figure
+from magchain.bench.charts import (
+    ERROR_FLOOR,
+    pareto_front,
+    time_vs_error_figure,
+    time_vs_length_figure,
+)
 from magchain.bench.failures import HardCase, failures_markdown, run_failures
 from magchain.bench.runner import COLUMNS, BenchRow, rows_csv, run_case, shape_error
 from magchain.bench.suite import chain_case
@@ -99,7 +104,8 @@ def _arc_polyline(segments: int) -> np.ndarray:
 def test_shape_error_compares_rods_at_equal_arclength():
     ref = _eq(_arc_polyline(256))
     errs = [shape_error(_eq(_arc_polyline(n)), ref) for n in (4, 8, 16)]
-    assert shape_error(ref, ref) == 0.0
+    shifted = _eq(_arc_polyline(256) + np.array([0.0, 3e-4, 4e-4]))
+    assert shape_error(shifted, ref) == pytest.approx(5e-4, rel=1e-12)
     # second order in the segment length, as the discretization itself
     assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.2)
     assert errs[1] / errs[2] == pytest.approx(4.0, rel=0.2)
@@ -129,9 +135,20 @@ def test_charts_draw_from_rows():
     rows = run_case(chain_case(4, ("full", "k1")), ["ipopt"], repeats=1)
     rows += run_case(chain_case(5, ("full", "k1")), ["ipopt"], repeats=1)
     fig = time_vs_error_figure(rows)
-    assert len([ax for ax in fig.axes if ax.get_visible()]) == 2
+    visible = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
+    assert [ax.get_title() for ax in visible] == list(dict.fromkeys(r.scene for r in rows))
+    for ax in visible:  # one point per (model, method) row at (error, time)
+        mine = [r for r in rows if r.scene == ax.get_title() and r.success]
+        drawn = np.vstack([c.get_offsets() for c in ax.collections])
+        want = [[max(r.error_m, ERROR_FLOOR), r.time_s] for r in mine if math.isfinite(r.error_m)]
+        np.testing.assert_allclose(sorted(map(tuple, drawn)), sorted(map(tuple, want)), rtol=1e-12)
     fig2 = time_vs_length_figure(rows)
-    assert len(fig2.axes[0].get_lines()) == 2  # ipopt (full), ipopt (k1)
+    lines = {ln.get_label(): ln for ln in fig2.axes[0].get_lines()}
+    assert set(lines) == {"ipopt (full)", "ipopt (k1)"}
+    for model in ("full", "k1"):
+        pts = sorted((r.size, r.time_s) for r in rows if r.model == model)
+        np.testing.assert_array_equal(lines[f"ipopt ({model})"].get_xdata(), [p[0] for p in pts])
+        np.testing.assert_array_equal(lines[f"ipopt ({model})"].get_ydata(), [p[1] for p in pts])
 
 
 def test_hard_scene_saddle_is_escaped_and_judged():

@@ -141,15 +141,15 @@ def test_straight_chain_energy_terms_match_hand_values(chain_factory):
     # field at 60 deg, gravity along the chain towards its base
     p = _field(b, 60.0, gravity=Gravity((-9.81, 0.0, 0.0)))
     energy = solver.evaluate(solver.initial(p), p)["energy"]
-    assert energy["chain"] == pytest.approx(
-        -2.0 * e0 * sum((n - k) / k**3 for k in range(1, n)), rel=1e-12
-    )
-    assert energy["external"] == pytest.approx(-n * m * b * 0.5, rel=1e-12)
-    assert energy["skin"] == pytest.approx(0.0, abs=1e-18)
-    assert energy["gravity"] == pytest.approx(mass * 9.81 * d * n * (n - 1) / 2, rel=1e-12)
-    assert energy["total"] == pytest.approx(
-        sum(energy[k] for k in ("chain", "external", "skin", "gravity")), rel=1e-14
-    )
+    hand = {
+        "chain": -2.0 * e0 * sum((n - k) / k**3 for k in range(1, n)),
+        "external": -n * m * b * 0.5,
+        "skin": 0.0,
+        "gravity": mass * 9.81 * d * n * (n - 1) / 2,
+    }
+    for key, value in hand.items():
+        assert energy[key] == pytest.approx(value, rel=1e-12, abs=1e-18)
+    assert energy["total"] == pytest.approx(sum(hand.values()), rel=1e-12)
 
 
 def test_magnet_on_the_axis_energy_matches_hand_value(chain_factory):

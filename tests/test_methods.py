@@ -10,6 +10,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from chain_reference import PlanarChain
 
 from magchain.bench.loads import validation_path
 from magchain.errors import InputError
@@ -22,7 +23,7 @@ from magchain.solve import codegen
 from magchain.solve.continuation import continue_to, solve_path
 from magchain.solve.fastcall import DenseCall
 from magchain.solve.forward import ForwardSolver, SolverOptions, reach_box
-from magchain.solve.methods import DEFAULT_METHOD, METHODS, Method, check_method, make_method
+from magchain.solve.methods import DEFAULT_METHOD, METHODS, check_method, make_method
 from magchain.solve.newton import NEWTON_STATUS
 from magchain.solve.stability import reduced_hessian
 
@@ -100,10 +101,21 @@ def methods4(chain4):
 
 def test_registry_names_every_method_and_the_default(methods4):
     assert DEFAULT_METHOD == "newton"
-    for name, solver in methods4.items():
-        assert isinstance(solver, Method)
-        assert solver.name == name
-        assert solver.build_time_s >= 0.0
+    assert [solver.name for solver in methods4.values()] == list(METHODS)
+
+
+def test_method_reference_is_the_first_principles_minimum(reference4):
+    """The IPOPT solution every method is compared with, against the planar energy written in
+    tests/chain_reference.py (field and gravity in the x-z plane: the chain stays in it)."""
+    cold, _ = reference4
+    a = math.radians(60.0)
+    ref = PlanarChain(4, D, BR, mass=0.13e-3, E=42.7e3, t=0.5e-3, g=(0.0, 0.0, -9.81),
+                      B=(0.02 * math.cos(a), 0.0, -0.02 * math.sin(a)))  # fmt: skip
+    best = ref.minimize([np.zeros(6), np.full(6, 0.3)])
+    p, u = ref.shape(best.x)
+    np.testing.assert_allclose(cold.positions, p, atol=1e-8)
+    np.testing.assert_allclose(cold.dipoles, u, atol=1e-6)
+    assert cold.energy["total"] == pytest.approx(best.fun * ref.e0, rel=1e-9)
 
 
 @pytest.mark.parametrize("bad", ["ipopt2", "", "IPOPT", None, 3])

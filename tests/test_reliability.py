@@ -348,3 +348,58 @@ def test_replaced_output_keeps_its_mode(tmp_path):
     write_text(path, json.dumps({"new": 1}))
     assert stat.S_IMODE(path.stat().st_mode) == 0o640
     assert json.loads(path.read_text()) == {"new": 1}
+
+
+# -- solver bounds and chatter -------------------------------------------------------------------
+SMALL = (
+    "[robot]\nspheres = 3\nsphere_diameter = 3.175e-3\nsphere_remanence = 1.32\n"
+    "[field]\nstrength = 0.02\ndirection = [-1.0, 0.3, 0.0]\n"
+)
+
+
+def test_wall_time_bound_is_a_status_not_a_hang(tmp_path, capsys, monkeypatch):
+    """A solve that reaches its wall-time bound ends as data: the status in the JSON, exit 1."""
+    import functools
+
+    from magchain.scenes import solve as scenes_solve
+    from magchain.solve.forward import SolverOptions
+
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL)
+    bounded = functools.partial(
+        scenes_solve.solve_scene, options=SolverOptions(max_wall_time=1e-6, descent_max_iter=0)
+    )
+    monkeypatch.setattr(solve_command, "solve_scene", bounded)
+    out = tmp_path / "out.json"
+    code, err = _run(capsys, "solve", scene, "--out", out)
+    step = json.loads(out.read_text())["steps"][0]
+    assert code == 1, err
+    assert step["success"] is False and step["status"] == "Maximum_WallTime_Exceeded"
+
+
+def test_ipopt_options_bounded_and_silent_unless_verbose(monkeypatch):
+    from magchain.solve.ipopt import MAX_WALL_TIME_S, ipopt_options
+
+    monkeypatch.delenv("MAGCHAIN_VERBOSE", raising=False)
+    quiet = ipopt_options(1e-8, 100)
+    assert quiet["ipopt.max_iter"] == 100 and quiet["ipopt.max_wall_time"] == MAX_WALL_TIME_S
+    assert quiet["ipopt.print_level"] == 0 and quiet["show_eval_warnings"] is False
+    monkeypatch.setenv("MAGCHAIN_VERBOSE", "1")
+    loud = ipopt_options(1e-8, 100, mu_strategy="adaptive")
+    assert loud["ipopt.print_level"] > 0 and loud["show_eval_warnings"] is True
+    assert loud["ipopt.mu_strategy"] == "adaptive"
+
+
+def test_magnet_inside_the_chain_is_silent(tmp_path, capfd):
+    """The solver's own warnings (NaN at the singular start) reach the terminal only with
+    --verbose; the failure is the JSON's status and exit 1."""
+    scene = tmp_path / "inside.toml"
+    scene.write_text(
+        SMALL + "[magnet]\ndiameter = 0.01\nlength = 0.01\nmoment = 1.0\n"
+        "position = [3.175e-3, 0.0, 0.0]\ndirection = [1.0, 0.0, 0.0]\n"
+    )
+    out = tmp_path / "out.json"
+    assert main(["solve", str(scene), "--out", str(out)]) == 1
+    err = capfd.readouterr().err
+    assert err == "", err
+    assert json.loads(out.read_text())["steps"][0]["success"] is False

@@ -328,7 +328,9 @@ def test_magchain_solve_on_a_rod_scene(problems_dir, tmp_path):
     data = json.loads(out.read_text())
     assert data["design"] == "tip_magnet_rod"
     rod = tip_rod()
-    for step in data["steps"]:
+    scene = load_scene(problems_dir / "tip_magnet_rod.toml")
+    assert scene.robot == rod
+    for env, step in zip(scene.steps, data["steps"], strict=True):
         pos, dip = np.array(step["positions"]), np.array(step["dipoles"])
         assert step["success"] and step["stable"]
         assert pos.shape == dip.shape == (42, 3)  # base, 40 rod nodes, the magnet's end
@@ -336,7 +338,12 @@ def test_magchain_solve_on_a_rod_scene(problems_dir, tmp_path):
         assert np.linalg.norm(dip, axis=1) == pytest.approx(np.ones(42))
         assert np.linalg.norm(pos[-1] - pos[-2]) == pytest.approx(rod.magnet_length, rel=1e-6)
         e = step["energy"]
-        assert e["total"] == pytest.approx(e["chain"] + e["external"] + e["skin"] + e["gravity"])
+        b = env.field_vector
+        # the magnet is the last segment: −m u·B; the rod's particles carry no moment
+        assert e["external"] == pytest.approx(-rod.magnet_moment * dip[-1] @ b, rel=1e-9, abs=1e-15)
+        assert e["chain"] == 0.0 and e["gravity"] == 0.0
+        assert e["skin"] > 0.0 or np.linalg.norm(pos[:, 2]) < 1e-9
+        assert e["total"] == pytest.approx(e["external"] + e["skin"], rel=1e-12)
     # the field turns in the x-z plane; the last step (180°) against the closed-form arc
     ref = tip_magnet_arc(rod, B, math.pi).tip
     assert np.array(data["steps"][-1]["tip"])[[0, 2]] == pytest.approx(ref, abs=2e-5)

@@ -28,7 +28,6 @@ from magchain.workspace import (
     run_workspace,
     sweep,
     turning_radii,
-    workspace_json,
 )
 
 B = 0.04
@@ -347,8 +346,12 @@ def test_cli_workspace_end_to_end(tmp_path):
         "[field]\nstrength = 0.04\ndirection = [1, 0, 0]\n"
     )
     assert main(["workspace", str(scene), "--out", str(out), "--workers", "0", "--quiet"]) == 0
-    assert set(json.loads(out.read_text())["designs"]) == {"particle_rod"}
-    assert workspace_json  # the JSON builder is public
+    rod = json.loads(out.read_text())["designs"]["particle_rod"]
+    # inextensible: no boundary point beyond the length, and at 0° the straight rod reaches it
+    poly = np.array(rod["boundary_mm"])
+    assert np.max(np.linalg.norm(poly, axis=1)) == pytest.approx(2.0, rel=1e-6)
+    assert rod["reach_mm"] == pytest.approx(2.0, rel=1e-9)
+    assert rod["area_mm2"] == pytest.approx(polygon_area(poly), rel=1e-6)
 
 
 @pytest.mark.parametrize(
