@@ -1,6 +1,6 @@
 """The ``magchain`` command: one subcommand per module in :mod:`magchain.commands`.
 
-Exit status (CONTRACT.md): 0 success; 1 a solve did not converge, a target is unreachable or a
+Exit status (docs/cli.md): 0 success; 1 a solve did not converge, a target is unreachable or a
 planning failed (the JSON is still written); 2 bad input (one line on standard error naming the
 file and the key); 3 an internal error (a bug: one line, no traceback unless MAGCHAIN_DEBUG=1);
 130 interrupted (Ctrl-C: queued work cancelled, workers ended, old outputs left as they were).
@@ -24,7 +24,7 @@ from .solve.ipopt import VERBOSE_VARIABLE  # set to 1 by --verbose; worker proce
 
 __all__ = ["main"]
 
-COMMANDS = ("solve", "plan", "workspace", "bench")
+COMMANDS = ("solve", "plan", "workspace", "bench", "fit")
 """Subcommand modules under magchain.commands, each with ``register(subparsers)``."""
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
@@ -63,6 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     restore = interrupt.install()
     saved = os.environ.get(VERBOSE_VARIABLE)
+    if "matplotlib" not in sys.modules:  # figures only go to files: no window system needed
+        os.environ.setdefault("MPLBACKEND", "Agg")
     try:
         args = build_parser().parse_args(argv)
         if args.verbose:

@@ -120,7 +120,7 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> I
             initializer=interrupt.ignore_in_worker,
         )
         try:
-            with interrupt.cleanup(lambda: _terminate(pool)):
+            with interrupt.cleanup(lambda: _terminate(pool, wait=False)):
                 yield pool
         except BaseException:
             _terminate(pool)
@@ -128,9 +128,14 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> I
         pool.shutdown(wait=True)
 
 
-def _terminate(pool: ProcessPoolExecutor) -> None:
-    """Cancel the queued tasks of ``pool`` and end its worker processes now."""
+def _terminate(pool: ProcessPoolExecutor, wait: bool = True) -> None:
+    """Cancel the queued tasks of ``pool`` and end its worker processes now (without
+    ``wait``: kill them and return at once, the process is about to exit)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())  # no public accessor
+    if not wait:
+        for proc in processes:
+            proc.kill()
+        return
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         if proc.is_alive():

@@ -33,6 +33,7 @@ __all__ = [
     "check_outputs",
     "check_writable",
     "figure_formats",
+    "json_text",
     "save_figure",
     "write_json",
     "write_text",
@@ -235,7 +236,7 @@ class Outputs:
 
     def json(self, path: str | Path | None, obj: Any) -> None:
         """Stage ``obj`` as indented JSON for ``path`` (standard output when None)."""
-        self.text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+        self.text(path, json_text(obj))
 
     def figure(self, fig: Any, path: str | Path, dpi: int = 150, close: bool = True) -> None:
         """Stage a Matplotlib figure for ``path`` (format from its suffix); closed afterwards
@@ -270,6 +271,11 @@ class Outputs:
         for tmp, _ in self._staged:
             Path(tmp).unlink(missing_ok=True)
         self._staged.clear()
+
+
+def json_text(obj: Any) -> str:
+    """``obj`` as the text of magchain's JSON outputs: indented by 2, no NaN, a final newline."""
+    return json.dumps(obj, indent=2, allow_nan=False) + "\n"
 
 
 def write_text(path: str | Path | None, text: str) -> None:

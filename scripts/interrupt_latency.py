@@ -48,6 +48,16 @@ def _children(pid: int) -> int:
     return n
 
 
+def _working(pid: int, workers: int) -> bool:
+    """Past start-up: the workers exist, or (serial) the IPOPT plugin is loaded."""
+    if workers:
+        return _children(pid) >= workers
+    try:
+        return "nlpsol_ipopt" in (Path("/proc") / str(pid) / "maps").read_text()
+    except OSError:
+        return False
+
+
 def one(argv: list[str], tmp: Path, workers: int) -> tuple[int, float, bool]:
     out = tmp / "out.json"
     out.write_text(OLD)
@@ -56,9 +66,10 @@ def one(argv: list[str], tmp: Path, workers: int) -> tuple[int, float, bool]:
         [sys.executable, "-m", "magchain.cli", *argv, "--out", str(out)],
         cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(4.0)
-    while workers and _children(proc.pid) < workers:
+    time.sleep(2.0)
+    while not _working(proc.pid, workers):
         time.sleep(0.2)
+    time.sleep(1.0)
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=30)
@@ -101,8 +112,9 @@ def main() -> None:
     lines = [
         "# Ctrl-C latency",
         "",
-        f"`python scripts/interrupt_latency.py --repeats {args.repeats}`: SIGINT 4 s after start "
-        "(once the workers exist), time until the process has exited; every run checked for exit "
+        f"`python scripts/interrupt_latency.py --repeats {args.repeats}`: SIGINT 1 s after the "
+        "command is solving (its workers exist, or it has built an IPOPT solver), time until "
+        "the process has exited; every run checked for exit "
         f"status 130, the old output intact and no temporary file. Load average at the end: "
         f"{load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f} (2 cores).",
         "",

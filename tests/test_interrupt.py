@@ -20,8 +20,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 OLD = '{"earlier": "result"}\n'
-START_S = 4.0
-"""Seconds the command gets to import and start solving before SIGINT."""
+START_S = 2.0
+"""Seconds the command gets before its start-up is checked (then: until it solves)."""
 STOP_BOUND_S = 10.0
 """Hang guard: the command must be gone this long after SIGINT."""
 
@@ -57,6 +57,17 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _working(pid: int, workers: int) -> bool:
+    """The command is past its start-up: its ``workers`` processes exist, or (serial) it has
+    built a solver (the IPOPT plugin is loaded)."""
+    if workers:
+        return len(_children(pid)) >= workers
+    try:
+        return "nlpsol_ipopt" in (Path("/proc") / str(pid) / "maps").read_text()
+    except OSError:
+        return False
+
+
 def _alive(pid: int) -> bool:
     try:
         state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -79,10 +90,9 @@ def _interrupt(tmp_path: Path, *argv: str, workers: int = 0) -> tuple[int, str, 
     )
     time.sleep(START_S)
     deadline = time.perf_counter() + 60.0
-    while workers and len(_children(proc.pid)) < workers and time.perf_counter() < deadline:
-        time.sleep(0.2)  # a loaded machine: wait for the pool's processes
-    if workers:
-        time.sleep(1.0)
+    while not _working(proc.pid, workers) and time.perf_counter() < deadline:
+        time.sleep(0.2)  # a loaded machine: wait until it solves
+    time.sleep(1.0)
     assert proc.poll() is None, "the workload finished before the interrupt"
     children = _children(proc.pid)
     t0 = time.perf_counter()

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from magchain import api as solve_command  # the solve command solves through the API
 from magchain.cli import main
 from magchain.commands import plan as plan_command
-from magchain.commands import solve as solve_command
 from magchain.errors import InputError
 from magchain.outputs import Outputs, check_output, write_text
 from magchain.robots import BallChain, ParticleRod, TipMagnetRod
@@ -132,7 +132,7 @@ def test_large_problem_runs_with_large(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(
         solve_command,
         "solve_scene",
-        lambda s: called.append(s) or (_ for _ in ()).throw(InputError("x", "stop")),
+        lambda s, *a, **k: called.append(s) or (_ for _ in ()).throw(InputError("x", "stop")),
     )
     code, err = _run(capsys, "solve", scene)
     assert code == 2 and "--large" in err and not called

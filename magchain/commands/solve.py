@@ -1,4 +1,4 @@
-"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``."""
+"""``magchain solve SCENE [--out FILE.json] [--plot FILE.png]``: :func:`magchain.solve`."""
 
 from __future__ import annotations
 
@@ -7,8 +7,6 @@ import sys
 
 from ..errors import InputError
 from ..outputs import Outputs, check_outputs
-from ..scene_io import load_scene
-from ..scenes.solve import scene_json, solve_scene
 from ..validate import check_scene_size
 
 __all__ = ["register", "run"]
@@ -25,19 +23,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Solve, write JSON (and the figure); 0 if every step converged, else 1."""
+    from .. import api
+    from ..scene_io import load_scene
+
     check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], [args.scene])
     scene = load_scene(args.scene)
     try:
         check_scene_size(scene, getattr(args, "large", False))
-        result = solve_scene(scene)
+        result = api.solve(scene)
     except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
         raise err.in_file(args.scene) from None
     with Outputs() as out:
-        out.json(args.out, scene_json(result))
+        out.text(args.out, result.to_json())
         if args.plot:
-            from ..plots.scene import solve_figure
-
-            out.figure(solve_figure(scene, result.steps), args.plot)
-    for note in result.model.get("warnings", []):  # e.g. the dipole model out of its range
+            out.figure(result.plot(), args.plot)
+    for note in result.warnings:  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
     return 0 if result.success else 1
