@@ -125,7 +125,9 @@ def test_designs_take_the_robot_keys_of_a_scene_file():
     with pytest.raises(mc.InputError) as info:
         mc.BallChain(spheres=10, sphere_diameter=-1)
     assert info.value.key == "sphere_diameter"
-    assert str(info.value) == "sphere_diameter: must be > 0; instead received -1"
+    assert str(info.value) == (
+        "sphere_diameter: must be a size between 1e-06 and 10 m; instead received -1"
+    )
 
 
 _CLASSES = {
