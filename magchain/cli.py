@@ -22,7 +22,7 @@ from . import interrupt
 from .errors import InputError
 from .solve.ipopt import VERBOSE_VARIABLE  # set to 1 by --verbose; worker processes inherit it
 
-__all__ = ["main"]
+__all__ = ["console", "main"]
 
 COMMANDS = ("solve", "plan", "workspace", "bench", "fit")
 """Subcommand modules under magchain.commands, each with ``register(subparsers)``."""
@@ -93,5 +93,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         restore()
 
 
+def console() -> None:
+    """The ``magchain`` executable: :func:`main`, then exit with its status. After Ctrl-C the
+    process ends at once (the command has already removed its temporary files and ended its
+    workers): the interpreter's own teardown of a large solver session can take seconds."""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

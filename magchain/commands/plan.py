@@ -1,17 +1,26 @@
 """``magchain plan SCENE (--target X Y Z | --targets FILE.csv) [--method M] [--out FILE.json]
-[--plot FILE.png]``: the magnet pose that brings the tip to a target (docs/cli.md)."""
+[--plot FILE.png]``: the magnet pose that brings the tip to a target (:func:`magchain.plan`)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+<<<<<<< HEAD
 from typing import Any
+=======
+from pathlib import Path
+>>>>>>> main
 
 import numpy as np
 
 from ..errors import InputError, SceneError
+<<<<<<< HEAD
 from ..outputs import Outputs, check_outputs
 from ..scene import PLAN_METHODS, Scene
+=======
+from ..outputs import check_writable, save_figure, write_text
+from ..scene import PLAN_METHODS
+>>>>>>> main
 from ..scene_io import load_scene
 from ..targets import parse_target, read_targets
 from ..validate import check_scene_size
@@ -49,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+<<<<<<< HEAD
 PLAN_FIDELITIES = ("full", "exact", "auto")
 """``[model] fidelity`` values planning supports: the dipole model, or (``exact``, ``auto``)
 planning on it with the realized shape on the exact field (:mod:`magchain.plan.exact`)."""
@@ -123,12 +133,70 @@ def _model_json(scene: Scene, results: list[Any], corrections: list[int] | None)
     if exact:
         out["corrections"] = corrections
     return out
+=======
+def _target_arg(values: list[str]) -> NDArray[np.float64]:
+    if len(values) != 3:
+        raise InputError("--target", f"needs 3 numbers X Y Z in m; instead received {len(values)}")
+    out = []
+    for v in values:
+        try:
+            x = float(v)
+        except ValueError:
+            raise InputError("--target", f"must be numbers; instead received {v!r}") from None
+        if not math.isfinite(x):
+            raise InputError("--target", f"must be finite; instead received {v!r}")
+        out.append(x)
+    return np.asarray(out)
+
+
+def read_targets(path: str | Path) -> NDArray[np.float64]:
+    """Targets from a CSV file: columns x, y, z in m, one target per row.
+
+    A first row that is not numeric is a header; blank rows and lines starting with ``#`` are
+    skipped. Raises :class:`InputError` naming the file and the row (counted without them).
+
+    Returns
+    -------
+    ndarray, shape (k, 3)
+        Targets in m (k >= 1).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(str(path), "no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(str(path), f"cannot be read ({err})") from None
+    lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith("#")]
+    rows = [r for r in csv.reader(lines) if any(c.strip() for c in r)]
+    out = []
+    for k, row in enumerate(rows, start=1):
+        cells = [c.strip() for c in row]
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if k == 1 and len(rows) > 1:
+                continue  # a header
+            raise InputError(
+                f"{path}: row {k}", f"must hold 3 numbers x,y,z in m; instead received {row!r}"
+            ) from None
+        if len(values) != 3:
+            raise InputError(
+                f"{path}: row {k}", f"must have 3 columns x,y,z; instead received {len(values)}"
+            )
+        if not all(math.isfinite(v) for v in values):
+            raise InputError(f"{path}: row {k}", f"must be finite; instead received {row!r}")
+        out.append(values)
+    if not out:
+        raise InputError(str(path), "holds no targets")
+    return np.asarray(out, dtype=float)
+>>>>>>> main
 
 
 def run(args: argparse.Namespace) -> int:
-    """Plan, write JSON (and the figure); 0 if every target was reached, else 1."""
-    from ..plan.exact import ExactFieldPlanner
-    from ..plan.output import plan_json, trajectory_json
+    """Plan (:func:`magchain.plan`), write JSON (and the figure); 0 if every target was
+    reached, else 1."""
+    from .. import api
 
     if args.target is not None and args.targets is not None:
         raise InputError("--targets", "give --target or --targets, not both")
@@ -139,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
         targets = read_targets(args.targets)
     target = parse_target(args.target) if args.target is not None else None
     scene = load_scene(args.scene)
+<<<<<<< HEAD
     if targets is None and target is None:
         if scene.plan.target is None:
             raise SceneError(
@@ -153,25 +222,21 @@ def run(args: argparse.Namespace) -> int:
     exact = isinstance(planner, ExactFieldPlanner)
     start = planner.start_state()
     corrections: list[int] | None = None
+=======
+    if targets is None and target is None and scene.plan.target is None:
+        raise SceneError(
+            args.scene, "plan.target", "missing: give --target X Y Z or a [plan] target"
+        )
+    check_writable(args.out, "--out")
+    check_writable(args.plot, "--plot")
+>>>>>>> main
     try:
-        if exact and targets is None:
-            res, _, c = planner.plan(target, start)
-            results, corrections = [res], [c]
-        elif exact:
-            results, corrections = planner.plan_trajectory(targets, start)
-        elif targets is None:
-            results = [planner.plan(target, start)]
-        else:
-            results = planner.plan_trajectory(targets, start)
+        result = api.plan(scene, target, targets=targets, method=args.method)
     except InputError as err:
         raise err.in_file(args.scene) from None
-    if targets is None:
-        out = {**plan_json(results[0]), "scene": scene.name}
-    else:
-        out = trajectory_json(results, scene.name)
-    out["model"] = _model_json(scene, results, corrections)
-    for w in out["model"]["warnings"]:
+    for w in result.warnings:
         print(f"magchain: warning: {args.scene}: {w}", file=sys.stderr)
+<<<<<<< HEAD
     with Outputs() as staged:
         staged.json(args.out, out)
         if args.plot:
@@ -180,3 +245,9 @@ def run(args: argparse.Namespace) -> int:
             start_eq = start.exact if exact else start.eq
             staged.figure(plan_figure(scene, results, start_eq), args.plot)
     return 0 if all(r.reached for r in results) else 1
+=======
+    write_text(args.out, result.to_json())
+    if args.plot:
+        save_figure(result.plot(), args.plot)
+    return 0 if result.reached else 1
+>>>>>>> main
