@@ -18,7 +18,6 @@ import pytest
 
 from magchain import api as solve_command  # the solve command solves through the API
 from magchain.cli import main
-from magchain.commands import plan as plan_command
 from magchain.errors import InputError
 from magchain.outputs import Outputs, check_output, write_text
 from magchain.robots import BallChain, ParticleRod, TipMagnetRod
@@ -40,7 +39,7 @@ def no_solve(monkeypatch):
         raise AssertionError("the command solved although its input is bad")
 
     monkeypatch.setattr(solve_command, "solve_scene", refuse)
-    monkeypatch.setattr(plan_command, "_planner", refuse)
+    monkeypatch.setattr(solve_command, "plan", refuse)
 
 
 def _run(capsys, *argv: str) -> tuple[int, str]:
