@@ -98,11 +98,18 @@ def console() -> None:
     process ends at once (the command has already removed its temporary files and ended its
     workers): the interpreter's own teardown of a large solver session can take seconds."""
     code = main()
-    if code == EXIT_INTERRUPTED:
+    if code == EXIT_INTERRUPTED and not _used_worker_processes():
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
     sys.exit(code)
+
+
+def _used_worker_processes() -> bool:
+    """Worker processes were started: multiprocessing's resource tracker must then see a normal
+    exit, or it reports leaked semaphores (its state has no public accessor)."""
+    tracker = sys.modules.get("multiprocessing.resource_tracker")
+    return tracker is not None and getattr(tracker._resource_tracker, "_pid", None) is not None
 
 
 if __name__ == "__main__":
