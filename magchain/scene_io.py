@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from .errors import InputError, SceneError
+from .lumen.parse import parse_lumen
 from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
     FIT_PARAMETERS,
@@ -44,6 +45,7 @@ _TOP = {
     "steps",
     "plan",
     "model",
+    "lumen",
     "fit",
 }
 
@@ -287,8 +289,11 @@ def parse_fit(table: Mapping[str, Any]) -> FitSettings:
     return FitSettings(measured, out)
 
 
-def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
-    """A :class:`Scene` from a parsed TOML mapping; raises :class:`InputError` naming the key."""
+def parse_scene(
+    data: Mapping[str, Any], default_name: str = "scene", base_dir: Path | None = None
+) -> Scene:
+    """A :class:`Scene` from a parsed TOML mapping; raises :class:`InputError` naming the key
+    (``base_dir``: where files the scene names, e.g. a lumen branch's CSV, are looked for)."""
     if "workspace" in data or "designs" in data:
         raise InputError(
             "workspace", "this is a workspace file, not a scene: run `magchain workspace` on it"
@@ -329,6 +334,11 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         if "model" in data
         else ModelSettings()
     )
+    lumen = (
+        _within("lumen", lambda: parse_lumen(_table(data["lumen"], ""), base_dir))
+        if "lumen" in data
+        else None
+    )
     fit = _within("fit", lambda: parse_fit(_table(data["fit"], ""))) if "fit" in data else None
     return Scene(
         robot=robot,
@@ -338,6 +348,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         description=description,
         plan=plan,
         model=model,
+        lumen=lumen,
         fit=fit,
     )
 
@@ -379,9 +390,11 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; raises :class:`SceneError` naming the file and the key.
 
-    A relative ``[fit] measured`` path is taken relative to the scene file's folder."""
-    scene = read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))
+    A relative ``[fit] measured`` path (and a lumen branch's CSV) is taken relative to the scene
+    file's folder."""
+    base_dir = Path(path).parent
+    scene = read_toml(path, lambda data, stem: parse_scene(data, stem, base_dir))
     if scene.fit is not None and scene.fit.measured is not None:
-        where = Path(path).parent / scene.fit.measured
+        where = base_dir / scene.fit.measured
         scene = replace(scene, fit=replace(scene.fit, measured=str(where)))
     return scene
