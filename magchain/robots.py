@@ -11,7 +11,7 @@ from dataclasses import InitVar, dataclass
 
 from .errors import InputError
 from .physics.dipole import cylinder_moment, sphere_moment
-from .validate import integer, non_negative, one_of, positive
+from .validate import count, in_range, one_of
 
 __all__ = [
     "BallChain",
@@ -22,12 +22,31 @@ __all__ = [
 ]
 
 
+FIELD_KINDS = {
+    "sphere_diameter": "size",
+    "sphere_moment": "moment",
+    "sphere_mass": "mass",
+    "skin_youngs_modulus": "skin_modulus",
+    "skin_thickness": "thickness",
+    "length": "size",
+    "outer_diameter": "size",
+    "youngs_modulus": "modulus",
+    "magnet_diameter": "size",
+    "magnet_length": "size",
+    "magnet_moment": "moment",
+    "magnet_mass": "mass",
+    "mass_per_length": "mass_per_length",
+    "moment_per_length": "moment_per_length",
+}
+"""Field of a robot design -> kind of value, whose meaningful range
+(:data:`magchain.validate.RANGES`) every design checks on construction."""
+
+
 def _validate(robot: object, positives: Iterable[str], non_negatives: Iterable[str]) -> None:
-    """Check and store the robot's fields: ``positives`` must be > 0, ``non_negatives`` >= 0."""
-    for key in positives:
-        object.__setattr__(robot, key, positive(key, getattr(robot, key)))
-    for key in non_negatives:
-        object.__setattr__(robot, key, non_negative(key, getattr(robot, key)))
+    """Check and store the robot's fields, each in the range of its kind (:data:`FIELD_KINDS`):
+    ``positives`` must be > 0, ``non_negatives`` may be 0 (their ranges say so)."""
+    for key in (*positives, *non_negatives):
+        object.__setattr__(robot, key, in_range(key, getattr(robot, key), FIELD_KINDS[key]))
 
 
 def _moment(
@@ -40,10 +59,10 @@ def _moment(
     """Check and store the moment field ``key``: as given, or ``moment_of(Br)`` from the
     remanence Br in T given instead (exactly one of the two)."""
     if one_of(remanence_key, remanence, key, getattr(robot, key)) == remanence_key:
-        value = moment_of(positive(remanence_key, remanence))
+        value = moment_of(in_range(remanence_key, remanence, "remanence"))
     else:
         value = getattr(robot, key)
-    object.__setattr__(robot, key, positive(key, value))
+    object.__setattr__(robot, key, in_range(key, value, FIELD_KINDS[key]))
 
 
 def tube_second_moment(inner_diameter: float, outer_diameter: float) -> float:
@@ -90,7 +109,7 @@ class BallChain:
     design = "ball_chain"
 
     def __post_init__(self, sphere_remanence: float | None) -> None:
-        object.__setattr__(self, "spheres", integer("spheres", self.spheres, 2))
+        object.__setattr__(self, "spheres", count("spheres", self.spheres, "spheres"))
         _validate(self, ("sphere_diameter",), ())
         d = self.sphere_diameter
         _moment(

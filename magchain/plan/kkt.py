@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..solve.forward import reach_box
+from ..solve.ipopt import ipopt_options, nlp_status
 from .base import PlannerBase
 from .problem import POSE_REACH, PlanState, Pose
 
@@ -127,28 +128,26 @@ class KKTProgram:
         ub_lam[self.lam_ineq] = 0.0
         lbx[lam_slice], ubx[lam_slice] = lb_lam, ub_lam
         sol = self.solver(x0=z0, p=par, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        stats = self.solver.stats()
+        outcome = nlp_status(self.solver)
         z = np.asarray(sol["x"]).ravel()
         u = z[self.nx + 3 : self.nx + 6]
         pose = Pose(ell * z[self.nx : self.nx + 3], u / np.linalg.norm(u))
         tip = np.asarray(self.tip(z, par)).ravel()
-        status = stats["return_status"]
-        ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-        return pose, z[: self.nx], tip, z[lam_slice], int(stats["iter_count"]), ok, status
+        return (
+            pose,
+            z[: self.nx],
+            tip,
+            z[lam_slice],
+            outcome.iterations,
+            outcome.success,
+            outcome.status,
+        )
 
 
 def kkt_program_for(model: Any, active: tuple[bool, ...], max_iter: int) -> KKTProgram:
     key = (id(model), active, max_iter)
     if key not in _KKT_PROGRAMS or _KKT_PROGRAMS[key][0] is not model:
-        opts = {
-            "print_time": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.tol": 1e-10,
-            "ipopt.acceptable_tol": 1e-7,
-            "ipopt.max_iter": max_iter,
-            "ipopt.mu_strategy": "adaptive",
-        }
+        opts = ipopt_options(1e-10, max_iter, mu_strategy="adaptive")
         _KKT_PROGRAMS[key] = (model, KKTProgram(model, active, opts))
     return _KKT_PROGRAMS[key][1]
 
