@@ -14,7 +14,8 @@ import sys
 from dataclasses import replace
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_text
+from ..outputs import Outputs, check_outputs
+from ..validate import check_size
 
 __all__ = ["register", "run"]
 
@@ -56,11 +57,10 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .. import api
-    from ..workspace import WorkspaceSettings, load_workspace
+    from ..workspace import WorkspaceSettings, load_workspace, workspace_tasks
 
+    check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], [args.scene])
     study = load_workspace(args.scene)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
     if args.angle_step is not None:
         try:
             settings = WorkspaceSettings(
@@ -69,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
         except InputError as err:
             raise InputError("--angle-step", err.message) from None
         study = replace(study, settings=settings)
+    tasks = workspace_tasks(study)
+    solves = sum(len(study.settings.angles_deg(length)) for _, _, length, _ in tasks)
+    check_size(args.scene, solves, "solves", args.large)
     show = not args.quiet and sys.stderr.isatty()
     with tqdm(desc="workspace", unit="sweep", file=sys.stderr, disable=not show) as bar:
 
@@ -79,9 +82,10 @@ def run(args: argparse.Namespace) -> int:
         result = api.workspace(
             study, workers=args.workers, scheduler=args.scheduler, progress=progress
         )
-    write_text(args.out, result.to_json())
-    if args.plot:
-        save_figure(result.plot(), args.plot)
+    with Outputs() as out:
+        out.text(args.out, result.to_json())
+        if args.plot:
+            out.figure(result.plot(), args.plot)
     if not args.quiet:
         sys.stderr.write(result.summary())
     return 0 if result.success else 1
