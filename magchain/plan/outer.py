@@ -7,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..models.base import PARAM_SLICES
+from ..solve.ipopt import nlp_status
 from .base import PlannerBase
 from .blocks import tangent_basis
 from .problem import PlanState, Pose
@@ -66,7 +67,7 @@ class OuterMethod(PlannerBase):
         if c.upper is not None:
             ubx[:3] = np.maximum(np.minimum(ubx[:3], (c.upper - st.pose.position) / ell), 0.0)
         sol = self._qp(h=hess, g=grad, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
-        if not self._qp.stats()["success"]:
+        if not nlp_status(self._qp).success:
             return None, 0.0, 0.0, tang
 
         def decrease(step: NDArray[np.float64], r2: NDArray[np.float64]) -> float:
