@@ -12,8 +12,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, TypeVar
 
+from .designs.registry import DEFAULT_DESIGN, DESIGNS
 from .errors import InputError, SceneError
-from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
     Base,
     Environment,
@@ -24,11 +24,12 @@ from .scene import (
     Scene,
     UniformField,
 )
+from .tables import check_keys, one_of
 from .validate import string
 
 T = TypeVar("T")
 
-__all__ = ["ROBOT_PARSERS", "load_scene", "parse_scene", "read_toml"]
+__all__ = ["load_scene", "parse_scene", "read_toml"]
 
 _TOP = {
     "name",
@@ -50,20 +51,6 @@ def _table(value: Any, key: str) -> Mapping[str, Any]:
     return value
 
 
-def _check_keys(
-    table: Mapping[str, Any], allowed: set[str], prefix: str, required: tuple[str, ...] = ()
-) -> None:
-    for k in table:
-        if k not in allowed:
-            raise InputError(
-                f"{prefix}.{k}" if prefix else k,
-                f"unknown key (allowed: {', '.join(sorted(allowed))})",
-            )
-    for k in required:
-        if k not in table:
-            raise InputError(f"{prefix}.{k}" if prefix else k, "missing")
-
-
 def _within(prefix: str, fn: Callable[[], Any]) -> Any:
     try:
         return fn()
@@ -75,84 +62,19 @@ def _string(table: Mapping[str, Any], key: str, default: str) -> str:
     return string(key, table.get(key, default))
 
 
-def _one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
-    """Which of two alternative keys ``t`` has (exactly one is required)."""
-    if given in t and derived in t:
-        raise InputError(derived, f"give {given} or {derived}, not both")
-    if given not in t and derived not in t:
-        raise InputError(given, f"missing (or give {derived})")
-    return given if given in t else derived
-
-
 # -- robots ---------------------------------------------------------------------------------
-def _ball_chain(t: Mapping[str, Any]) -> BallChain:
-    _check_keys(
-        t,
-        {
-            "design",
-            "spheres",
-            "sphere_diameter",
-            "sphere_remanence",
-            "sphere_moment",
-            "sphere_mass",
-            "skin_youngs_modulus",
-            "skin_thickness",
-        },
-        "",
-        ("spheres", "sphere_diameter"),
-    )
-    extra = {k: t[k] for k in ("sphere_mass", "skin_youngs_modulus", "skin_thickness") if k in t}
-    args = (t["spheres"], t["sphere_diameter"])
-    if _one_of(t, "sphere_remanence", "sphere_moment") == "sphere_remanence":
-        return BallChain.from_remanence(*args, t["sphere_remanence"], **extra)
-    return BallChain(*args, t["sphere_moment"], **extra)
-
-
-def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
-    base = ("length", "outer_diameter", "youngs_modulus", "magnet_diameter", "magnet_length")
-    _check_keys(
-        t,
-        {"design", *base, "magnet_remanence", "magnet_moment", "mass_per_length", "magnet_mass"},
-        "",
-        base,
-    )
-    extra = {k: t[k] for k in ("mass_per_length", "magnet_mass") if k in t}
-    args = [t[k] for k in base]
-    if _one_of(t, "magnet_remanence", "magnet_moment") == "magnet_remanence":
-        return TipMagnetRod.from_remanence(*args, t["magnet_remanence"], **extra)
-    return TipMagnetRod(*args, t["magnet_moment"], **extra)
-
-
-def _particle_rod(t: Mapping[str, Any]) -> ParticleRod:
-    base = ("length", "outer_diameter", "youngs_modulus")
-    _check_keys(t, {"design", *base, "remanence", "moment_per_length", "mass_per_length"}, "", base)
-    extra = {k: t[k] for k in ("mass_per_length",) if k in t}
-    args = [t[k] for k in base]
-    if _one_of(t, "remanence", "moment_per_length") == "remanence":
-        return ParticleRod.from_remanence(*args, t["remanence"], **extra)
-    return ParticleRod(*args, t["moment_per_length"], **extra)
-
-
-ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
-    "ball_chain": _ball_chain,
-    "tip_magnet_rod": _tip_magnet_rod,
-    "particle_rod": _particle_rod,
-}
-"""Design name -> parser of its ``[robot]`` table (raises InputError with the key)."""
-
-
 def _robot(t: Mapping[str, Any]) -> Any:
-    design = _string(t, "design", "ball_chain")
-    if design not in ROBOT_PARSERS:
+    design = _string(t, "design", DEFAULT_DESIGN)
+    if design not in DESIGNS:
         raise InputError(
-            "design", f"unknown design {design!r} (known: {', '.join(sorted(ROBOT_PARSERS))})"
+            "design", f"unknown design {design!r} (known: {', '.join(sorted(DESIGNS))})"
         )
-    return ROBOT_PARSERS[design](t)
+    return DESIGNS[design].parse(t)
 
 
 # -- loads ----------------------------------------------------------------------------------
 def _field(t: Mapping[str, Any], prev: UniformField | None) -> UniformField:
-    _check_keys(t, {"strength", "direction"}, "")
+    check_keys(t, {"strength", "direction"}, "")
     strength = t.get("strength", None if prev is None else prev.strength)
     direction = t.get("direction", None if prev is None else prev.direction)
     if strength is None:
@@ -163,25 +85,25 @@ def _field(t: Mapping[str, Any], prev: UniformField | None) -> UniformField:
 
 
 def _magnet(t: Mapping[str, Any]) -> Magnet:
-    _check_keys(
+    check_keys(
         t,
         {"diameter", "length", "remanence", "moment", "position", "direction"},
         "",
         ("diameter", "length", "position", "direction"),
     )
     size, pose = (t["diameter"], t["length"]), (t["position"], t["direction"])
-    if _one_of(t, "remanence", "moment") == "remanence":
+    if one_of(t, "remanence", "moment") == "remanence":
         return Magnet.from_remanence(*size, t["remanence"], *pose)
     return Magnet(*size, t["moment"], *pose)
 
 
 def _gravity(t: Mapping[str, Any]) -> Gravity:
-    _check_keys(t, {"acceleration"}, "")
+    check_keys(t, {"acceleration"}, "")
     return Gravity(t["acceleration"]) if "acceleration" in t else Gravity()
 
 
 def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Environment:
-    _check_keys(t, {"magnet", "field", "gravity", "label", "start"}, "")
+    check_keys(t, {"magnet", "field", "gravity", "label", "start"}, "")
     env = replace(prev, label=_string(t, "label", ""), start=_string(t, "start", "previous"))
     if "field" in t:
         ft = _table(t["field"], "field")
@@ -194,7 +116,7 @@ def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Enviro
             )
 
         def moved() -> Magnet:
-            _check_keys(mt, {"position", "direction"}, "")
+            check_keys(mt, {"position", "direction"}, "")
             return env.magnet.moved(mt.get("position"), mt.get("direction"))
 
         env = replace(env, magnet=_within("magnet", moved))
@@ -205,7 +127,7 @@ def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Enviro
 
 
 def _plan(t: Mapping[str, Any]) -> PlanSettings:
-    _check_keys(
+    check_keys(
         t,
         {
             "target",
@@ -222,7 +144,7 @@ def _plan(t: Mapping[str, Any]) -> PlanSettings:
 
 
 def _model(t: Mapping[str, Any]) -> ModelSettings:
-    _check_keys(t, {"fidelity", "tolerance"}, "")
+    check_keys(t, {"fidelity", "tolerance"}, "")
     return ModelSettings(**dict(t))
 
 
@@ -232,7 +154,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         raise InputError(
             "workspace", "this is a workspace file, not a scene: run `magchain workspace` on it"
         )
-    _check_keys(data, _TOP, "", ("robot",))
+    check_keys(data, _TOP, "", ("robot",))
     name = _string(data, "name", default_name)
     description = _string(data, "description", "")
     robot = _within("robot", lambda: _robot(_table(data["robot"], "")))
@@ -283,7 +205,7 @@ def _base(data: Mapping[str, Any]) -> Base:
     if "base" not in data:
         return Base()
     t = _table(data["base"], "")
-    _check_keys(t, {"position", "direction"}, "")
+    check_keys(t, {"position", "direction"}, "")
     return Base(**dict(t))
 
 

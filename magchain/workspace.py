@@ -27,26 +27,26 @@ import math
 import time
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Executor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .designs.registry import DESIGNS, design_of
 from .errors import InputError
 from .executor import SerialExecutor
 from .models.base import pack_params
 from .models.factory import build_model
 from .physics.bending import bend_angle
 from .scene import Base, Environment, UniformField
-from .scene_io import ROBOT_PARSERS, parse_scene, read_toml
+from .scene_io import parse_scene, read_toml
 from .scenes.solvers import solver_for
 from .solve.continuation import ContinuationOptions, solve_path
 from .validate import positive, string
 
 __all__ = [
-    "LENGTH_SETTERS",
     "DesignWorkspace",
     "SweepResult",
     "WorkspaceResult",
@@ -144,39 +144,16 @@ class WorkspaceStudy:
     designs: tuple[tuple[str, Any, str, str], ...]
 
 
-def _ball_chain_at(robot: Any, length: float) -> Any:
-    # the chain is clamped at the centre of sphere 1 and reaches (n - 1/2) d: the nearest n
-    n = max(2, math.floor(length / robot.sphere_diameter + 1.0))
-    return replace(robot, spheres=n)
-
-
-def _tip_magnet_rod_at(robot: Any, length: float) -> Any:
-    # the magnet is part of the length; no flexible part left: the robot is the rigid magnet
-    if length <= robot.magnet_length * (1.0 + 1e-9):
-        return None
-    return replace(robot, length=length)
-
-
-LENGTH_SETTERS: dict[str, Callable[[Any, float], Any]] = {
-    "ball_chain": _ball_chain_at,
-    "tip_magnet_rod": _tip_magnet_rod_at,
-    "particle_rod": lambda robot, length: replace(robot, length=length),
-}
-"""Design name -> ``set(robot, length)``: the robot of (nearest) straight reach ``length`` m, or
-None when at that length it has no flexible part (it stays straight)."""
-
-
 def robot_at_length(robot: Any, length: float) -> Any:
     """The design ``robot`` at straight base-to-tip length ``length`` m (None: rigid).
 
     A ball chain gets the sphere count n whose reach (n − 1/2)·d from the clamped sphere's centre
     is nearest ``length``; a tip-magnet rod's ``length`` includes its magnet.
     """
-    try:
-        setter = LENGTH_SETTERS[robot.design]
-    except KeyError:
-        raise InputError("design", f"no workspace for design {robot.design!r}") from None
-    return setter(robot, length)
+    design = DESIGNS.get(robot.design)
+    if design is None:
+        raise InputError("design", f"no workspace for design {robot.design!r}")
+    return design.at_length(robot, length)
 
 
 def _reach(robot: Any, length: float) -> float:
@@ -697,7 +674,6 @@ _WORKSPACE_KEYS = {
     "length_step",
     "max_length",
 }
-_LENGTH_KEYS = {"ball_chain": "spheres"}
 
 
 def _settings(t: Mapping[str, Any]) -> WorkspaceSettings:
@@ -728,18 +704,19 @@ def _template(t: Mapping[str, Any], full_length: float) -> tuple[Any, str, str]:
     if not isinstance(t, Mapping):
         raise InputError("", f"must be a table; instead received {t!r}")
     design = t.get("design")
-    if design not in ROBOT_PARSERS:
+    if design not in DESIGNS:
         raise InputError(
-            "design", f"unknown or missing design {design!r} (known: {', '.join(ROBOT_PARSERS)})"
+            "design", f"unknown or missing design {design!r} (known: {', '.join(DESIGNS)})"
         )
-    length_key = _LENGTH_KEYS.get(design, "length")
+    kind = DESIGNS[design]
+    length_key = kind.length_key
     if length_key in t:
         raise InputError(length_key, "is set by the [workspace] lengths; remove it")
     label = string("label", t.get("label", design))
     rung = string("fidelity", t.get("fidelity", "full"))
     table = {k: v for k, v in t.items() if k not in ("label", "fidelity")}
-    table[length_key] = 2 if length_key == "spheres" else full_length
-    robot = ROBOT_PARSERS[design](table)
+    table[length_key] = kind.template_length(full_length)
+    robot = kind.parse(table)
     rung = _checked_rung(robot, rung)
     return robot, label, rung
 
@@ -754,13 +731,6 @@ def _checked_rung(robot: Any, rung: str) -> str:
     return rung
 
 
-def _default_lengths(robot: Any) -> tuple[float, ...]:
-    if robot.design == "ball_chain":
-        d = robot.sphere_diameter
-        return tuple((k - 0.5) * d for k in range(2, robot.spheres + 1))
-    return tuple(robot.length * (i + 1) / 20.0 for i in range(20))
-
-
 def _study_from_scene(data: Mapping[str, Any], name: str) -> WorkspaceStudy:
     scene = parse_scene(data, default_name=name)
     for env in scene.steps:
@@ -771,7 +741,7 @@ def _study_from_scene(data: Mapping[str, Any], name: str) -> WorkspaceStudy:
     if strength <= 0.0:
         raise InputError("field.strength", "a workspace needs a uniform field of strength > 0")
     robot = scene.robot
-    settings = WorkspaceSettings(strength, _default_lengths(robot))
+    settings = WorkspaceSettings(strength, design_of(robot).default_lengths(robot))
     try:
         rung = _checked_rung(robot, scene.model.fidelity)
     except InputError as err:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ..designs.registry import design_of
 from ..models.ball_chain import ChainRung
 from ..results import Equilibrium
 from ..scenes.fidelity import estimate_rungs
@@ -118,7 +119,7 @@ def shape_error(eq: Equilibrium, ref: Equilibrium) -> float:
 
 
 def _estimate(case: BenchCase, solver: Any, eq: Equilibrium, model: str) -> float:
-    if case.robot.design != "ball_chain" or not eq.success:
+    if not design_of(case.robot).rung_ladder or not eq.success:
         return math.nan
     rung = ChainRung.parse(model)
     return estimate_rungs(case.robot, solver, eq, case.params, [rung], case.magnet)[rung.name]

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..designs.registry import design_of
 from ..errors import InputError, SceneError
 from ..outputs import check_writable, save_figure, write_json
 from ..scene import PLAN_METHODS, Scene
@@ -126,7 +127,7 @@ def _planner(scene: Scene, path: str, method: str | None) -> Any:
     env = scene.steps[0]
     if env.magnet is None:
         raise SceneError(path, "magnet", "planning needs a [magnet] table (the magnet to move)")
-    if scene.robot.design != "ball_chain":
+    if not design_of(scene.robot).plannable:
         raise SceneError(path, "robot.design", "planning is implemented for ball chains only")
     requested = scene.model.fidelity
     if requested not in PLAN_FIDELITIES:

@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..designs.registry import design_of
 from ..errors import InputError
 from ..models.base import SymbolicModel
 from .geometry import (
@@ -50,13 +51,7 @@ def node_radii(robot: Any, model: SymbolicModel) -> NDArray[np.float64]:
     """The radius in m of every node of ``model``, a model of ``robot`` (one per row of its
     ``positions``): half the sphere diameter for a ball chain; half the rod diameter for a rod,
     and for a tip-magnet rod's two magnet nodes half the larger of rod and magnet diameter."""
-    n = int(model.positions.shape[0])
-    if robot.design == "ball_chain":
-        return np.full(n, 0.5 * robot.sphere_diameter)
-    r = np.full(n, 0.5 * robot.outer_diameter)
-    if robot.design == "tip_magnet_rod":
-        r[-2:] = 0.5 * max(robot.outer_diameter, robot.magnet_diameter)
-    return r
+    return design_of(robot).node_radii(robot, int(model.positions.shape[0]))
 
 
 @dataclass(frozen=True)

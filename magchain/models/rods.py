@@ -113,7 +113,7 @@ def build_rod(
         raise InputError("segments", f"must be an integer >= 1; instead received {segments!r}")
     if not grading >= 1.0 or not np.isfinite(grading):
         raise InputError("grading", f"must be a finite number >= 1; instead received {grading!r}")
-    tip_magnet = robot.design == "tip_magnet_rod"
+    tip_magnet = isinstance(robot, TipMagnetRod)
     n_flex = segments
     flex_length = robot.rod_length
     flex = segment_lengths(flex_length, n_flex, grading)

@@ -15,42 +15,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
-from numpy.typing import NDArray
 
+from ..designs.registry import design_of
 from ..results import Equilibrium
 from ..scene import Environment, Scene
 
-__all__ = ["VIEWS", "band", "draw_robot", "draw_source_arrow", "solve_figure"]
+__all__ = ["VIEWS", "draw_robot", "draw_source_arrow", "solve_figure"]
 
 VIEWS = {"side": (0, 2, "x (mm)", "z (mm)"), "top": (0, 1, "x (mm)", "y (mm)")}
 """View name -> (horizontal axis, vertical axis, labels)."""
-
-SKIN = "#9ec5e8"
-SPHERE = "#7d7d7d"
-
-
-def _radius(robot: Any) -> tuple[float, float]:
-    """Drawn sphere radius and skin outer radius of a robot, in m."""
-    if robot.design == "ball_chain":
-        r = 0.5 * robot.sphere_diameter
-        return r, r + robot.skin_thickness
-    r = 0.5 * robot.outer_diameter
-    return 0.0, r
-
-
-def _outline(pts: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]:
-    """The two offset curves of a planar polyline at ``radius`` (same units)."""
-    tang = np.gradient(pts, axis=0)
-    tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-15)
-    normal = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
-    return pts + radius * normal, pts - radius * normal
-
-
-def band(pts: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
-    """The closed outline (k, 2) of a planar polyline thickened to ``radius`` on either side."""
-    a, b = _outline(pts, radius)
-    return np.vstack([a, b[::-1]])
 
 
 def draw_robot(
@@ -66,54 +39,9 @@ def draw_robot(
 ) -> None:
     """Draw one equilibrium in a view (``"side"``: x-z, ``"top"``: x-y), in mm, to scale."""
     i, j, xl, yl = VIEWS[view]
-    pts = 1e3 * eq.positions[:, [i, j]]
-    r_sphere, r_skin = (1e3 * v for v in _radius(robot))
-    skin_color = SKIN if color is None else color
-    if robot.design == "ball_chain":
-        if robot.skin_thickness > 0.0:
-            centre = np.vstack([pts, 1e3 * eq.tip[[i, j]]])
-            a, b = _outline(centre, r_skin)
-            ax.plot(a[:, 0], a[:, 1], color=skin_color, lw=0.8, alpha=alpha)
-            ax.plot(b[:, 0], b[:, 1], color=skin_color, lw=0.8, alpha=alpha)
-        for k, c in enumerate(pts):
-            ax.add_patch(
-                Circle(
-                    c,
-                    r_sphere,
-                    facecolor=SPHERE if color is None else color,
-                    edgecolor="k",
-                    lw=0.4,
-                    alpha=0.6 * alpha,
-                    label=label if k == 0 else None,
-                )
-            )
-        if arrows:
-            d = eq.dipoles[:, [i, j]] * r_sphere * 0.9
-            ax.quiver(
-                pts[:, 0] - 0.5 * d[:, 0],
-                pts[:, 1] - 0.5 * d[:, 1],
-                d[:, 0],
-                d[:, 1],
-                angles="xy",
-                scale_units="xy",
-                scale=1,
-                width=0.004,
-                color="crimson",
-                alpha=alpha,
-            )
-    else:
-        ax.fill(
-            *band(pts, r_skin).T,
-            color=skin_color,
-            alpha=0.5 * alpha,
-            lw=0,
-            label=label,
-        )
-        ax.plot(pts[:, 0], pts[:, 1], color="k" if color is None else color, lw=0.8, alpha=alpha)
-        magnet_nodes = getattr(robot, "magnet_nodes", 0)
-        if magnet_nodes:
-            seg = pts[-magnet_nodes - 1 :]
-            ax.plot(seg[:, 0], seg[:, 1], color="crimson", lw=3, alpha=alpha)
+    design_of(robot).draw(
+        ax, eq, robot, (i, j), color=color, arrows=arrows, alpha=alpha, label=label
+    )
     ax.plot(*(1e3 * eq.tip[[i, j]]), "o", ms=2.5, color="k", alpha=alpha)
     ax.set_aspect("equal")
     ax.set_xlabel(xl)

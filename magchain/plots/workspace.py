@@ -15,14 +15,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
-from ..workspace import DesignWorkspace, WorkspaceResult, revolute_bound
-from .scene import band
+from ..designs.registry import DESIGNS, design_of
+from ..workspace import DesignWorkspace, WorkspaceResult, revolute_bound, robot_at_length
 
 __all__ = [
-    "COLORS",
     "convergence_figure",
     "draw_shape",
     "draw_workspace",
@@ -30,12 +28,10 @@ __all__ = [
     "workspace_figure",
 ]
 
-COLORS = {"ball_chain": "#1f77b4", "tip_magnet_rod": "#d62728", "particle_rod": "#2ca02c"}
-"""Colour of each design in every figure."""
-
 
 def _color(design: str) -> str:
-    return COLORS.get(design, "#7f7f7f")
+    """The registered design's colour (grey for an unknown name)."""
+    return DESIGNS[design].color if design in DESIGNS else "#7f7f7f"
 
 
 def draw_workspace(ax: Axes, ws: DesignWorkspace, *, color: str | None = None) -> None:
@@ -63,17 +59,7 @@ def draw_shape(
     """One planar shape (node or sphere centres (n, 2) in m) of a design, to scale, in mm."""
     c = color or _color(robot.design)
     pts = 1e3 * np.asarray(xy, dtype=float)
-    if robot.design == "ball_chain":
-        r = 0.5e3 * robot.sphere_diameter
-        for q in pts:
-            ax.add_patch(Circle(q, r, facecolor=c, edgecolor="k", lw=0.2, alpha=0.5 * alpha))
-        return
-    if len(pts) >= 2:
-        ax.fill(*band(pts, 0.5e3 * robot.outer_diameter).T, color=c, alpha=0.35 * alpha, lw=0)
-    ax.plot(pts[:, 0], pts[:, 1], color=c, lw=0.6, alpha=alpha)
-    nodes = getattr(robot, "magnet_nodes", 0)
-    if nodes and len(pts) > nodes:
-        ax.plot(*pts[-nodes - 1 :].T, color="k", lw=2.5, alpha=alpha, solid_capstyle="butt")
+    design_of(robot).draw_shape(ax, pts, robot, color=c, alpha=alpha)
 
 
 def _bound(ax: Axes, length: float) -> None:
@@ -126,8 +112,6 @@ def shapes_figure(
 
 
 def _full_robot(template: Any, ws: DesignWorkspace) -> Any:
-    from ..workspace import robot_at_length
-
     return robot_at_length(template, ws.sweeps[-1].length) or template
 
 

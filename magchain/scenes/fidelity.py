@@ -71,6 +71,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..designs.registry import design_of
 from ..models.ball_chain import (
     ChainRung,
     chain_state,
@@ -419,7 +420,7 @@ def dipole_range(magnet: Magnet, positions: ArrayLike) -> tuple[float, float]:
 def _dipole_check(
     scene: Scene, steps: Sequence[Equilibrium], rung: str
 ) -> tuple[float | None, tuple[str, ...]]:
-    uses_dipole = scene.robot.design != "ball_chain" or ChainRung.parse(rung).field == "dipole"
+    uses_dipole = design_of(scene.robot).dipole_magnet(rung)
     worst: float | None = None
     notes: list[str] = []
     for i, (env, eq) in enumerate(zip(scene.steps, steps, strict=True)):
@@ -483,7 +484,7 @@ def ladder_start(
     spheres: IPOPT stops at its 500-iteration limit, unconverged); from the ``k8`` shape, which
     is within its error estimate of the answer, they converge in a few iterations (8, in 1 s).
     """
-    if robot.design != "ball_chain" or robot.spheres <= PILOT_ALL_PAIRS_MAX:
+    if not design_of(robot).rung_ladder or robot.spheres <= PILOT_ALL_PAIRS_MAX:
         return None
     spec = ChainRung.parse(rung)
     if spec.neighbours is not None and spec.neighbours <= 8:
@@ -582,7 +583,7 @@ def solve_with_fidelity(
     requested, tol = scene.model.fidelity, scene.model.tolerance
     restart = scene.restarts
 
-    if robot.design != "ball_chain":
+    if not design_of(robot).rung_ladder:
         rung = "full" if requested == "auto" else requested
         solver = rung_solver(robot, rung, method, shape, options)
         steps = solve_steps(solver, params, continuation, restart=restart)

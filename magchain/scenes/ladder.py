@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..designs.registry import design_of
 from ..models.ball_chain import ChainRung, ExactField, chain_state
 from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel
 from ..models.factory import build_model
@@ -341,16 +342,12 @@ def rung_solver(
     :class:`RungSolver` around it. ``magnet`` is the magnet's (diameter, length) in m.
     """
 
-    uses_magnet = robot.design == "ball_chain" and ChainRung.parse(rung).field in (
-        "exact",
-        "uniform",
-        "gradient",
-    )
-    shape = magnet if uses_magnet else None
+    design = design_of(robot)
+    shape = magnet if design.uses_magnet_shape(rung) else None
     key = (robot, rung, method, shape, options, resample_tol)
     if key not in _CACHE:
         inner = solver_for(robot, rung, options, method)
-        if robot.design == "ball_chain" and needs_wrapper(inner.model):
+        if design.rung_ladder and needs_wrapper(inner.model):
             _CACHE[key] = RungSolver(
                 robot,
                 inner,
