@@ -1,6 +1,6 @@
 """The ``magchain`` command: one subcommand per module in :mod:`magchain.commands`.
 
-Exit status (CONTRACT.md): 0 success; 1 a solve did not converge, a target is unreachable or a
+Exit status (docs/cli.md): 0 success; 1 a solve did not converge, a target is unreachable or a
 planning failed (the JSON is still written); 2 bad input (one line on standard error naming the
 file and the key); 3 an internal error (a bug: one line, no traceback unless MAGCHAIN_DEBUG=1).
 """
@@ -17,7 +17,7 @@ from .errors import InputError
 
 __all__ = ["main"]
 
-COMMANDS = ("solve", "plan", "workspace", "bench")
+COMMANDS = ("solve", "plan", "workspace", "bench", "fit")
 """Subcommand modules under magchain.commands, each with ``register(subparsers)``."""
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    if "matplotlib" not in sys.modules:  # figures only go to files: no window system needed
+        os.environ.setdefault("MPLBACKEND", "Agg")
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args))

@@ -1,4 +1,4 @@
-"""Scene files (TOML, CONTRACT.md) to validated :class:`magchain.scene.Scene` objects.
+"""Scene files (TOML, docs/scenes.md) to validated :class:`magchain.scene.Scene` objects.
 
 Every error names the file and the dotted key: ``problems/x.toml: robot.spheres: must be >= 2;
 instead received 0``. Unknown keys are errors, not silently ignored.
@@ -14,6 +14,7 @@ from typing import Any, TypeVar
 
 from .designs.registry import DEFAULT_DESIGN, DESIGNS
 from .errors import InputError, SceneError
+from .fitting.settings import parse_fit
 from .scene import (
     Base,
     Environment,
@@ -24,7 +25,7 @@ from .scene import (
     Scene,
     UniformField,
 )
-from .tables import check_keys, one_of
+from .tables import check_keys
 from .validate import string
 
 T = TypeVar("T")
@@ -42,6 +43,7 @@ _TOP = {
     "steps",
     "plan",
     "model",
+    "fit",
 }
 
 
@@ -91,10 +93,7 @@ def _magnet(t: Mapping[str, Any]) -> Magnet:
         "",
         ("diameter", "length", "position", "direction"),
     )
-    size, pose = (t["diameter"], t["length"]), (t["position"], t["direction"])
-    if one_of(t, "remanence", "moment") == "remanence":
-        return Magnet.from_remanence(*size, t["remanence"], *pose)
-    return Magnet(*size, t["moment"], *pose)
+    return Magnet(**t)
 
 
 def _gravity(t: Mapping[str, Any]) -> Gravity:
@@ -190,6 +189,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         if "model" in data
         else ModelSettings()
     )
+    fit = _within("fit", lambda: parse_fit(_table(data["fit"], ""))) if "fit" in data else None
     return Scene(
         robot=robot,
         base=base,
@@ -198,6 +198,7 @@ def parse_scene(data: Mapping[str, Any], default_name: str = "scene") -> Scene:
         description=description,
         plan=plan,
         model=model,
+        fit=fit,
     )
 
 
@@ -229,5 +230,11 @@ def read_toml(path: str | Path, parse: Callable[[dict[str, Any], str], T]) -> T:
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key."""
-    return read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))
+    """Read and validate a scene file; raises :class:`SceneError` naming the file and the key.
+
+    A relative ``[fit] measured`` path is taken relative to the scene file's folder."""
+    scene = read_toml(path, lambda data, stem: parse_scene(data, default_name=stem))
+    if scene.fit is not None and scene.fit.measured is not None:
+        where = Path(path).parent / scene.fit.measured
+        scene = replace(scene, fit=replace(scene.fit, measured=str(where)))
+    return scene

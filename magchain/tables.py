@@ -1,4 +1,4 @@
-"""Checks of parsed TOML tables: unknown and missing keys, and pairs of alternative keys."""
+"""Parsed TOML tables: checks of unknown and missing keys, and a table as keyword arguments."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["check_keys", "one_of"]
+__all__ = ["check_keys", "keywords"]
 
 
 def check_keys(
@@ -26,10 +26,6 @@ def check_keys(
             raise InputError(f"{prefix}.{k}" if prefix else k, "missing")
 
 
-def one_of(t: Mapping[str, Any], given: str, derived: str) -> str:
-    """Which of two alternative keys ``t`` has (exactly one is required)."""
-    if given in t and derived in t:
-        raise InputError(derived, f"give {given} or {derived}, not both")
-    if given not in t and derived not in t:
-        raise InputError(given, f"missing (or give {derived})")
-    return given if given in t else derived
+def keywords(table: Mapping[str, Any]) -> dict[str, Any]:
+    """A ``[robot]`` table as keyword arguments of its design's class (without ``design``)."""
+    return {k: v for k, v in table.items() if k != "design"}

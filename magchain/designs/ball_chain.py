@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from ..models.ball_chain import ChainRung, build_ball_chain
 from ..models.base import SymbolicModel
 from ..robots import BallChain
-from ..tables import check_keys, one_of
+from ..tables import check_keys, keywords
 from .drawing import SKIN, SPHERE, outline
 
 __all__ = ["BallChainDesign"]
@@ -46,13 +46,7 @@ class BallChainDesign:
             "",
             ("spheres", "sphere_diameter"),
         )
-        extra = {
-            k: t[k] for k in ("sphere_mass", "skin_youngs_modulus", "skin_thickness") if k in t
-        }
-        args = (t["spheres"], t["sphere_diameter"])
-        if one_of(t, "sphere_remanence", "sphere_moment") == "sphere_remanence":
-            return BallChain.from_remanence(*args, t["sphere_remanence"], **extra)
-        return BallChain(*args, t["sphere_moment"], **extra)
+        return BallChain(**keywords(t))
 
     def build_model(self, robot: Any, rung: str) -> SymbolicModel:
         # the rung grammar (planar, kN, exact|dipole|uniform|gradient, noskin, nogravity) is

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from ..models.base import SymbolicModel
 from ..models.rods import build_rod, rod_rung
 from ..robots import ParticleRod, TipMagnetRod
-from ..tables import check_keys, one_of
+from ..tables import check_keys, keywords
 from .drawing import SKIN, band
 
 __all__ = ["ParticleRodDesign", "RodDesign", "TipMagnetRodDesign"]
@@ -114,11 +114,7 @@ class TipMagnetRodDesign(RodDesign):
             "",
             base,
         )
-        extra = {k: t[k] for k in ("mass_per_length", "magnet_mass") if k in t}
-        args = [t[k] for k in base]
-        if one_of(t, "magnet_remanence", "magnet_moment") == "magnet_remanence":
-            return TipMagnetRod.from_remanence(*args, t["magnet_remanence"], **extra)
-        return TipMagnetRod(*args, t["magnet_moment"], **extra)
+        return TipMagnetRod(**keywords(t))
 
     def at_length(self, robot: Any, length: float) -> Any:
         # the magnet is part of the length; no flexible part left: the robot is the rigid magnet
@@ -145,8 +141,4 @@ class ParticleRodDesign(RodDesign):
         check_keys(
             t, {"design", *base, "remanence", "moment_per_length", "mass_per_length"}, "", base
         )
-        extra = {k: t[k] for k in ("mass_per_length",) if k in t}
-        args = [t[k] for k in base]
-        if one_of(t, "remanence", "moment_per_length") == "remanence":
-            return ParticleRod.from_remanence(*args, t["remanence"], **extra)
-        return ParticleRod(*args, t["moment_per_length"], **extra)
+        return ParticleRod(**keywords(t))
