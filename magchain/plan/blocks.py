@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import BuildCache
 from ..solve.continuation import slerp
 from ..solve.forward import ForwardSolver
 from ..solve.sensitivity import KKTSensitivity
@@ -23,44 +24,43 @@ __all__ = [
     "tangent_basis",
 ]
 
-_SENSITIVITIES: dict[int, tuple[Any, KKTSensitivity]] = {}
-_QPS: dict[int, Any] = {}
+_SENSITIVITIES: BuildCache[KKTSensitivity] = BuildCache()
+_QPS: BuildCache[Any] = BuildCache()
+_STEP_SOLVERS: BuildCache[ForwardSolver] = BuildCache()
 
 
 def sensitivity_for(model: Any) -> KKTSensitivity:
-    key = id(model)
-    if key not in _SENSITIVITIES or _SENSITIVITIES[key][0] is not model:
-        _SENSITIVITIES[key] = (model, KKTSensitivity(model))
-    return _SENSITIVITIES[key][1]
+    """The equilibrium sensitivities of ``model`` (built once per model)."""
+    return _SENSITIVITIES.of(model, lambda: KKTSensitivity(model))
 
 
-_STEP_SOLVERS: dict[int, tuple[ForwardSolver, ForwardSolver]] = {}
 STEP_MAX_ITER = 40
 """IPOPT iteration limit of a path step's solve: a step that needs more is not continuous."""
 
 
 def step_solver_for(solver: ForwardSolver) -> ForwardSolver:
     """``solver`` with the iteration limit of path steps (built once per solver)."""
-    key = id(solver)
-    if key not in _STEP_SOLVERS or _STEP_SOLVERS[key][0] is not solver:
-        fast = solver
+
+    def build() -> ForwardSolver:
         if solver.options.max_iter > STEP_MAX_ITER:
-            fast = solver.with_options(max_iter=STEP_MAX_ITER)
-        _STEP_SOLVERS[key] = (solver, fast)
-    return _STEP_SOLVERS[key][1]
+            return solver.with_options(max_iter=STEP_MAX_ITER)
+        return solver
+
+    return _STEP_SOLVERS.of(solver, build)
 
 
 def qp_for(n: int) -> Any:
     """A dense 5-variable QP solver with n + 3(n − 1) constraint rows (daqp)."""
-    if n not in _QPS:
-        rows = n + 3 * (n - 1)
-        _QPS[n] = ca.conic(
+    rows = n + 3 * (n - 1)
+    return _QPS.get(
+        n,
+        lambda: ca.conic(
             "pose_step",
             "daqp",
             {"h": ca.Sparsity.dense(5, 5), "a": ca.Sparsity.dense(rows, 5)},
             {"error_on_fail": False},
-        )
-    return _QPS[n]
+        ),
+    )
 
 
 def tangent_basis(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

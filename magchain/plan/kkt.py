@@ -10,13 +10,15 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import BuildCache
+from ..models.base import N_PARAMS, PARAM_SLICES
 from ..solve.forward import reach_box
 from .base import PlannerBase
 from .problem import POSE_REACH, PlanState, Pose
 
 __all__ = ["KKTMethod", "KKTProgram", "kkt_program_for"]
 
-_KKT_PROGRAMS: dict[tuple[int, tuple[bool, ...], int], tuple[Any, KKTProgram]] = {}
+_KKT_PROGRAMS: BuildCache[KKTProgram] = BuildCache()
 
 
 class KKTProgram:
@@ -41,10 +43,15 @@ class KKTProgram:
         cs = ca.SX.sym("c", 3)
         u = ca.SX.sym("u", 3)
         lam = ca.SX.sym("lam", act.size)
-        par = ca.SX.sym("P", 18 + 3 + 3 + 3 + 4)
-        p_env, target, c0s, u0 = par[0:18], par[18:21], par[21:24], par[24:27]
-        rho, dmin, ell, mom = par[27], par[28], par[29], par[30]
-        p_expr = ca.vertcat(p_env[0:9], ell * cs, mom * u, p_env[15:18])
+        # P = (forward parameters, target, c0/ℓ, u0, ρ, min_distance, ℓ, |m|): see solve()
+        k = N_PARAMS
+        par = ca.SX.sym("P", k + 3 + 3 + 3 + 4)
+        p_env, target, c0s, u0 = par[:k], par[k : k + 3], par[k + 3 : k + 6], par[k + 6 : k + 9]
+        rho, dmin, ell, mom = par[k + 9], par[k + 10], par[k + 11], par[k + 12]
+        # the forward parameters with the magnet at the pose (c, u)
+        p_expr = ca.SX(p_env)
+        p_expr[PARAM_SLICES["mag_pos"]] = ell * cs
+        p_expr[PARAM_SLICES["mag_mom"]] = mom * u
         fns = ca.Function(
             "forward_pieces",
             [model.x, model.p],
@@ -138,8 +145,9 @@ class KKTProgram:
 
 
 def kkt_program_for(model: Any, active: tuple[bool, ...], max_iter: int) -> KKTProgram:
-    key = (id(model), active, max_iter)
-    if key not in _KKT_PROGRAMS or _KKT_PROGRAMS[key][0] is not model:
+    """The KKT program of ``model`` holding ``active`` active (built once per model)."""
+
+    def build() -> KKTProgram:
         opts = {
             "print_time": False,
             "ipopt.print_level": 0,
@@ -149,8 +157,9 @@ def kkt_program_for(model: Any, active: tuple[bool, ...], max_iter: int) -> KKTP
             "ipopt.max_iter": max_iter,
             "ipopt.mu_strategy": "adaptive",
         }
-        _KKT_PROGRAMS[key] = (model, KKTProgram(model, active, opts))
-    return _KKT_PROGRAMS[key][1]
+        return KKTProgram(model, active, opts)
+
+    return _KKT_PROGRAMS.of(model, build, active, max_iter)
 
 
 class KKTMethod(PlannerBase):

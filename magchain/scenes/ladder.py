@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import BuildCache
 from ..designs.registry import design_of
 from ..models.ball_chain import ChainRung, ExactField, chain_state
 from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel
@@ -323,7 +324,7 @@ class RungSolver:
         return self._spatial_for(self.spec.spatial().name)
 
 
-_CACHE: dict[tuple[Any, ...], Any] = {}
+_RUNG_SOLVERS: BuildCache[Any] = BuildCache()
 
 
 def rung_solver(
@@ -344,17 +345,17 @@ def rung_solver(
 
     design = design_of(robot)
     shape = magnet if design.uses_magnet_shape(rung) else None
-    key = (robot, rung, method, shape, options, resample_tol)
-    if key not in _CACHE:
+
+    def build() -> Any:
         inner = solver_for(robot, rung, options, method)
         if design.rung_ladder and needs_wrapper(inner.model):
-            _CACHE[key] = RungSolver(
+            return RungSolver(
                 robot,
                 inner,
                 shape,
                 lambda name: rung_solver(robot, name, method, shape, options, resample_tol),
                 resample_tol,
             )
-        else:
-            _CACHE[key] = inner
-    return _CACHE[key]
+        return inner
+
+    return _RUNG_SOLVERS.get((robot, rung, method, shape, options, resample_tol), build)

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..cache import BuildCache
 from ..models.factory import build_model
 from ..solve.forward import ForwardSolver, SolverOptions
 from ..solve.methods import DEFAULT_METHOD, check_method, make_method
 
 __all__ = ["solver_for"]
 
-_SOLVERS: dict[tuple[Any, str, SolverOptions, str], ForwardSolver] = {}
+_SOLVERS: BuildCache[ForwardSolver] = BuildCache()
 
 
 def solver_for(
@@ -26,8 +27,9 @@ def solver_for(
     as the fallback); an unknown name raises :class:`~magchain.errors.InputError`.
     """
     opts = options or SolverOptions()
-    key = (robot, rung, opts, method)
-    if key not in _SOLVERS:
+
+    def build() -> ForwardSolver:
         check_method(method)
-        _SOLVERS[key] = make_method(method, build_model(robot, rung), opts)
-    return _SOLVERS[key]
+        return make_method(method, build_model(robot, rung), opts)
+
+    return _SOLVERS.get((robot, rung, opts, method), build)

@@ -25,9 +25,7 @@ box is never active at a physical solution; if a solution comes within half the 
 
 from __future__ import annotations
 
-import threading
 import time
-import weakref
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -35,6 +33,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import BuildCache
 from ..models.base import PARAM_SLICES, SymbolicModel
 from ..results import ENERGY_TERMS, Equilibrium
 from .fastcall import DenseCall
@@ -228,8 +227,7 @@ def axial_generator(
     return gen.ravel()
 
 
-_FUNCTIONS: dict[int, dict[str, ca.Function]] = {}
-_FUNCTIONS_LOCK = threading.Lock()
+_FUNCTIONS: BuildCache[dict[str, ca.Function]] = BuildCache()
 
 
 def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
@@ -243,10 +241,10 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     ∇f)``. Generating the Hessian is most of the cost of building a solver for a long chain,
     so the methods of one model share them (the cache lives as long as the model).
     """
-    key = id(model)
-    with _FUNCTIONS_LOCK:
-        if key in _FUNCTIONS:
-            return _FUNCTIONS[key]
+    return _FUNCTIONS.of(model, lambda: _build_functions(model))
+
+
+def _build_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     x, p, g = model.x, model.p, model.g
     terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
     shape = ca.Function(
@@ -274,7 +272,7 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     c = g[: model.n_eq]
     constraints = ca.Function("constraints", [x, p], [g, ca.densify(ca.jacobian(c, x))])
     objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
-    funcs = {
+    return {
         "shape": shape,
         "hess_lag": hess_lag,
         "kkt": kkt,
@@ -282,11 +280,6 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
         "constraints": constraints,
         "objective": objective,
     }
-    with _FUNCTIONS_LOCK:
-        _FUNCTIONS.setdefault(key, funcs)
-        funcs = _FUNCTIONS[key]
-    weakref.finalize(model, _FUNCTIONS.pop, key, None)
-    return funcs
 
 
 class ForwardSolver:
