@@ -251,9 +251,6 @@ class PlanSettings:
             _set(self, "regularization", non_negative("regularization", self.regularization))
 
 
-FIDELITIES = ("auto", "full")
-
-
 @dataclass(frozen=True)
 class ModelSettings:
     """Which model rung to solve (``[model]`` table).

@@ -18,6 +18,7 @@ from magchain.bench.suite import chain_case
 from magchain.cli import main
 from magchain.models.base import pack_params
 from magchain.scene import Base, Environment, UniformField
+from magchain.solve.forward import SolverOptions
 
 ISSUE_COLUMNS = ("scene", "model", "method", "time_s", "error_m", "success", "stable_ok")
 
@@ -254,3 +255,20 @@ def test_cost_scaling_script_recovers_power_laws(tmp_path):
     assert [float(line["b"][k]) for k in (4, 5, 6, 7)] == [1.0, 1.0, 1.0, 1.0]
     assert line["b"][3].strip() == "5, 10, 20, 40"  # the failed 80-sphere row is left out
     assert "no fit: c (`full`, n = 5)" in table
+
+
+def test_bench_command_exit_1_when_a_reference_solve_fails(tmp_path, monkeypatch, capsys):
+    robot = suite.design_chain(4)
+    p = pack_params(Base(), Environment(field=UniformField(0.04, (0.0, 0.0, 1.0))))
+    monkeypatch.setattr(
+        failures, "failure_cases", lambda quick=False: [HardCase("w", "t", robot, (p,))]
+    )
+    # an IPOPT reference limited to one iteration cannot converge from the straight chain
+    monkeypatch.setattr(failures, "REFERENCE_OPTIONS", SolverOptions(tol=1e-12, max_iter=1))
+    out = tmp_path / "b"
+    argv = ["bench", "--only", "failures", "--out", str(out), "--methods", "ipopt"]
+    assert main(argv) == 1
+    assert "reference solve failed: hard: w" in capsys.readouterr().err
+    assert (out / "failures.csv").stat().st_size > 0
+    monkeypatch.setattr(failures, "REFERENCE_OPTIONS", SolverOptions(tol=1e-12))
+    assert main(argv) == 0

@@ -140,6 +140,8 @@ class HardOutcome:
         An inequality constraint (contact, catheter) was active at a step.
     warned : bool
         The dipole model was used closer than one magnet diameter.
+    reference_ok : bool
+        The reference converged and was stable at every step (not a CSV column).
     """
 
     scene: str
@@ -154,6 +156,7 @@ class HardOutcome:
     both_branches: bool | None
     contact: bool
     warned: bool
+    reference_ok: bool = True
 
 
 # -- the scenes ------------------------------------------------------------------------------
@@ -350,6 +353,7 @@ def run_failures(
                         None,
                         False,
                         False,
+                        ref_ok,
                     )
                 )
                 continue
@@ -358,7 +362,8 @@ def run_failures(
             steps = _sequence(solver, case)
             seconds = time.perf_counter() - t0
             n_eq = solver.model.n_eq
-            out.append(_judge(case, method, steps, ref if ref_ok else None, seconds, n_eq))
+            outcome = _judge(case, method, steps, ref if ref_ok else None, seconds, n_eq)
+            out.append(replace(outcome, reference_ok=ref_ok))
             if progress is not None:
                 o = out[-1]
                 progress(f"{case.name:20s} {method:19s} {o.verdict:13s} {o.time_s:8.3f} s")

@@ -11,6 +11,7 @@ For each case of :func:`magchain.bench.suite.bench_suite`:
    centerline at the same arclength, :func:`shape_error`), ``stable_ok`` whether its
    stability verdict matches the reference's, ``estimated_error`` the model ladder's estimate at
    the solution (:func:`magchain.scenes.fidelity.estimate_rungs`; ball chains only).
+   ``reference_ok`` (not a CSV column) whether the case's reference solve converged.
 
 Timings depend on the machine and its load; the CSV records them as measured.
 """
@@ -87,6 +88,7 @@ class BenchRow:
     iterations: int
     stable: bool
     estimated_error: float
+    reference_ok: bool = True
 
 
 def reference_solver(robot: Any, rung: str, magnet: MagnetShape) -> Any:
@@ -170,6 +172,7 @@ def run_case(
                     iterations=int(eq.iterations),
                     stable=bool(eq.stable),
                     estimated_error=_estimate(case, solver, eq, model),
+                    reference_ok=ref is None or bool(ref.success),
                 )
             )
             if progress is not None:

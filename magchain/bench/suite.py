@@ -26,9 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..designs.registry import DESIGNS
 from ..models.base import pack_params
-from ..robots import BallChain
+from ..robots import BallChain, ParticleRod, TipMagnetRod
 from ..scene import Base, Environment, Gravity, Magnet, UniformField
 from ..scenes.ladder import MagnetShape
 
@@ -165,18 +164,12 @@ def _rod_cases(quick: bool) -> list[BenchCase]:
     out: list[BenchCase] = []
     base = Base()
     p, pw = pack_params(base, field_env(90.0)), pack_params(base, field_env(91.0))
-    if "tip_magnet_rod" in DESIGNS:
-        from ..robots import TipMagnetRod
-
-        rod = TipMagnetRod.from_remanence(20e-3, 1e-3, 42.7e3, 0.9e-3, 1e-3, 1.48)
-        models = ("s10", "s20") if quick else ("s10", "s20", "s40", "s80")
-        out.append(BenchCase("tip-magnet-rod", rod, p, pw, None, models, "s160", 40, ("s10",)))
-    if "particle_rod" in DESIGNS:
-        from ..robots import ParticleRod
-
-        rod = ParticleRod.from_remanence(20e-3, 1e-3, 128.2e3, 0.59)
-        models = ("g10", "g20") if quick else ("g10", "g20", "g40", "g80")
-        out.append(BenchCase("particle-rod", rod, p, pw, None, models, "g160", 40, ("g10",)))
+    rod: Any = TipMagnetRod.from_remanence(20e-3, 1e-3, 42.7e3, 0.9e-3, 1e-3, 1.48)
+    models = ("s10", "s20") if quick else ("s10", "s20", "s40", "s80")
+    out.append(BenchCase("tip-magnet-rod", rod, p, pw, None, models, "s160", 40, ("s10",)))
+    rod = ParticleRod.from_remanence(20e-3, 1e-3, 128.2e3, 0.59)
+    models = ("g10", "g20") if quick else ("g10", "g20", "g40", "g80")
+    out.append(BenchCase("particle-rod", rod, p, pw, None, models, "g160", 40, ("g10",)))
     return out
 
 

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-__all__ = ["blas_limit_available", "single_threaded", "single_threaded_blas"]
+__all__ = ["single_threaded", "single_threaded_blas"]
 
 try:  # optional: without it solves run with the BLAS's own thread count
     from threadpoolctl import ThreadpoolController
@@ -31,11 +31,6 @@ _lock = threading.Lock()
 _state: dict[str, Any] = {"depth": 0, "limiter": None, "controller": None}
 
 F = TypeVar("F", bound=Callable[..., Any])
-
-
-def blas_limit_available() -> bool:
-    """Whether BLAS threads can be limited here (``threadpoolctl`` is installed)."""
-    return ThreadpoolController is not None
 
 
 @contextmanager
