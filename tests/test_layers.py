@@ -31,6 +31,10 @@ LAYERS: dict[str, int] = {
     "magchain.scene": 2,
     "magchain.references": 2,
     "magchain.lumen.geometry": 2,
+    "magchain.lumen.parse": 2,
+    "magchain.lumen.walls": 3,
+    "magchain.lumen.contact": 5,
+    "magchain.lumen.scene_solve": 7,
     "magchain.fitting.settings": 2,
     "magchain.navigation.settings": 2,
     # 3 symbolic models and the design registry that wraps their builders
