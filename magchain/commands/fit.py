@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_text
+from ..outputs import Outputs, check_outputs
 from ..scene_io import load_scene
 
 __all__ = ["register", "run"]
@@ -28,14 +28,15 @@ def run(args: argparse.Namespace) -> int:
     """Fit, write JSON (and the figure); 0 converged, 1 not (or confounded), 2 bad input."""
     from ..fitting.estimate import fit
 
+    inputs = [args.scene] + ([args.measured] if args.measured else [])
+    check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], inputs)
     scene = load_scene(args.scene)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
     try:
         result = fit(scene, args.measured, progress=not args.quiet)
     except InputError as err:  # a CSV's errors name the CSV; the rest are the scene's
         raise err.in_file(args.scene) from None
-    write_text(args.out, result.to_json())
-    if args.plot:
-        save_figure(result.plot(), args.plot)
+    with Outputs() as out:
+        out.text(args.out, result.to_json())
+        if args.plot:
+            out.figure(result.plot(), args.plot)
     return 0 if result.converged else 1

@@ -7,7 +7,8 @@ import os
 import sys
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_text
+from ..outputs import Outputs, check_outputs
+from ..validate import check_scene_size
 
 __all__ = ["register", "run"]
 
@@ -39,16 +40,17 @@ def run(args: argparse.Namespace) -> int:
     if args.compile:
         os.environ[COMPILE_ENV] = args.compile
     compile_policy()  # a bad $MAGCHAIN_COMPILE is bad input, named before any work
+    check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], [args.scene])
     scene = load_scene(args.scene)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
     try:
+        check_scene_size(scene, args.large)
         result = api.solve(scene)
     except InputError as err:  # e.g. an unknown [model] fidelity: name the file too
         raise err.in_file(args.scene) from None
-    write_text(args.out, result.to_json())
+    with Outputs() as out:
+        out.text(args.out, result.to_json())
+        if args.plot:
+            out.figure(result.plot(), args.plot)
     for note in result.warnings:  # e.g. the dipole model out of its range
         print(f"magchain: warning: {args.scene}: {note}", file=sys.stderr)
-    if args.plot:
-        save_figure(result.plot(), args.plot)
     return 0 if result.success else 1
