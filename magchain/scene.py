@@ -332,9 +332,6 @@ class FitSettings:
     parameters: Mapping[str, ParameterBounds] = field(default_factory=dict)
 
 
-FIDELITIES = ("auto", "full")
-
-
 @dataclass(frozen=True)
 class ModelSettings:
     """Which model rung to solve (``[model]`` table).

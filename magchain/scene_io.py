@@ -12,9 +12,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, TypeVar
 
+from .designs.registry import DEFAULT_DESIGN, DESIGNS
 from .errors import InputError, SceneError
 from .lumen.parse import parse_lumen
-from .robots import BallChain, ParticleRod, TipMagnetRod
 from .scene import (
     FIT_PARAMETERS,
     Base,
@@ -28,11 +28,12 @@ from .scene import (
     Scene,
     UniformField,
 )
+from .tables import check_keys
 from .validate import finite, string
 
 T = TypeVar("T")
 
-__all__ = ["ROBOT_PARSERS", "load_scene", "parse_fit", "parse_scene", "read_toml"]
+__all__ = ["load_scene", "parse_fit", "parse_scene", "read_toml"]
 
 _TOP = {
     "name",
@@ -56,20 +57,6 @@ def _table(value: Any, key: str) -> Mapping[str, Any]:
     return value
 
 
-def _check_keys(
-    table: Mapping[str, Any], allowed: set[str], prefix: str, required: tuple[str, ...] = ()
-) -> None:
-    for k in table:
-        if k not in allowed:
-            raise InputError(
-                f"{prefix}.{k}" if prefix else k,
-                f"unknown key (allowed: {', '.join(sorted(allowed))})",
-            )
-    for k in required:
-        if k not in table:
-            raise InputError(f"{prefix}.{k}" if prefix else k, "missing")
-
-
 def _within(prefix: str, fn: Callable[[], Any]) -> Any:
     try:
         return fn()
@@ -81,68 +68,19 @@ def _string(table: Mapping[str, Any], key: str, default: str) -> str:
     return string(key, table.get(key, default))
 
 
-def _keywords(t: Mapping[str, Any]) -> dict[str, Any]:
-    """A design's table as keyword arguments of its class (without ``design``)."""
-    return {k: v for k, v in t.items() if k != "design"}
-
-
-# -- robots: each class takes its table's keys and checks them (alternatives included) --------
-def _ball_chain(t: Mapping[str, Any]) -> BallChain:
-    _check_keys(
-        t,
-        {
-            "design",
-            "spheres",
-            "sphere_diameter",
-            "sphere_remanence",
-            "sphere_moment",
-            "sphere_mass",
-            "skin_youngs_modulus",
-            "skin_thickness",
-        },
-        "",
-        ("spheres", "sphere_diameter"),
-    )
-    return BallChain(**_keywords(t))
-
-
-def _tip_magnet_rod(t: Mapping[str, Any]) -> TipMagnetRod:
-    base = ("length", "outer_diameter", "youngs_modulus", "magnet_diameter", "magnet_length")
-    _check_keys(
-        t,
-        {"design", *base, "magnet_remanence", "magnet_moment", "mass_per_length", "magnet_mass"},
-        "",
-        base,
-    )
-    return TipMagnetRod(**_keywords(t))
-
-
-def _particle_rod(t: Mapping[str, Any]) -> ParticleRod:
-    base = ("length", "outer_diameter", "youngs_modulus")
-    _check_keys(t, {"design", *base, "remanence", "moment_per_length", "mass_per_length"}, "", base)
-    return ParticleRod(**_keywords(t))
-
-
-ROBOT_PARSERS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
-    "ball_chain": _ball_chain,
-    "tip_magnet_rod": _tip_magnet_rod,
-    "particle_rod": _particle_rod,
-}
-"""Design name -> parser of its ``[robot]`` table (raises InputError with the key)."""
-
-
+# -- robots ---------------------------------------------------------------------------------
 def _robot(t: Mapping[str, Any]) -> Any:
-    design = _string(t, "design", "ball_chain")
-    if design not in ROBOT_PARSERS:
+    design = _string(t, "design", DEFAULT_DESIGN)
+    if design not in DESIGNS:
         raise InputError(
-            "design", f"unknown design {design!r} (known: {', '.join(sorted(ROBOT_PARSERS))})"
+            "design", f"unknown design {design!r} (known: {', '.join(sorted(DESIGNS))})"
         )
-    return ROBOT_PARSERS[design](t)
+    return DESIGNS[design].parse(t)
 
 
 # -- loads ----------------------------------------------------------------------------------
 def _field(t: Mapping[str, Any], prev: UniformField | None) -> UniformField:
-    _check_keys(t, {"strength", "direction"}, "")
+    check_keys(t, {"strength", "direction"}, "")
     strength = t.get("strength", None if prev is None else prev.strength)
     direction = t.get("direction", None if prev is None else prev.direction)
     if strength is None:
@@ -153,7 +91,7 @@ def _field(t: Mapping[str, Any], prev: UniformField | None) -> UniformField:
 
 
 def _magnet(t: Mapping[str, Any]) -> Magnet:
-    _check_keys(
+    check_keys(
         t,
         {"diameter", "length", "remanence", "moment", "position", "direction"},
         "",
@@ -163,12 +101,12 @@ def _magnet(t: Mapping[str, Any]) -> Magnet:
 
 
 def _gravity(t: Mapping[str, Any]) -> Gravity:
-    _check_keys(t, {"acceleration"}, "")
+    check_keys(t, {"acceleration"}, "")
     return Gravity(t["acceleration"]) if "acceleration" in t else Gravity()
 
 
 def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Environment:
-    _check_keys(t, {"magnet", "field", "gravity", "label", "start"}, "")
+    check_keys(t, {"magnet", "field", "gravity", "label", "start"}, "")
     env = replace(prev, label=_string(t, "label", ""), start=_string(t, "start", "previous"))
     if "field" in t:
         ft = _table(t["field"], "field")
@@ -181,7 +119,7 @@ def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Enviro
             )
 
         def moved() -> Magnet:
-            _check_keys(mt, {"position", "direction"}, "")
+            check_keys(mt, {"position", "direction"}, "")
             return env.magnet.moved(mt.get("position"), mt.get("direction"))
 
         env = replace(env, magnet=_within("magnet", moved))
@@ -192,7 +130,7 @@ def _step(t: Mapping[str, Any], prev: Environment, magnet_table: bool) -> Enviro
 
 
 def _plan(t: Mapping[str, Any]) -> PlanSettings:
-    _check_keys(
+    check_keys(
         t,
         {
             "target",
@@ -209,7 +147,7 @@ def _plan(t: Mapping[str, Any]) -> PlanSettings:
 
 
 def _model(t: Mapping[str, Any]) -> ModelSettings:
-    _check_keys(t, {"fidelity", "tolerance"}, "")
+    check_keys(t, {"fidelity", "tolerance"}, "")
     return ModelSettings(**dict(t))
 
 
@@ -300,7 +238,7 @@ def parse_scene(
         )
     if "insertion" in data:
         raise InputError("insertion", "this is a navigation scene: run `magchain navigate` on it")
-    _check_keys(data, _TOP, "", ("robot",))
+    check_keys(data, _TOP, "", ("robot",))
     name = _string(data, "name", default_name)
     description = _string(data, "description", "")
     robot = _within("robot", lambda: _robot(_table(data["robot"], "")))
@@ -359,7 +297,7 @@ def _base(data: Mapping[str, Any]) -> Base:
     if "base" not in data:
         return Base()
     t = _table(data["base"], "")
-    _check_keys(t, {"position", "direction"}, "")
+    check_keys(t, {"position", "direction"}, "")
     return Base(**dict(t))
 
 

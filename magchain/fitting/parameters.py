@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel, pack_params
 from ..physics.dipole import MU_0
+from ..robots import BallChain
 from ..scene import ParameterBounds, Scene
 
 __all__ = [
@@ -156,7 +157,7 @@ def _start(scene: Scene, name: str) -> NDArray[np.float64]:
     robot = scene.robot
     group = name.split(".", 1)[0]
     if group == "robot":
-        if robot.design != "ball_chain":
+        if not isinstance(robot, BallChain):  # the fields below are the ball chain's
             raise InputError(
                 name, f"robot constants are estimated for the ball chain only, not {robot.design!r}"
             )

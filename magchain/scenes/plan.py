@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..designs.registry import design_of
 from ..errors import InputError
 from ..physics.cylinder import DIPOLE_ERROR_LIMIT
 from ..plan.exact import ExactFieldPlanner
@@ -43,7 +44,7 @@ def planner_for(scene: Scene, method: str | None = None) -> Planner | ExactField
     env = scene.steps[0]
     if env.magnet is None:
         raise InputError("magnet", "planning needs a [magnet] table (the magnet to move)")
-    if scene.robot.design != "ball_chain":
+    if not design_of(scene.robot).plannable:
         raise InputError("robot.design", "planning is implemented for ball chains only")
     requested = scene.model.fidelity
     if requested not in PLAN_FIDELITIES:
