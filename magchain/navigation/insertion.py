@@ -80,7 +80,8 @@ def robot_length(robot: Any) -> float:
 
 def robot_diameter(robot: Any) -> float:
     """The robot's diameter, m (sphere or rod)."""
-    return float(robot.sphere_diameter if robot.design == "ball_chain" else robot.outer_diameter)
+    d = getattr(robot, "sphere_diameter", None)  # a ball chain's spheres, else a rod's diameter
+    return float(d if d is not None else robot.outer_diameter)
 
 
 @dataclass(frozen=True)

@@ -62,9 +62,8 @@ def _within(prefix: str, fn: Any) -> Any:
 
 def _robot_radius(robot: Any) -> float:
     """Half the robot's diameter, m (sphere or rod)."""
-    if robot.design == "ball_chain":
-        return 0.5 * robot.sphere_diameter
-    return 0.5 * robot.outer_diameter
+    d = getattr(robot, "sphere_diameter", None)  # a ball chain's spheres, else a rod's diameter
+    return 0.5 * (d if d is not None else robot.outer_diameter)
 
 
 def parse_navigation(

@@ -109,7 +109,7 @@ def _draw_shape(ax: Axes, run: Any, step: Any, color: Any, alpha: float = 1.0) -
             solid_capstyle="butt",
             zorder=1,
         )
-    if robot.design == "ball_chain":
+    if hasattr(robot, "sphere_diameter"):  # spheres; a rod is drawn as a band
         r = 0.5e3 * robot.sphere_diameter
         for c in rob:
             ax.add_patch(
