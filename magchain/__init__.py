@@ -56,6 +56,8 @@ _EXPORTS: dict[str, str] = {
     "load_workspace": "workspace",
     "fit": "fitting.estimate",
     "FitResult": "fitting.result",
+    "navigate": "api_navigation",
+    "NavigationResult": "api_navigation",
     "Pose": "plan.problem",
     "Equilibrium": "results",
     # errors
@@ -76,6 +78,7 @@ __all__ = [
     "Lumen",
     "MagchainError",
     "Magnet",
+    "NavigationResult",
     "ModelSettings",
     "ParticleRod",
     "PlanResult",
@@ -92,6 +95,7 @@ __all__ = [
     "fit",
     "load_scene",
     "load_workspace",
+    "navigate",
     "plan",
     "solve",
     "workspace",
@@ -101,6 +105,7 @@ if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __g
     from .api import PlanResult, SolveResult, WorkspaceResult, plan, solve, workspace
     from .errors import InputError, MagchainError
     from .fitting.estimate import fit
+    from .api_navigation import NavigationResult, navigate
     from .fitting.result import FitResult
     from .lumen.geometry import Branch, Lumen
     from .plan.problem import Pose, TargetPlan
