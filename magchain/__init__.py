@@ -78,8 +78,8 @@ __all__ = [
     "Lumen",
     "MagchainError",
     "Magnet",
-    "NavigationResult",
     "ModelSettings",
+    "NavigationResult",
     "ParticleRod",
     "PlanResult",
     "PlanSettings",
@@ -103,9 +103,9 @@ __all__ = [
 
 if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __getattr__
     from .api import PlanResult, SolveResult, WorkspaceResult, plan, solve, workspace
+    from .api_navigation import NavigationResult, navigate
     from .errors import InputError, MagchainError
     from .fitting.estimate import fit
-    from .api_navigation import NavigationResult, navigate
     from .fitting.result import FitResult
     from .lumen.geometry import Branch, Lumen
     from .plan.problem import Pose, TargetPlan
