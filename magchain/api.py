@@ -49,8 +49,29 @@ def _view(view: str) -> str:
     return view
 
 
+class _JsonResult:
+    """What every public result shares: its JSON text is its ``to_dict()``, byte for byte the
+    CLI's ``--out``; results with a model record also carry its warnings."""
+
+    def to_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def to_json(self) -> str:
+        """The JSON text the command's ``--out`` writes, byte for byte."""
+        return json_text(self.to_dict())
+
+
+class _ModelWarnings(_JsonResult):
+    model: dict[str, Any]
+
+    @property
+    def warnings(self) -> list[str]:
+        """What the model cannot vouch for (e.g. the magnet's dipole model out of its range)."""
+        return list(self.model.get("warnings", []))
+
+
 @dataclass(frozen=True)
-class SolveResult(SceneResult):
+class SolveResult(_ModelWarnings, SceneResult):
     """The solved scene (:func:`solve`): every step's equilibrium, in the order of the steps.
 
     Attributes
@@ -70,18 +91,9 @@ class SolveResult(SceneResult):
         """Every step's tip in m, shape (steps, 3)."""
         return np.array([eq.tip for eq in self.steps])
 
-    @property
-    def warnings(self) -> list[str]:
-        """What the model cannot vouch for (e.g. the magnet's dipole model out of its range)."""
-        return list(self.model.get("warnings", []))
-
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``magchain solve``."""
         return scene_json(self)
-
-    def to_json(self) -> str:
-        """The JSON text ``magchain solve --out`` writes, byte for byte."""
-        return json_text(self.to_dict())
 
     def plot(self, ax: Axes | None = None, *, view: str = "side") -> Figure:
         """Draw the steps' shapes to scale in mm.
@@ -141,7 +153,7 @@ def solve(scene: Scene, *, fidelity: str | None = None) -> SolveResult:
 
 
 @dataclass(frozen=True)
-class PlanResult(ScenePlan):
+class PlanResult(_ModelWarnings, ScenePlan):
     """The magnet planned for a scene (:func:`plan`): one target, or a trajectory of targets.
 
     Attributes
@@ -175,18 +187,9 @@ class PlanResult(ScenePlan):
         """The planned unit dipole direction of the magnet for each target, shape (targets, 3)."""
         return np.array([p.pose.direction for p in self.plans])
 
-    @property
-    def warnings(self) -> list[str]:
-        """What the model cannot vouch for (the dipole model of the magnet out of its range)."""
-        return list(self.model.get("warnings", []))
-
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``magchain plan`` (``--targets`` for a trajectory)."""
         return scene_plan_json(self)
-
-    def to_json(self) -> str:
-        """The JSON text ``magchain plan --out`` writes, byte for byte."""
-        return json_text(self.to_dict())
 
     def plot(self, ax: Axes | None = None, *, view: str = "side") -> Figure:
         """Draw the magnet, its path, the chain and the targets to scale in mm.
@@ -254,7 +257,7 @@ def plan(
 
 
 @dataclass(frozen=True)
-class WorkspaceResult(StudyResult):
+class WorkspaceResult(_JsonResult, StudyResult):
     """The paper's workspace of one or more designs (:func:`workspace`).
 
     Attributes
@@ -283,10 +286,6 @@ class WorkspaceResult(StudyResult):
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``magchain workspace``."""
         return workspace_json(self)
-
-    def to_json(self) -> str:
-        """The JSON text ``magchain workspace --out`` writes, byte for byte."""
-        return json_text(self.to_dict())
 
     def plot(self, ax: Axes | None = None) -> Figure:
         """Draw each design's workspace with sampled shapes against the revolute-joint bound.
