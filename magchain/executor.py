@@ -17,6 +17,7 @@ ignore SIGINT themselves (:func:`magchain.interrupt.ignore_in_worker`).
 
 from __future__ import annotations
 
+import concurrent.futures.process
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator
@@ -148,3 +149,5 @@ def _terminate(pool: ProcessPoolExecutor, wait: bool = True) -> None:
     manager = getattr(pool, "_executor_manager_thread", None)  # exits once it sees them gone
     if manager is not None:
         manager.join(timeout=0.5)
+        # the pool is ended: its exit hook must not write to a wake-up pipe the manager closes
+        concurrent.futures.process._threads_wakeups.pop(manager, None)
