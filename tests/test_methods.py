@@ -24,7 +24,7 @@ from magchain.solve.continuation import continue_to, solve_path
 from magchain.solve.fastcall import DenseCall
 from magchain.solve.forward import ForwardSolver, SolverOptions, reach_box
 from magchain.solve.methods import DEFAULT_METHOD, METHODS, check_method, make_method
-from magchain.solve.newton import NEWTON_STATUS
+from magchain.solve.newton import DESCENT_STATUS, NEWTON_STATUS
 from magchain.solve.stability import reduced_hessian
 
 VALIDATION = Path(__file__).resolve().parents[1] / "problems" / "validation_down.toml"
@@ -174,6 +174,25 @@ def test_newton_step_from_the_saddle_reports_it_and_escape_leaves_it(methods4):
     out = solver.solve(p, saddle.x, saddle.lam_g)
     assert out.success and out.stable and out.escaped_saddle
     assert out.energy["total"] < saddle.energy["total"]
+
+
+def test_newton_escape_by_descent_reaches_the_minimum_of_the_ipopt_escape(methods4):
+    """The Newton method leaves a saddle by the projected descent, IPOPT by a cold solve from
+    the same perturbed points: the same minimum (the field along the axis: any turn about it)."""
+    newton, ipopt = methods4["newton"], methods4["ipopt"]
+    p = _params(0.05, 180.0, gravity=False)
+    saddle = ipopt.solve(p, escape=False)
+    by_descent = newton.solve(p, saddle.x, saddle.lam_g)
+    by_ipopt = ipopt.solve(p, saddle.x, saddle.lam_g)
+    assert by_descent.escaped_saddle and by_ipopt.escaped_saddle
+    assert by_descent.status == DESCENT_STATUS and by_ipopt.status != DESCENT_STATUS
+    assert by_descent.stable and by_ipopt.stable
+    assert by_descent.energy["total"] == pytest.approx(by_ipopt.energy["total"], rel=1e-9)
+    assert by_descent.min_eigenvalue == pytest.approx(by_ipopt.min_eigenvalue, rel=1e-6)
+    a, b = by_descent.positions, by_ipopt.positions  # the shape, up to a turn about the axis
+    np.testing.assert_allclose(a[:, 0], b[:, 0], atol=1e-9)
+    radial = [np.linalg.norm(q[:, 1:], axis=1) for q in (a, b)]
+    np.testing.assert_allclose(radial[0], radial[1], atol=1e-9)
 
 
 # -- Newton steps ------------------------------------------------------------------------------

@@ -81,6 +81,10 @@ class SolverOptions:
         when neither direction leads to a stable shape, ten times that is tried.
     escape_max_iter : int
         Iteration limit of each solve that leaves a saddle (IPOPT-based methods).
+    escape_descent_max_iter : int
+        Newton method: iterations of the projected Newton descent that leaves a saddle, tried
+        before the IPOPT escape solve (the fall from a saddle to the next minimum is a long
+        path, which IPOPT from a perturbed point crosses in thousands of iterations).
     feasibility_tol : float
         Largest constraint violation (scaled) accepted as converged.
     reach_box : bool
@@ -111,6 +115,7 @@ class SolverOptions:
     warm_mu: float = 1e-7
     escape_step: float = 0.1
     escape_max_iter: int = 3000
+    escape_descent_max_iter: int = 300
     feasibility_tol: float = 1e-7
     reach_box: bool = True
     newton_tol: float = 1e-10
@@ -594,15 +599,26 @@ class ForwardSolver:
         for size in (self.options.escape_step, 10.0 * self.options.escape_step):
             best: tuple[NlpOutcome, StabilityVerdict] | None = None
             for sign in (1.0, -1.0):
-                cand = self._nlp_solve(p, out.x + sign * size * unit, None, False, escape=True)
-                if not cand.ok:
+                found = self._escape_from(p, out.x + sign * size * unit)
+                if found is None:
                     continue
-                vt = self.stability(cand.x, p, cand.lam_g)
+                cand, vt = found
                 if vt.stable and (best is None or cand.f < best[0].f - 1e-12):
                     best = (cand, vt)
             if best is not None:
                 return best
         return None
+
+    def _escape_from(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64]
+    ) -> tuple[NlpOutcome, StabilityVerdict] | None:
+        """One solve of the saddle escape from the perturbed point ``x0`` (scaled): the solved
+        point and its stability verdict, or None when the solve failed. Here: IPOPT with the
+        escape iteration limit."""
+        cand = self._nlp_solve(p, x0, None, False, escape=True)
+        if not cand.ok:
+            return None
+        return cand, self.stability(cand.x, p, cand.lam_g)
 
     def with_options(self, **changes: Any) -> ForwardSolver:
         """A new solver of the same model and method with some options changed."""

@@ -112,10 +112,15 @@ class NewtonSolver(ForwardSolver):
         return NlpOutcome(x, lam, f, True, status, iterations), verdict, shape
 
     def descend(
-        self, p: NDArray[np.float64], x0: NDArray[np.float64], certify: bool = False
+        self,
+        p: NDArray[np.float64],
+        x0: NDArray[np.float64],
+        certify: bool = False,
+        max_iter: int | None = None,
     ) -> tuple[Found | None, str]:
         """Projected Newton descent (:mod:`magchain.solve.descent`) from ``x0``, for a solve
-        without multipliers; returns as :meth:`newton`.
+        without multipliers; returns as :meth:`newton` (``max_iter``: the iteration limit,
+        ``descent_max_iter`` when None).
 
         The result must satisfy every inequality and pass the stability test (a certificate
         when ``certify``); otherwise the reason is returned, and :meth:`solve` hands the solve
@@ -143,7 +148,7 @@ class NewtonSolver(ForwardSolver):
             objective,
             hessian,
             tol=o.newton_tol,
-            max_iter=o.descent_max_iter,
+            max_iter=o.descent_max_iter if max_iter is None else max_iter,
             max_step=o.descent_max_step,
             slack_tol=o.feasibility_tol,
         )
@@ -158,6 +163,18 @@ class NewtonSolver(ForwardSolver):
         if not verdict.stable:
             return None, "descent: not a minimum"
         return self._found(d.x, lam, p, verdict, DESCENT_STATUS, d.iterations, shape), ""
+
+    def _escape_from(
+        self, p: NDArray[np.float64], x0: NDArray[np.float64]
+    ) -> tuple[NlpOutcome, StabilityVerdict] | None:
+        """The saddle escape's solve from ``x0``: the projected Newton descent first (a stable
+        minimum in tens of iterations where IPOPT takes thousands), IPOPT when the descent does
+        not apply or gives up (a contact on the way, no convergence)."""
+        if self.descent_applies:
+            found, _ = self.descend(p, x0, max_iter=self.options.escape_descent_max_iter)
+            if found is not None:
+                return found[0], found[1]
+        return super()._escape_from(p, x0)
 
     def newton(
         self,
