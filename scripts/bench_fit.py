@@ -16,8 +16,11 @@ solve`` would, shared by both fits (solved once, before the timing, for each).
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -88,6 +91,17 @@ def fd_fit():
     return pr, ls, theta, t_first, solves_first, elapsed
 
 
+def command_line_fit() -> tuple[float, dict]:
+    """Wall time and JSON of ``magchain fit`` on the shipped example, in a new process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "fit.json"
+        cmd = [sys.executable, "-m", "magchain.cli", "fit", "problems/validation_fit.toml"]
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+        t0 = time.perf_counter()
+        subprocess.run([*cmd, "--out", str(out), "--quiet"], cwd=ROOT, env=env, check=True)
+        return time.perf_counter() - t0, json.loads(out.read_text())
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "bench" / "fit.md"))
@@ -96,6 +110,7 @@ def main(argv=None) -> int:
     t_run = time.perf_counter()
     pr, res, t_first, solves_first, t_ift = ift_fit()
     pr_fd, ls, theta_fd, t_first_fd, _, t_fd = fd_fit()
+    t_cli, cli = command_line_fit()
     ift_iters = res.iterations
     ift_sweeps = pr.evaluations - 1  # after the first
     fd_sweeps = pr_fd.evaluations - 1
@@ -123,14 +138,20 @@ def main(argv=None) -> int:
             "scene's values (0.5 mm, 1.48 T; the data were made at 0.65 mm, 1.43 T). "
             f"The first sweep, the scene solved step by step as `magchain solve` does, took "
             f"{t_first:.2f} s and {solves_first} forward solves (IFT run; "
-            f"{t_first_fd:.2f} s in the finite-difference run), most of it the up, psi = 30 deg "
-            "step, where the chain falls off the upward branch (a snap, found by "
-            "continuation's subdivision and saddle escape). Every later sweep continues each "
+            f"{t_first_fd:.2f} s in the finite-difference run), the model's build included; "
+            "in its up, psi = 30 deg step the chain falls off the upward branch (a snap, found "
+            "by continuation's subdivision, left by the saddle escape). Every later sweep "
+            "continues each "
             "step from the best shapes so far and costs a fraction of it: a *sweep* below is "
             "one evaluation of all eight steps. Per iteration: the fit's time after the first "
             "sweep over its least-squares iterations (Jacobian evaluations).",
             "",
             *rows,
+            "",
+            f"The shipped four-parameter example as a user runs it, `magchain fit "
+            f"problems/validation_fit.toml` (start to exit, a new process): {t_cli:.2f} s, "
+            f"{cli['iterations']} iterations, {cli['evaluations']} sweeps, status "
+            f"`{cli['status']}`.",
             "",
             f"IFT estimate: skin wall {1e3 * thick:.4f} ± "
             f"{1e3 * res.std('robot.skin_thickness')[0]:.4f} mm, magnet remanence {br:.4f} ± "
