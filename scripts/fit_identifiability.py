@@ -189,13 +189,14 @@ def main(argv=None) -> int:
             "magnet.remanence": {"lower": 1.2, "upper": 1.6},
             "magnet.offset": {"lower": [-0.01, 0.0, -0.01], "upper": [0.01, 0.0, 0.01]},
         }
-        z = []
+        z, converged = [], 0
         for seed in range(args.draws):
             rng = np.random.default_rng(1000 + seed)
             noisy = [camera_centreline(eq.positions, eq.tip, rng) for eq in shapes]
             res = fit(scene, noisy, shipped)
             if res.status != "converged":
                 continue
+            converged += 1
             for est in res.parameters:  # the truth is the scene's value, the start
                 held = est.std == 0.0
                 z.extend(((est.value - est.start) / np.where(held, 1.0, est.std))[~held])
@@ -205,6 +206,8 @@ def main(argv=None) -> int:
             f"### Check: {args.draws} fits of the shipped set to noisy data made at the scene's "
             "values",
             "",
+            f"{converged} of {args.draws} fits converged (seeds 1000 on; each starts at the "
+            "truth, so this checks the reported uncertainty, not the basin of convergence). "
             "(estimate − truth) / reported std over all components: RMS "
             f"{np.sqrt(np.mean(z**2)):.2f} (1 when calibrated), largest |z| "
             f"{np.max(np.abs(z)):.2f}, {z.size} values.",

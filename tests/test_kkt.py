@@ -12,7 +12,7 @@ import scipy.sparse.linalg
 from magchain.bench.loads import uniform_path
 from magchain.solve import stability
 from magchain.solve.continuation import solve_path
-from magchain.solve.kkt import constrained_response, kkt_factor
+from magchain.solve.kkt import constrained_response, independent_rows, kkt_factor
 from magchain.solve.stability import (
     CERTIFY_MIN_NX,
     SPARSE_MIN_NX,
@@ -129,3 +129,16 @@ def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monke
         np.testing.assert_allclose(f.positions, s.positions, atol=1e-9)
         assert np.isfinite(f.min_eigenvalue)
         assert f.min_eigenvalue == pytest.approx(s.min_eigenvalue, rel=1e-6)
+
+
+def test_independent_rows_drop_duplicates_and_combinations(rng):
+    """Two wall planes through one node give equal rows; a combination of rows is dependent
+    too: the rows kept span the same space, and are independent."""
+    a = rng.normal(size=(4, 9))
+    rows = np.vstack([a, a[1], 2.0 * a[0] - a[3]])
+    keep = independent_rows(rows)
+    assert keep.size == 4 and np.all(np.diff(keep) > 0)
+    assert np.linalg.matrix_rank(rows[keep]) == 4
+    np.testing.assert_allclose(rows @ np.linalg.pinv(rows[keep]) @ rows[keep], rows, atol=1e-10)
+    np.testing.assert_array_equal(independent_rows(a), np.arange(4))
+    assert independent_rows(np.zeros((0, 9))).size == 0

@@ -298,6 +298,24 @@ def test_clamp_parameter_is_the_insertion():
     assert replace(nav.insertion, stop=0.02).stop == 0.02
 
 
+def test_newton_insertion_through_contact_changes_equals_ipopt():
+    """The shipped 90 deg channel over the first contacts with the plate and the bend: the
+    Newton method (active-set updates, dependent wall rows, legs subdivided before IPOPT is
+    called) gives IPOPT's shapes and insertion forces, and IPOPT solves only a few legs."""
+    nav = load_navigation(PROBLEMS / "channel_90.toml")
+    nav = replace(nav, insertion=replace(nav.insertion, stop=0.021, stop_when_entered=False))
+    by_newton, by_ipopt = ins.insert(nav), ins.insert(nav, method="ipopt")
+    assert len(by_newton.steps) == len(by_ipopt.steps) == 13
+    for a, b in zip(by_newton.steps, by_ipopt.steps, strict=True):
+        assert a.equilibrium.success and a.equilibrium.stable
+        np.testing.assert_allclose(a.equilibrium.positions, b.equilibrium.positions, atol=1e-9)
+        assert a.insertion_force == pytest.approx(b.insertion_force, rel=1e-6, abs=1e-9)
+    statuses = [step.equilibrium.status for step in by_newton.steps]
+    assert statuses.count("Newton_Converged") >= 10  # 9 without the subdivision, 0 without
+    # the independent rows
+    assert any(step.equilibrium.substeps > 1 for step in by_newton.steps)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("angle", [90, 120, 135, 150, 165])
 def test_shipped_channels_keep_every_node_inside(angle):

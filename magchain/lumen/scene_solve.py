@@ -26,9 +26,9 @@ from .walls import node_radii, with_walls
 
 __all__ = ["lumen_solver", "solve_in_lumen"]
 
-WALL_OPTIONS = {"newton_active_updates": 3}
+WALL_OPTIONS = {"newton_active_updates": 3, "newton_subdivide": True}
 """Solver options of solves in a lumen: contacts open and close often along a path, and a Newton
-step retried on the updated active set is far cheaper than IPOPT."""
+step retried on the updated active set, or on half the load change, is far cheaper than IPOPT."""
 
 _CACHE: dict[tuple[Any, ...], tuple[Any, Any]] = {}
 

@@ -4,7 +4,9 @@ Equilibria are not unique, so a shape depends on the history of the loads (hyste
 snap-through). Each step starts from the previous shape and multipliers (IPOPT warm start). A
 step whose shape moves more than ``jump_tol`` (in units of the model length, e.g. the sphere
 diameter) is subdivided in the loads; when the jump survives down to legs of ``2**-max_depth`` of
-the step the branch has ended at a fold: the step is accepted and flagged as a snap.
+the step the branch has ended at a fold: the step is accepted and flagged as a snap. With the
+solver option ``newton_subdivide``, a leg the Newton method gives up on is subdivided the same
+way, and only the shortest legs go to IPOPT.
 """
 
 from __future__ import annotations
@@ -118,10 +120,13 @@ def continue_to(
     min_span = 2.0**-opts.max_depth
     state = {"solves": 0, "snap": False, "ended": False}
 
-    def solve(s, eq, escape):
+    newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
+
+    def solve(s, eq, escape, fallback=True):
         state["solves"] += 1
         p = pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
-        return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape, certify=True)
+        kw = {} if fallback else {"fallback": False}
+        return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape, certify=True, **kw)
 
     def parts(sol, moved, span):
         most = int(np.floor(span / min_span + 1e-9))
@@ -133,7 +138,8 @@ def continue_to(
         return max(2, min(want, most))
 
     def leg(sa, eq, sb, rate):
-        sol = solve(sb, eq, False)
+        divisible = sb - sa >= 2.0 * min_span - 1e-12
+        sol = solve(sb, eq, False, fallback=not (newton_first and divisible))
         moved = _moved(sol, eq, length) if sol.success else np.inf
         if sol.success and sol.stable and moved <= opts.jump_tol:
             return sol

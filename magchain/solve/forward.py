@@ -42,6 +42,7 @@ from .stability import StabilityVerdict, reduced_hessian_test
 from .threads import single_threaded
 
 __all__ = [
+    "GAVE_UP_STATUS",
     "REACH_MARGIN",
     "ForwardSolver",
     "Found",
@@ -54,6 +55,9 @@ __all__ = [
 ]
 
 _ONE = np.ones(1)
+GAVE_UP_STATUS = "Own_Solve_Gave_Up"
+"""``Equilibrium.status`` of a solve asked not to fall back to IPOPT whose method's own solve
+gave up (:meth:`ForwardSolver.solve` with ``fallback=False``)."""
 REACH_MARGIN = 0.5
 """Margin of the reach box beyond the straight configuration, in model lengths."""
 
@@ -106,6 +110,12 @@ class SolverOptions:
     descent_max_step : float
         Newton method, solves without multipliers: largest change of a scaled variable in one
         iteration (longer steps are shortened, not refused).
+    newton_subdivide : bool
+        Newton method in continuation (:func:`magchain.solve.continuation.continue_to`): a leg
+        Newton gives up on is subdivided, and IPOPT solves only legs of the shortest length
+        (default False: IPOPT solves the leg at once). Solves in a lumen set it: there a leg
+        Newton cannot take is usually one where contacts change, which half the load change
+        takes Newton through for a fraction of an IPOPT solve.
     """
 
     tol: float = 1e-10
@@ -124,6 +134,7 @@ class SolverOptions:
     newton_active_updates: int = 0
     descent_max_iter: int = 60
     descent_max_step: float = 4.0
+    newton_subdivide: bool = False
 
     def ipopt(self, warm: bool) -> dict[str, Any]:
         """The nlpsol options dictionary."""
@@ -496,6 +507,7 @@ class ForwardSolver:
         stability: bool = True,
         escape: bool = True,
         certify: bool = False,
+        fallback: bool = True,
     ) -> Equilibrium:
         """Minimize the energy for parameters ``p``.
 
@@ -518,6 +530,9 @@ class ForwardSolver:
         certify : bool
             Only the stability verdict is needed, not the eigenvalue: a stable result may carry
             ``min_eigenvalue`` NaN (certified, :mod:`magchain.solve.stability`).
+        fallback : bool
+            When the method's own solve gives up, solve by IPOPT; False: return the failure
+            (status :data:`GAVE_UP_STATUS`, ``extra["fallback"]`` the reason) instead.
         """
         t0 = time.perf_counter()
         p = np.asarray(p, dtype=float)
@@ -529,6 +544,11 @@ class ForwardSolver:
         if found is not None:
             out, verdict, shape = found
             return self._finish(p, out, t0, True, False, verdict=verdict, shape=shape)
+        if not fallback and extra is not None:  # the own solve gave up; no IPOPT wanted
+            gave_up = NlpOutcome(
+                x0, np.zeros(self.model.lbg.shape[0]), float("nan"), False, GAVE_UP_STATUS, 0
+            )
+            return self._finish(p, gave_up, t0, False, False, extra=extra)
         out = self._nlp_solve(p, x0, lam_g0, warm)
         return self._finish(p, out, t0, stability, escape, extra=extra, certify=certify)
 

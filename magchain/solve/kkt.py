@@ -26,13 +26,37 @@ from scipy.linalg import lapack
 
 from .stability import certify_stable, null_space, sparse_hessian
 
-__all__ = ["constrained_response", "dense_kkt_factor", "kkt_factor", "null_space_response"]
+__all__ = [
+    "constrained_response",
+    "dense_kkt_factor",
+    "independent_rows",
+    "kkt_factor",
+    "null_space_response",
+]
 
 
 def _singular(pivots: NDArray[np.float64]) -> bool:
     """Whether the pivots of an LU factorization say the matrix is numerically singular."""
     d = np.abs(pivots)
     return not np.all(np.isfinite(d)) or d.min() <= 1e-13 * max(d.max(), 1.0)
+
+
+RANK_RTOL = 1e-10
+"""A row whose part outside the span of the rows kept before it is below this fraction of the
+largest row is linearly dependent on them (:func:`independent_rows`)."""
+
+
+def independent_rows(a: NDArray[np.float64]) -> NDArray[np.intp]:
+    """Indices (ascending) of a largest set of linearly independent rows of ``a`` (na, nx), by
+    a QR factorization of aᵀ with column pivoting; the rows left out are combinations of the
+    rows kept (to :data:`RANK_RTOL`). Two wall planes through one node (the floor of two
+    segments of a bend, both active in the piece that holds the corner) are such a pair."""
+    if a.shape[0] == 0:
+        return np.arange(0)
+    r, piv = scipy.linalg.qr(a.T, mode="r", pivoting=True)
+    d = np.abs(np.diag(r))
+    rank = int(np.count_nonzero(d > RANK_RTOL * max(float(d[0]), 1e-300)))
+    return np.sort(piv[:rank])
 
 
 def kkt_factor(

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
-from .kkt import kkt_factor
+from .kkt import independent_rows, kkt_factor
 from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
 
 __all__ = ["DESCENT_STATUS", "NEWTON_STATUS", "NewtonSolver"]
@@ -244,6 +244,12 @@ class NewtonSolver(ForwardSolver):
         lam[~active] = 0.0
         idx = np.flatnonzero(active)
         lu = kkt_factor(hess, jac[idx])
+        if lu is None:  # dependent active rows: Newton on an independent subset of them
+            keep = idx[independent_rows(jac[idx])]
+            if keep.size < idx.size:
+                lam[np.setdiff1d(idx, keep)] = 0.0  # the kept rows take the whole force
+                idx = keep
+                lu = kkt_factor(hess, jac[idx])
         if lu is None:
             return None, "singular KKT matrix", None
         last = np.inf
