@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .navigation.insertion import InsertionRun, insert
 from .navigation.output import navigation_json
-from .navigation.scene_io import load_navigation
+from .navigation.scene_io import load_navigation, parse_navigation
 from .navigation.settings import NavigationScene
 from .solve.methods import DEFAULT_METHOD
 
@@ -66,7 +66,7 @@ class NavigationResult:
 
 
 def navigate(
-    scene: NavigationScene | str | Path,
+    scene: NavigationScene | Mapping[str, Any] | str | Path,
     *,
     method: str = DEFAULT_METHOD,
     progress: Callable[[int, int], None] | None = None,
@@ -75,12 +75,20 @@ def navigate(
 
     Parameters
     ----------
-    scene : NavigationScene or path
-        A navigation scene, or the path of its TOML file.
+    scene : NavigationScene, mapping or path
+        A navigation scene; its tables as a mapping, keyed as in a scene file (``robot``,
+        ``lumen``, ``insertion``, ``tube``, ``steer``, ``field`` or ``magnet``, ...), checked
+        as a file is (:class:`magchain.InputError` naming the key); or the path of its TOML
+        file.
     method : str
         Forward method (:mod:`magchain.solve.methods`).
     progress : callable or None
         ``progress(done, total)`` after each inserted length.
     """
-    nav = scene if isinstance(scene, NavigationScene) else load_navigation(scene)
+    if isinstance(scene, NavigationScene):
+        nav = scene
+    elif isinstance(scene, Mapping):
+        nav = parse_navigation(scene)
+    else:
+        nav = load_navigation(scene)
     return NavigationResult(insert(nav, method=method, progress=progress))

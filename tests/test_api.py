@@ -347,3 +347,25 @@ def test_lumen_scene_in_code_keeps_the_spheres_inside():
     with pytest.raises(mc.InputError) as info:
         mc.Lumen(branches=lumen.branches, cross_section="square")
     assert info.value.key == "cross_section"
+
+
+def test_navigate_from_a_mapping_is_the_command_line_run(tmp_path):
+    """``mc.navigate`` on a scene's tables (a shortened 90 deg channel insertion) gives the
+    JSON ``magchain navigate --out`` writes for the same scene file; bad values name the key."""
+    import tomllib
+
+    from test_navigate import _write
+
+    data = tomllib.loads((PROBLEMS / "channel_90.toml").read_text())
+    data["insertion"] = {"start": 0.015, "stop": 0.016, "step": 0.5e-3}
+    result = mc.navigate(data)
+    assert result.status == "missed" and len(result.steps) == 3
+    code, text = _cli_json(tmp_path, "navigate", str(_write(tmp_path, data)), "--no-progress")
+    assert code == 1
+    assert _untimed(result.to_json()) == _untimed(text)
+    assert result.plot().axes
+    bad = copy.deepcopy(data)
+    bad["insertion"]["step"] = -1e-3
+    with pytest.raises(mc.InputError) as err:
+        mc.navigate(bad)
+    assert err.value.key == "insertion.step"
