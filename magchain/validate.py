@@ -29,6 +29,7 @@ __all__ = [
     "non_negative",
     "one_of",
     "positive",
+    "positive_in_range",
     "string",
     "unit_vector",
     "vector3",
@@ -70,6 +71,7 @@ RANGES: dict[str, Quantity] = {
     "thickness": Quantity("a thickness", "m", 1e-7, 1.0, zero=True),
     "coordinate": Quantity("a coordinate", "m", -100.0, 100.0),
     "distance": Quantity("a distance", "m", 1e-6, 100.0),
+    "path_length": Quantity("a path length", "m", 1e-6, 100.0, zero=True),
     "modulus": Quantity("a Young's modulus", "Pa", 1.0, 1e12),
     "skin_modulus": Quantity("a Young's modulus", "Pa", 1.0, 1e12, zero=True),
     "flux_density": Quantity("a flux density", "T", 0.0, 50.0),
@@ -181,6 +183,11 @@ def in_range(key: str, value: object, kind: str) -> float:
     if not q.low <= x <= q.high:
         raise InputError(key, f"must be {q.describe()}; instead received {value!r}")
     return x
+
+
+def positive_in_range(key: str, value: object, kind: str = "size") -> float:
+    """``value`` as a float > 0 (the message of :func:`positive`) in the range of ``kind``."""
+    return in_range(key, positive(key, value), kind)
 
 
 def vector_in_range(key: str, value: object, kind: str) -> tuple[float, float, float]:

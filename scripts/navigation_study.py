@@ -7,8 +7,10 @@ designs of the same outer diameter and length through the five bifurcations (tur
 - bench/navigation_study.md and .csv: design x turning angle -> entered / missed / stuck /
   failed, peak insertion force, smallest wall clearance, time;
 - figures/navigation_study.png: the last shape of every case over its channel;
-- with --tube, a second table: the ball chain with the tube's modulus at 1/3 and 3x the assumed
-  0.3 GPa (sensitivity to the Pebax modulus the paper does not give).
+- with --tube, more tables of the ball chain: the tube's modulus at 1/3 and 3x the assumed
+  0.3 GPa, its wall at 0.2 and 0.6 mm instead of the assumed 0.4 mm (inner diameter 2.3 and
+  1.5 mm; the paper gives neither), and the insertion in 0.25 mm steps instead of 0.5 mm (how
+  much a verdict depends on the step of the quasi-static insertion and its steering).
 
 The rods follow the paper's Sec. III conventions, scaled to the ball chain's outer diameter
 D = d + 2t (sphere diameter d, skin t) and its length (base sphere centre to tip):
@@ -43,6 +45,8 @@ ANGLES = (90, 120, 135, 150, 165)
 DESIGNS = ("ball_chain", "tip_magnet_rod", "particle_rod")
 ROD_RUNG = "s15"
 TUBE_MODULI = (0.1e9, 1.0e9)
+TUBE_INNER_DIAMETERS = (2.3e-3, 1.5e-3)
+FINE_STEP = 0.25e-3
 
 
 def comparison_robot(chain: Any, design: str) -> Any:
@@ -70,8 +74,24 @@ def comparison_robot(chain: Any, design: str) -> Any:
     return ParticleRod.from_remanence(length, od, 128.2e3, 0.59, mass_per_length=2200.0 * area)
 
 
-def run_case(design: str, angle: int, tube_modulus: float | None = None) -> dict[str, Any]:
-    """Insert one design through one channel; the summary and the shapes to draw."""
+def variant_label(tube: dict[str, float], step: float | None) -> str:
+    """The table header of a ball-chain variant (tube changes, insertion step)."""
+    if "youngs_modulus" in tube:
+        return f"Ball chain, tube E = {tube['youngs_modulus'] / 1e9:.1f} GPa"
+    if "inner_diameter" in tube:
+        wall = (2.7e-3 - tube["inner_diameter"]) / 2.0
+        inner = 1e3 * tube["inner_diameter"]
+        return f"Ball chain, tube wall {1e3 * wall:.1f} mm (inner diameter {inner:.1f} mm)"
+    if step is not None:
+        return f"Ball chain, insertion steps of {1e3 * step:.2f} mm"
+    return "Designs (tube E = 0.3 GPa, wall 0.4 mm, steps of 0.5 mm)"
+
+
+def run_case(
+    design: str, angle: int, tube_change: dict[str, float] | None = None, step: float | None = None
+) -> dict[str, Any]:
+    """Insert one design through one channel (the tube's values changed by ``tube_change``,
+    the insertion step ``step`` when given); the summary and the shapes to draw."""
     from magchain.navigation.insertion import insert
     from magchain.navigation.scene_io import load_navigation
     from magchain.scene import ModelSettings
@@ -81,8 +101,9 @@ def run_case(design: str, angle: int, tube_modulus: float | None = None) -> dict
     scene = nav.scene
     if design != "ball_chain":
         scene = replace(scene, robot=robot, model=ModelSettings(ROD_RUNG))
-    tube = nav.tube if tube_modulus is None else replace(nav.tube, youngs_modulus=tube_modulus)
-    nav = replace(nav, scene=scene, tube=tube)
+    tube = replace(nav.tube, **(tube_change or {}))
+    insertion = nav.insertion if step is None else replace(nav.insertion, step=step)
+    nav = replace(nav, scene=scene, tube=tube, insertion=insertion)
     t0 = time.perf_counter()
     run = insert(nav)
     elapsed = time.perf_counter() - t0
@@ -97,7 +118,10 @@ def run_case(design: str, angle: int, tube_modulus: float | None = None) -> dict
     return {
         "design": design,
         "angle": angle,
+        "variant": variant_label(tube_change or {}, step),
         "tube_modulus": tube.youngs_modulus,
+        "tube_inner_diameter": tube.inner_diameter,
+        "step": insertion.step,
         "status": run.status,
         "steps": len(run.steps),
         "inserted": last.inserted,
@@ -204,7 +228,9 @@ def _figure(rows: list[dict[str, Any]], path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--tube", action="store_true", help="also the tube-modulus sensitivity")
+    parser.add_argument(
+        "--tube", action="store_true", help="also the tube and insertion-step sensitivity"
+    )
     parser.add_argument("--designs", nargs="*", default=list(DESIGNS))
     parser.add_argument("--angles", nargs="*", type=int, default=list(ANGLES))
     parser.add_argument("--out", default=str(ROOT / "bench" / "navigation_study"))
@@ -216,16 +242,21 @@ def main(argv: list[str] | None = None) -> int:
     from magchain.executor import make_executor
     from magchain.outputs import write_text
 
-    cases = [(d, a, None) for d in args.designs for a in args.angles]
+    cases: list[tuple[Any, ...]] = [(d, a) for d in args.designs for a in args.angles]
+    variants: list[tuple[dict[str, float], float | None]] = []
     if args.tube:
-        cases += [("ball_chain", a, e) for e in TUBE_MODULI for a in args.angles]
+        variants += [({"youngs_modulus": e}, None) for e in TUBE_MODULI]
+        variants += [({"inner_diameter": i}, None) for i in TUBE_INNER_DIAMETERS]
+        variants += [({}, FINE_STEP)]
+        cases += [("ball_chain", a, t, st) for t, st in variants for a in args.angles]
     t0 = time.perf_counter()
     with make_executor(args.workers) as pool:
         futures = [pool.submit(run_case, *c) for c in cases]
         rows = [f.result() for f in futures]
     wall = time.perf_counter() - t0
     load = os.getloadavg()
-    main_rows = [r for r in rows if r["tube_modulus"] == 0.3e9]
+    main_label = variant_label({}, None)
+    main_rows = [r for r in rows if r["variant"] == main_label]
     text = [
         "Generated by `python scripts/navigation_study.py"
         + (" --tube" if args.tube else "")
@@ -236,16 +267,18 @@ def main(argv: list[str] | None = None) -> int:
         "Each cell: status; peak insertion force; smallest wall clearance (node surface to wall, "
         "0: touching); peak wall force on one node.",
         "",
-        _table(main_rows, "Designs (tube E = 0.3 GPa)"),
+        _table(main_rows, main_label),
     ]
-    for e in TUBE_MODULI if args.tube else ():
-        sub = [r for r in rows if r["tube_modulus"] == e]
-        text += ["", _table(sub, f"Ball chain, tube E = {e / 1e9:.1f} GPa")]
+    for t, st in variants:
+        label = variant_label(t, st)
+        text += ["", _table([r for r in rows if r["variant"] == label], label)]
     write_text(Path(args.out).with_suffix(".md"), "\n".join(text) + "\n")
     keys = [
         "design",
         "angle",
         "tube_modulus",
+        "tube_inner_diameter",
+        "step",
         "status",
         "steps",
         "inserted",

@@ -262,6 +262,32 @@ def test_navigate_cli_on_a_shipped_channel(tmp_path, capsys):
         ({"steer": None}, "steer"),
         ({"field": None}, "steer.policy"),
         ({"steps": [{"field": {"direction": [0.0, 1.0, 0.0]}}]}, "steps[0].inserted"),
+        # values outside any meaningful range (they would overflow or hang the solvers)
+        ({"tube": {**TUBE, "youngs_modulus": 1e300}}, "tube.youngs_modulus"),
+        ({"insertion": {"start": 0.008, "stop": 1e300, "step": 1e-3}}, "insertion.stop"),
+        ({"insertion": {"start": 0.008, "stop": 0.014, "step": 1e300}}, "insertion.step"),
+        ({"insertion": {"start": 0.0, "stop": 90.0, "step": 1e-6}}, "insertion.step"),
+        ({"insertion": {"start": 0.008, "stop": 5.0, "step": 1e-3}}, "insertion.stop"),
+        ({"steer": {"target": "side", "strength": 1e300}}, "steer.strength"),
+        (
+            {
+                "lumen": {
+                    **CHANNEL,
+                    "width": 1e300,
+                    "branches": [{"name": "main", "points": [[-0.02, 0, 0], [0.02, 0, 0]]}],
+                }
+            },
+            "lumen.width",
+        ),
+        (
+            {
+                "lumen": {
+                    **CHANNEL,
+                    "branches": [{"name": "main", "points": [[-0.02, 0, 0], [1e300, 0, 0]]}],
+                }
+            },
+            "lumen.branches[0].points[1][0]",
+        ),
     ],
     ids=lambda v: v if isinstance(v, str) else None,
 )

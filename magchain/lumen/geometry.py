@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
-from ..validate import finite, positive, string, unit_vector
+from ..validate import in_range, positive_in_range, string, unit_vector
 
 __all__ = [
     "CROSS_SECTIONS",
@@ -224,7 +224,7 @@ class Branch:
             vals = list(row)
             if len(vals) != 3:
                 raise InputError(f"points[{i}]", f"must have 3 components; instead {len(vals)}")
-            arr[i] = [finite(f"points[{i}][{j}]", v) for j, v in enumerate(vals)]
+            arr[i] = [in_range(f"points[{i}][{j}]", v, "coordinate") for j, v in enumerate(vals)]
         lengths = np.linalg.norm(np.diff(arr, axis=0), axis=1)
         for j, ln in enumerate(lengths):
             if ln < MIN_SEGMENT:
@@ -243,7 +243,7 @@ class Branch:
                 raise InputError(
                     "radii", f"must give one radius per point ({len(arr)}); instead {len(vals)}"
                 )
-            r = np.array([positive(f"radii[{i}]", v) for i, v in enumerate(vals)])
+            r = np.array([positive_in_range(f"radii[{i}]", v) for i, v in enumerate(vals)])
             r.setflags(write=False)
             object.__setattr__(self, "radii", r)
 
@@ -411,8 +411,8 @@ class Lumen:
                 raise InputError("width", "missing (a rectangle cross-section needs it)")
             if self.height is None:
                 raise InputError("height", "missing (a rectangle cross-section needs it)")
-            object.__setattr__(self, "width", positive("width", self.width))
-            object.__setattr__(self, "height", positive("height", self.height))
+            object.__setattr__(self, "width", positive_in_range("width", self.width))
+            object.__setattr__(self, "height", positive_in_range("height", self.height))
             if self.diameter is not None:
                 raise InputError("diameter", "is for circle cross-sections")
             for i, b in enumerate(branches):
@@ -423,7 +423,7 @@ class Lumen:
                 if getattr(self, key) is not None:
                     raise InputError(key, "is for rectangle cross-sections")
             if self.diameter is not None:
-                object.__setattr__(self, "diameter", positive("diameter", self.diameter))
+                object.__setattr__(self, "diameter", positive_in_range("diameter", self.diameter))
             for i, b in enumerate(branches):
                 if b.radii is None and self.diameter is None:
                     raise InputError(

@@ -167,6 +167,10 @@ class _Built:
     tube_energy: ca.Function | None
 
 
+MAX_TUBE_SEGMENTS = 300
+"""Most tube segments in the lumen: each adds three unknowns to every dense factorization."""
+
+
 def _build(nav: NavigationScene, method: str, options: SolverOptions | None) -> _Built:
     from ..lumen.walls import node_radii, with_walls
 
@@ -195,6 +199,13 @@ def _build(nav: NavigationScene, method: str, options: SolverOptions | None) -> 
         h = nav.tube.segment_length or base_model.length_scale
         inside = max(nav.insertion.stop - l_rob, 0.0)
         n_seg = math.ceil(inside / h - 1e-9) + TUBE_MARGIN
+        if n_seg > MAX_TUBE_SEGMENTS:
+            raise InputError(
+                "insertion.stop",
+                f"puts {inside:.4g} m of tube into the lumen: {n_seg} tube segments of "
+                f"{h:.4g} m, more than the {MAX_TUBE_SEGMENTS} a solve handles in reasonable "
+                "time (insert less, or set a longer tube.segment_length)",
+            )
         lengths = np.full(n_seg, h)
         model = mount_on_tube(base_model, lengths, nav.tube.bending_stiffness, nav.tube.radius)
         radii = np.concatenate([radii_robot, np.full(n_seg + 1, nav.tube.radius)])

@@ -12,7 +12,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import InputError
-from ..validate import non_negative, positive, string, unit_vector
+from ..validate import (
+    RANGES,
+    in_range,
+    non_negative,
+    positive_in_range,
+    string,
+    unit_vector,
+)
 
 __all__ = [
     "DEFAULT_STEER_STRENGTH",
@@ -58,11 +65,13 @@ class Tube:
     segment_length: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "outer_diameter", positive("outer_diameter", self.outer_diameter))
         object.__setattr__(
-            self, "inner_diameter", non_negative("inner_diameter", self.inner_diameter)
+            self, "outer_diameter", positive_in_range("outer_diameter", self.outer_diameter)
         )
-        object.__setattr__(self, "youngs_modulus", positive("youngs_modulus", self.youngs_modulus))
+        inner = non_negative("inner_diameter", self.inner_diameter)
+        object.__setattr__(self, "inner_diameter", in_range("inner_diameter", inner, "thickness"))
+        modulus = positive_in_range("youngs_modulus", self.youngs_modulus, "modulus")
+        object.__setattr__(self, "youngs_modulus", modulus)
         if self.inner_diameter >= self.outer_diameter:
             raise InputError(
                 "inner_diameter",
@@ -71,7 +80,7 @@ class Tube:
             )
         if self.segment_length is not None:
             object.__setattr__(
-                self, "segment_length", positive("segment_length", self.segment_length)
+                self, "segment_length", positive_in_range("segment_length", self.segment_length)
             )
 
     @property
@@ -106,9 +115,10 @@ class InsertionSettings:
     stop_when_entered: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", non_negative("start", self.start))
-        object.__setattr__(self, "stop", positive("stop", self.stop))
-        object.__setattr__(self, "step", positive("step", self.step))
+        start = non_negative("start", self.start)
+        object.__setattr__(self, "start", in_range("start", start, "path_length"))
+        object.__setattr__(self, "stop", positive_in_range("stop", self.stop, "distance"))
+        object.__setattr__(self, "step", positive_in_range("step", self.step, "distance"))
         if not isinstance(self.stop_when_entered, bool):
             raise InputError(
                 "stop_when_entered", f"must be true or false; instead {self.stop_when_entered!r}"
@@ -116,6 +126,13 @@ class InsertionSettings:
         if self.stop <= self.start:
             raise InputError(
                 "stop", f"must be > start ({self.start!r} m); instead received {self.stop!r}"
+            )
+        most = RANGES["steps"].high
+        if (self.stop - self.start) / self.step > most:
+            raise InputError(
+                "step",
+                f"gives more than {most:g} inserted lengths from start to stop; instead "
+                f"received {self.step!r}",
             )
 
     @property
@@ -164,11 +181,13 @@ class SteerSettings:
     def __post_init__(self) -> None:
         object.__setattr__(self, "target", string("target", self.target))
         if self.strength is not None:
-            object.__setattr__(self, "strength", positive("strength", self.strength))
-        object.__setattr__(self, "lead", non_negative("lead", self.lead))
-        object.__setattr__(self, "turn", positive("turn", self.turn))
+            strength = positive_in_range("strength", self.strength, "flux_density")
+            object.__setattr__(self, "strength", strength)
+        lead = non_negative("lead", self.lead)
+        object.__setattr__(self, "lead", in_range("lead", lead, "path_length"))
+        object.__setattr__(self, "turn", positive_in_range("turn", self.turn, "distance"))
         if self.depth is not None:
-            object.__setattr__(self, "depth", positive("depth", self.depth))
+            object.__setattr__(self, "depth", positive_in_range("depth", self.depth, "distance"))
         if self.magnet_side is not None:
             object.__setattr__(self, "magnet_side", unit_vector("magnet_side", self.magnet_side))
         if self.policy not in STEER_POLICIES:
