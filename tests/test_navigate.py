@@ -342,7 +342,6 @@ def test_newton_insertion_through_contact_changes_equals_ipopt():
     assert any(step.equilibrium.substeps > 1 for step in by_newton.steps)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("angle", [90, 120, 135, 150, 165])
 def test_shipped_channels_keep_every_node_inside(angle):
     """Every step of every shipped channel: no node closer to a wall than its radius (1e-9 m),
