@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+from ..cache import BuildCache
 from ..models.factory import build_model
 from ..results import Equilibrium
 from ..scene import Scene
@@ -30,7 +31,7 @@ WALL_OPTIONS = {"newton_active_updates": 3, "newton_subdivide": True}
 """Solver options of solves in a lumen: contacts open and close often along a path, and a Newton
 step retried on the updated active set, or on half the load change, is far cheaper than IPOPT."""
 
-_CACHE: dict[tuple[Any, ...], tuple[Any, Any]] = {}
+_SOLVERS: BuildCache[tuple[Any, Any]] = BuildCache()
 
 
 def lumen_solver(
@@ -40,17 +41,17 @@ def lumen_solver(
     lumen, rung, method and options (a sampled-field rung: a RungSolver around the method)."""
     robot, lumen = scene.robot, scene.lumen
     shape = magnet_shape(scene)
-    key = (robot, id(lumen), rung, method, options, shape)
-    if key not in _CACHE:
+
+    def build() -> tuple[Any, Any]:
         model = build_model(robot, rung)
         walled = with_walls(model, lumen, node_radii(robot, model))
         walls = walled.meta["walls"]
         solver = make_method(method, walled, replace(options or SolverOptions(), **WALL_OPTIONS))
         if walls.sampled:
             solver = RungSolver(robot, solver, shape)
-        _CACHE[key] = (solver, walls, lumen)
-    solver, walls, _ = _CACHE[key]
-    return solver, walls
+        return solver, walls
+
+    return _SOLVERS.of(lumen, build, robot, rung, method, options, shape)
 
 
 def solve_in_lumen(
