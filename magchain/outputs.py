@@ -253,6 +253,14 @@ class Outputs:
 
                 plt.close(fig)
 
+    def animation(self, path: str | Path, write: Any) -> None:
+        """Stage a file that ``write(tmp)`` writes at a temporary path (e.g. a GIF) for
+        ``path``."""
+        path = Path(path)
+        with _staged(path, path.suffix) as tmp:
+            write(tmp)
+        self._staged.append((tmp, path))
+
     def commit(self) -> None:
         """Put every staged file in place, then write what was held for standard output."""
         try:
@@ -304,7 +312,5 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 150, close: bool = True) 
 def write_animation(path: str | Path, write: Any) -> None:
     """Call ``write(tmp)`` to write a file (e.g. a GIF) at a temporary path beside ``path``,
     then move it over ``path``: a failed run never leaves half a file."""
-    path = Path(path)
-    with _staged(path, path.suffix) as tmp:
-        write(tmp)
-    os.replace(tmp, path)
+    with Outputs() as out:
+        out.animation(path, write)

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ..errors import InputError
-from ..outputs import check_writable, save_figure, write_text
+from ..outputs import Outputs, check_outputs
 
 __all__ = ["register", "run"]
 
@@ -29,12 +29,13 @@ def run(args: argparse.Namespace) -> int:
     from ..api_navigation import navigate
     from ..navigation.scene_io import load_navigation
 
+    outputs = [
+        ("--out", args.out, "json"),
+        ("--plot", args.plot, "figure"),
+        ("--animate", args.animate, "animation"),
+    ]
+    check_outputs(outputs, [args.scene])
     nav = load_navigation(args.scene)
-    check_writable(args.out, "--out")
-    check_writable(args.plot, "--plot")
-    check_writable(args.animate, "--animate")
-    if args.animate and not str(args.animate).lower().endswith(".gif"):
-        raise InputError("--animate", f"must name a .gif file; instead received {args.animate!r}")
     bar = None
     progress = None
     if not args.no_progress:
@@ -53,9 +54,12 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    write_text(args.out, result.to_json())
-    if args.plot:
-        save_figure(result.plot(), args.plot)
-    if args.animate:
-        result.animate(args.animate)
+    with Outputs() as out:
+        out.text(args.out, result.to_json())
+        if args.plot:
+            out.figure(result.plot(), args.plot)
+        if args.animate:
+            from ..plots.navigation import animate_insertion
+
+            out.animation(args.animate, lambda tmp: animate_insertion(result.run, tmp))
     return 0 if result.status == "entered" else 1
