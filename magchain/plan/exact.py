@@ -35,12 +35,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
 from ..results import Equilibrium
 from ..solve.continuation import continue_to
 from ..validate import vector3
 from .planner import Planner
-from .problem import PlanState, Pose, TargetPlan
+from .problem import PlanState, Pose, TargetPlan, plan_in_turn
 
 __all__ = ["MAX_CORRECTIONS", "ExactFieldPlanner", "ExactStart"]
 
@@ -209,13 +208,4 @@ class ExactFieldPlanner:
         start: ExactStart | None = None,
     ) -> list[TargetPlan]:
         """Plan ``targets`` (shape (k, 3), m) in order, each from the previous pose and shapes."""
-        out: list[TargetPlan] = []
-        st = start or self.start_state()
-        for k, t in enumerate(targets):
-            try:
-                res = self.plan(t, st)
-            except InputError as err:
-                raise err.within(f"targets[{k}]") from None
-            out.append(res)
-            st = res.state
-        return out
+        return plan_in_turn(self.plan, targets, start or self.start_state())

@@ -8,12 +8,11 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
 from ..solve.threads import single_threaded
 from ..validate import vector3
 from .kkt import KKTMethod
 from .outer import OuterMethod
-from .problem import PlanState, Pose, TargetPlan
+from .problem import PlanState, Pose, TargetPlan, plan_in_turn
 
 __all__ = ["Planner"]
 
@@ -115,13 +114,4 @@ class Planner(OuterMethod, KKTMethod):
         start: PlanState | None = None,
     ) -> list[TargetPlan]:
         """Plan ``targets`` (shape (k, 3), m) in order, each from the previous pose and shape."""
-        out: list[TargetPlan] = []
-        st = start
-        for k, t in enumerate(targets):
-            try:
-                res = self.plan(t, st)
-            except InputError as err:
-                raise err.within(f"targets[{k}]") from None
-            out.append(res)
-            st = res.state
-        return out
+        return plan_in_turn(self.plan, targets, start)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +23,7 @@ __all__ = [
     "PlanState",
     "Pose",
     "TargetPlan",
+    "plan_in_turn",
 ]
 
 DEFAULT_METHOD = "outer"
@@ -264,3 +266,22 @@ class PlanState:
         """The chain's equilibrium at ``pose`` (``eq``; the exact-field planner's states
         name theirs the same way)."""
         return self.eq
+
+
+def plan_in_turn(
+    plan: Callable[[Any, Any], TargetPlan],
+    targets: Sequence[Sequence[float]] | NDArray[np.float64],
+    start: Any,
+) -> list[TargetPlan]:
+    """``plan(target, state)`` for every target in order, each from the state the previous plan
+    ended in (``start`` for the first); a bad target is named ``targets[k]``."""
+    out: list[TargetPlan] = []
+    st = start
+    for k, t in enumerate(targets):
+        try:
+            res = plan(t, st)
+        except InputError as err:
+            raise err.within(f"targets[{k}]") from None
+        out.append(res)
+        st = res.state
+    return out
