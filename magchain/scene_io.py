@@ -189,12 +189,7 @@ def _fit_bounds(name: str, table: Any) -> ParameterBounds:
         raise InputError(name, f"unknown parameter (estimable: {', '.join(FIT_PARAMETERS)})")
     if not isinstance(table, Mapping):
         raise InputError(name, f"must be a table {{lower = ..., upper = ...}}; got {table!r}")
-    for k in table:
-        if k not in ("lower", "upper"):
-            raise InputError(f"{name}.{k}", "unknown key (allowed: lower, upper)")
-    for k in ("lower", "upper"):
-        if k not in table:
-            raise InputError(f"{name}.{k}", "missing")
+    check_keys(table, {"lower", "upper"}, name, ("lower", "upper"))
     size = FIT_PARAMETERS[name]
     lo = _fit_components(f"{name}.lower", table["lower"], size)
     hi = _fit_components(f"{name}.upper", table["upper"], size)
@@ -211,9 +206,7 @@ def _fit_bounds(name: str, table: Any) -> ParameterBounds:
 
 def parse_fit(table: Mapping[str, Any]) -> FitSettings:
     """A :class:`FitSettings` from the ``[fit]`` table; raises InputError naming the key."""
-    for k in table:
-        if k not in ("measured", "parameters"):
-            raise InputError(k, "unknown key (allowed: measured, parameters)")
+    check_keys(table, {"measured", "parameters"}, "")
     measured = string("measured", table["measured"]) if "measured" in table else None
     params = table.get("parameters", {})
     if not isinstance(params, Mapping):

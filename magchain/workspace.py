@@ -44,6 +44,7 @@ from .scene import Base, Environment, Scene, UniformField
 from .scene_io import parse_scene, read_toml
 from .scenes.solvers import solver_for
 from .solve.continuation import ContinuationOptions, solve_path
+from .tables import check_keys
 from .validate import RANGES, count, in_range, positive, string
 
 __all__ = [
@@ -701,11 +702,7 @@ _WORKSPACE_KEYS = {
 
 
 def _settings(t: Mapping[str, Any]) -> WorkspaceSettings:
-    for k in t:
-        if k not in _WORKSPACE_KEYS:
-            raise InputError(k, f"unknown key (allowed: {', '.join(sorted(_WORKSPACE_KEYS))})")
-    if "field_strength" not in t:
-        raise InputError("field_strength", "missing")
+    check_keys(t, _WORKSPACE_KEYS, "", ("field_strength",))
     if "lengths" in t:
         if "length_step" in t or "max_length" in t:
             raise InputError("lengths", "give lengths or length_step and max_length, not both")
@@ -845,10 +842,7 @@ def parse_workspace(data: Mapping[str, Any], name: str = "workspace") -> Workspa
     """
     if "robot" in data:
         return _study_from_scene(data, name)
-    allowed = {"name", "description", "workspace", "designs"}
-    for k in data:
-        if k not in allowed:
-            raise InputError(k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    check_keys(data, {"name", "description", "workspace", "designs"}, "")
     for k in ("workspace", "designs"):
         if k not in data:
             raise InputError(k, "missing (or give a scene with a [robot] table)")

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..tables import check_keys
 from .geometry import Branch, Lumen
 
 __all__ = ["LUMEN_KEYS", "parse_lumen", "read_branch_csv"]
@@ -95,11 +96,7 @@ def read_branch_csv(path: str | Path, name: str) -> Branch:
 def _branch(t: Any, base_dir: Path | None) -> Branch:
     if not isinstance(t, Mapping):
         raise InputError("", f"must be a table; instead received {t!r}")
-    for k in t:
-        if k not in BRANCH_KEYS:
-            raise InputError(k, f"unknown key (allowed: {', '.join(sorted(BRANCH_KEYS))})")
-    if "name" not in t:
-        raise InputError("name", "missing")
+    check_keys(t, BRANCH_KEYS, "", ("name",))
     if "csv" in t:
         for k in ("points", "radii"):
             if k in t:
@@ -125,9 +122,7 @@ def parse_lumen(table: Mapping[str, Any], base_dir: Path | None = None) -> Lumen
     (``branches[1].points``); ``base_dir``: where relative CSV paths start."""
     if not isinstance(table, Mapping):
         raise InputError("", f"must be a table; instead received {table!r}")
-    for k in table:
-        if k not in LUMEN_KEYS:
-            raise InputError(k, f"unknown key (allowed: {', '.join(sorted(LUMEN_KEYS))})")
+    check_keys(table, LUMEN_KEYS, "")
     if "branches" not in table:
         raise InputError("branches", "missing (at least one [[lumen.branches]])")
     raw = table["branches"]

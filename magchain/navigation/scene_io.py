@@ -16,6 +16,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..scene_io import parse_scene, read_toml
+from ..tables import check_keys
 from ..validate import finite
 from .settings import InsertionSettings, NavigationScene, SteerSettings, Tube
 
@@ -44,12 +45,7 @@ def _table(data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
     if not isinstance(t, Mapping):
         raise InputError("", f"must be a table; instead received {t!r}")
     allowed, required = _KEYS[key]
-    for k in t:
-        if k not in allowed:
-            raise InputError(k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    for k in required:
-        if k not in t:
-            raise InputError(k, "missing")
+    check_keys(t, allowed, "", required)
     return t
 
 
