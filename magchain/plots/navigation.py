@@ -19,6 +19,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 from numpy.typing import NDArray
 
+from ..designs.registry import design_of
+
 __all__ = [
     "animate_insertion",
     "draw_insertion",
@@ -89,9 +91,8 @@ def draw_lumen(ax: Axes, lumen: Any, guide: float = 0.0) -> None:
 
 
 def _draw_shape(ax: Axes, run: Any, step: Any, color: Any, alpha: float = 1.0) -> None:
-    """One step's robot (spheres or rod band) and tube, projected on the lumen's plane."""
-    from matplotlib.patches import Circle
-
+    """One step's robot (as its design draws a shape) and tube, projected on the lumen's
+    plane."""
     lumen = run.scene.scene.lumen
     basis = _plane(lumen)
     robot = run.scene.scene.robot
@@ -109,26 +110,7 @@ def _draw_shape(ax: Axes, run: Any, step: Any, color: Any, alpha: float = 1.0) -
             solid_capstyle="butt",
             zorder=1,
         )
-    if hasattr(robot, "sphere_diameter"):  # spheres; a rod is drawn as a band
-        r = 0.5e3 * robot.sphere_diameter
-        for c in rob:
-            ax.add_patch(
-                Circle(c, r, facecolor=color, edgecolor="k", lw=0.3, alpha=0.55 * alpha, zorder=2)
-            )
-    else:
-        lw = 1e3 * robot.outer_diameter * _points_per_mm(ax)
-        ax.plot(
-            rob[:, 0],
-            rob[:, 1],
-            color=color,
-            lw=max(lw, 1.0),
-            alpha=0.55 * alpha,
-            solid_capstyle="round",
-            zorder=2,
-        )
-        if getattr(robot, "magnet_nodes", 0):
-            seg = rob[-robot.magnet_nodes - 1 :]
-            ax.plot(seg[:, 0], seg[:, 1], color="crimson", lw=2.0, alpha=alpha, zorder=3)
+    design_of(robot).draw_shape(ax, rob, robot, color=color, alpha=alpha)
     tip = _project(np.asarray(step.equilibrium.tip, dtype=float)[None, :], basis)[0]
     ax.plot(*tip, "o", ms=2.0, color="k", alpha=alpha, zorder=4)
 
