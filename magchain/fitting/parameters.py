@@ -334,17 +334,18 @@ class ParameterMap:
 
     def values(self, theta: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
         """Every parameter's value (held components included) at ``theta``."""
-        full = self._full_start.copy()
-        full[self._free] = theta
-        out, i = {}, 0
-        for prm in self.parameters:
-            out[prm.name] = full[i : i + prm.size]
-            i += prm.size
-        return out
+        return self._split(theta, self._full_start)
 
     def expand(self, theta_values: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
         """Per parameter, the entries of a θ-shaped array (NaN at held components)."""
-        full = np.full(self._full_start.shape, np.nan)
+        return self._split(theta_values, np.full(self._full_start.shape, np.nan))
+
+    def _split(
+        self, theta_values: NDArray[np.float64], held: NDArray[np.float64]
+    ) -> dict[str, NDArray[np.float64]]:
+        """``held`` (every component, as a copy) with ``theta_values`` at the free components,
+        cut into one array per parameter."""
+        full = np.array(held, dtype=float)
         full[self._free] = theta_values
         out, i = {}, 0
         for prm in self.parameters:
