@@ -256,7 +256,8 @@ def sweep(
 
     Every angle is solved from the previous shape (:func:`magchain.solve.continuation.solve_path`)
     with a jump tolerance of 1.5 times the tip's move if the whole robot turned rigidly by one
-    step: a larger move is bisected, and one that survives bisection is flagged as a snap.
+    step: a leg landing farther than that from its tangent prediction is subdivided, and a jump
+    that survives subdivision is flagged as a snap.
     """
     t0 = time.perf_counter()
     angles = settings.angles_deg(length)

@@ -3,6 +3,7 @@ invariances, constraints, stability, continuation and failure reporting."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import casadi as ca
@@ -18,7 +19,7 @@ from magchain.results import equilibrium_json
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
 from magchain.scenes.solvers import solver_for
-from magchain.solve.continuation import continue_to, solve_path
+from magchain.solve.continuation import ContinuationOptions, continue_to, solve_path
 from magchain.solve.forward import ForwardSolver, SolverOptions
 
 X = np.array([1.0, 0.0, 0.0])
@@ -442,19 +443,22 @@ def test_continuation_reaches_the_cold_solution_when_it_is_unique(chain_factory,
     assert sweep > math.radians(30.0)
 
 
-def test_continuation_flags_the_snap_when_the_field_passes_the_axis(chain_factory):
+@pytest.mark.parametrize("predict", [True, False])
+def test_continuation_flags_the_snap_when_the_field_passes_the_axis(chain_factory, predict):
     """Rotating a field in the xy plane past 180°: the branch bent to +y ends there (its in-plane
-    continuation is a saddle); the chain swings through to the mirror image branch."""
+    continuation is a saddle); the chain swings through to the mirror image branch, whether
+    legs start from the tangent prediction or from the previous shape."""
     robot = chain_factory(4)
     solver = solver_for(robot)
+    opts = ContinuationOptions(predict=predict)
     p90, p175, p185 = (_field(0.05, a) for a in (90.0, 175.0, 185.0))
-    start, on_branch = solve_path(solver, [p90, p175])
+    start, on_branch = solve_path(solver, [p90, p175], opts)
     assert on_branch.success and on_branch.stable and not on_branch.snap
     assert on_branch.tip[1] > 0.0
     # the branch continued to 185 deg without escape is no longer a minimum
     continued = solver.solve(p185, on_branch.x, on_branch.lam_g, escape=False)
     assert continued.success and not continued.stable and continued.tip[1] > 0.0
-    snapped = continue_to(solver, p175, on_branch, p185)
+    snapped = continue_to(solver, p175, on_branch, p185, opts)
     assert snapped.success and snapped.stable and snapped.snap
     assert snapped.energy["total"] < continued.energy["total"]
     # it landed on the mirror image (in y) of the 175 deg shape
@@ -463,6 +467,39 @@ def test_continuation_flags_the_snap_when_the_field_passes_the_axis(chain_factor
     np.testing.assert_allclose(snapped.positions, on_branch.positions @ mirror, atol=1e-6 * d)
     assert snapped.energy["total"] == pytest.approx(on_branch.energy["total"], rel=1e-9)
     assert start.tip[1] > 0.0
+
+
+def test_tangent_prediction_error_is_second_order(chain_factory):
+    """The predicted equilibrium misses the solved one by O(step²): halving the turn of the
+    field divides the error by about four, and the prediction beats the previous shape."""
+    robot = chain_factory(8, skin=True)
+    solver = solver_for(robot)
+    p0 = _field(0.02, 30.0)
+    eq = solver.solve(p0)
+    errors = []
+    for step in (8.0, 4.0, 2.0):
+        p1 = _field(0.02, 30.0 + step)
+        ref = solver.solve(p1)
+        x_pred, _ = solver.predict(eq.x, eq.lam_g, p0, p1)
+        errors.append(float(np.max(np.abs(x_pred - ref.x))))
+        assert errors[-1] < 0.1 * float(np.max(np.abs(eq.x - ref.x)))
+    ratios = [a / b for a, b in itertools.pairwise(errors)]
+    assert all(3.0 < r < 5.0 for r in ratios), ratios
+
+
+def test_continuation_with_and_without_prediction_agree(chain_factory):
+    """A long chain turned by a field: both continuations end on the same shape (to the
+    Newton tolerance), and the predicted one needs fewer solves."""
+    robot = chain_factory(20, skin=True)
+    solver = solver_for(robot)
+    params = [_field(0.01, a) for a in (20.0, 40.0, 60.0)]
+    on = solve_path(solver, params)
+    off = solve_path(solver, params, ContinuationOptions(predict=False))
+    d = robot.sphere_diameter
+    for a, b in zip(on, off, strict=True):
+        assert a.success and b.success and a.stable and b.stable and not (a.snap or b.snap)
+        np.testing.assert_allclose(a.positions, b.positions, atol=1e-9 * d)
+    assert sum(e.substeps for e in on[1:]) < sum(e.substeps for e in off[1:])
 
 
 # -- failure -------------------------------------------------------------------------------------

@@ -1,12 +1,16 @@
 """Continuation: solve a sequence of loads, each from the previous shape, staying on one branch.
 
 Equilibria are not unique, so a shape depends on the history of the loads (hysteresis,
-snap-through). Each step starts from the previous shape and multipliers (IPOPT warm start). A
-step whose shape moves more than ``jump_tol`` (in units of the model length, e.g. the sphere
-diameter) is subdivided in the loads; when the jump survives down to legs of ``2**-max_depth`` of
-the step the branch has ended at a fold: the step is accepted and flagged as a snap. With the
-solver option ``newton_subdivide``, a leg the Newton method gives up on is subdivided the same
-way, and only the shortest legs go to IPOPT.
+snap-through). Each leg of a step starts from the tangent prediction of the previous shape
+(:meth:`magchain.solve.forward.ForwardSolver.predict`: its first-order move under the change of
+the loads) and its multipliers. A leg whose shape lands more than ``jump_tol`` (in units of the
+model length, e.g. the sphere diameter) from the prediction is subdivided in the loads: on a
+smooth branch the distance shrinks as the square of the leg, across a fold it does not. When the
+jump survives down to legs of ``2**-max_depth`` of the step, the leg is solved once more from
+the previous shape itself (no prediction, the move measured from that shape); a jump that
+remains there is the end of the branch at a fold: the step is accepted and flagged as a snap.
+With the solver option ``newton_subdivide``, a leg the Newton method gives up on is subdivided
+the same way, and only the shortest legs go to IPOPT.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from numpy.typing import NDArray
 
 from ..models.base import PARAM_SLICES
 from ..results import Equilibrium
-from .forward import ForwardSolver
+from .forward import GAVE_UP_STATUS, ForwardSolver
 from .threads import single_threaded
 
 __all__ = ["ContinuationOptions", "continue_to", "interpolate_params", "slerp", "solve_path"]
@@ -34,14 +38,19 @@ class ContinuationOptions:
     Attributes
     ----------
     jump_tol : float
-        Largest move of any sphere or node in one accepted solve, in model lengths.
+        Largest distance of any sphere or node from where the prediction put it, in one
+        accepted solve, in model lengths (without the prediction: its largest move).
     max_depth : int
         The shortest leg is ``2**-max_depth`` of a step; a jump that remains over a leg that
         short is a snap.
+    predict : bool
+        Start each leg from the tangent prediction (module doc); False: from the previous
+        shape, every leg limited to a move of ``jump_tol`` (many more legs on long chains).
     """
 
     jump_tol: float = 0.25
     max_depth: int = 6
+    predict: bool = True
 
 
 def slerp(a: NDArray[np.float64], b: NDArray[np.float64], s: float) -> NDArray[np.float64]:
@@ -86,8 +95,9 @@ def interpolate_params(
     return out
 
 
-def _moved(a: Equilibrium, b: Equilibrium, length: float) -> float:
-    return float(np.max(np.linalg.norm(a.positions - b.positions, axis=1))) / length
+def _moved(a: NDArray[np.float64], b: NDArray[np.float64], length: float) -> float:
+    """The largest distance between corresponding rows of two position arrays, in lengths."""
+    return float(np.max(np.linalg.norm(a - b, axis=1))) / length
 
 
 @single_threaded
@@ -100,18 +110,21 @@ def continue_to(
 ) -> Equilibrium:
     """The equilibrium at loads ``p_to`` reached continuously from ``start`` (at ``p_from``).
 
-    Every leg is solved from the previous leg's shape and multipliers and tested for stability
-    (a certificate suffices, :mod:`magchain.solve.stability`; the result's eigenvalue is
-    computed at the end), without the saddle escape. A leg is accepted when it converged to a
-    stable shape that moved at most ``jump_tol``; otherwise it is subdivided: into two when it
-    failed or ended on an unstable point, and into about ``moved / jump_tol`` equal parts when
-    it converged to a stable shape too far away (the move is close to linear in the load on a
-    smooth branch, so one subdivision usually suffices). No leg is shorter than
-    ``2**-max_depth`` of the step. A leg that short which still fails has reached the end of
-    the branch: an unstable result is escaped from (the chain snaps to the stable shape nearby),
-    and the step is flagged as a snap when the shape escaped, or moved more than ``jump_tol``
-    and more than twice what the enclosing leg's move predicted for a leg of its length (on a
-    smooth branch the move shrinks with the leg; across a fold it does not).
+    Every leg is solved from the tangent prediction of the previous leg's shape and multipliers
+    (``options.predict``) and tested for stability (a certificate suffices,
+    :mod:`magchain.solve.stability`; the result's eigenvalue is computed at the end), without
+    the saddle escape. A leg is accepted when it converged to a stable shape at most
+    ``jump_tol`` from the prediction; otherwise it is subdivided: into two when it failed or
+    ended on an unstable point, and into about ``sqrt(distance / jump_tol)`` equal parts when
+    it converged to a stable shape too far from the prediction (on a smooth branch the distance
+    is close to quadratic in the leg, so one subdivision usually suffices). No leg is shorter
+    than ``2**-max_depth`` of the step; a leg that short is solved once more from the previous
+    shape (without the prediction, which is poor next to a fold), accepted when it moved at
+    most ``jump_tol``. One that still fails has reached the end of the branch: an unstable
+    result is escaped from (the chain snaps to the stable shape nearby), and the step is
+    flagged as a snap when the shape escaped, or moved more than ``jump_tol`` and more than
+    twice what the enclosing leg's move predicted for a leg of its length (on a smooth branch
+    the move shrinks with the leg; across a fold it does not).
     """
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
@@ -120,45 +133,77 @@ def continue_to(
     min_span = 2.0**-opts.max_depth
     state = {"solves": 0, "snap": False, "ended": False}
 
-    newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
+    # the prediction needs the KKT matrix of a ForwardSolver (wrappers such as the sampled-field
+    # rungs' solver start from the previous shape); a leg the method's own solve gives up on
+    # from a prediction is subdivided (the prediction is poor), not handed to IPOPT at once
+    predict = opts.predict and isinstance(solver, ForwardSolver)
+    newton_first = predict or bool(
+        getattr(getattr(solver, "options", None), "newton_subdivide", False)
+    )
 
-    def solve(s, eq, escape, fallback=True):
+    def loads(s):
+        return pa0 if s <= 0.0 else pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
+
+    def solve(s, x0, lam0, escape, fallback=True):
         state["solves"] += 1
-        p = pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
         kw = {} if fallback else {"fallback": False}
-        return solver.solve(p, eq.x, eq.lam_g, stability=True, escape=escape, certify=True, **kw)
+        return solver.solve(loads(s), x0, lam0, stability=True, escape=escape, certify=True, **kw)
 
-    def parts(sol, moved, span):
+    def attempt(sa, eq, sb, use, fallback):
+        """The leg's solve, its move from ``eq`` and its distance from the prediction (the
+        move, without one), both inf when it failed."""
+        pred = solver.predict(eq.x, eq.lam_g, loads(sa), loads(sb)) if use else None
+        x0, lam0 = (eq.x, eq.lam_g) if pred is None else pred
+        sol = solve(sb, x0, lam0, False, fallback)
+        if not sol.success:
+            return sol, np.inf, np.inf
+        moved = _moved(sol.positions, eq.positions, length)
+        if pred is None:
+            return sol, moved, moved
+        aim = solver.evaluate(pred[0], loads(sb))["positions"]
+        return sol, moved, _moved(sol.positions, aim, length)
+
+    def parts(sol, off, predicted, span):
         most = int(np.floor(span / min_span + 1e-9))
         if most < 2:
             return most
         if not (sol.success and sol.stable):
             return 2
-        want = int(np.ceil(1.25 * moved / opts.jump_tol))
+        ratio = 1.25 * off / opts.jump_tol
+        want = int(np.ceil(np.sqrt(ratio) if predicted else ratio))
         return max(2, min(want, most))
+
+    def accepted(sol, off):
+        return sol.success and sol.stable and off <= opts.jump_tol
 
     def leg(sa, eq, sb, rate):
         divisible = sb - sa >= 2.0 * min_span - 1e-12
-        sol = solve(sb, eq, False, fallback=not (newton_first and divisible))
-        moved = _moved(sol, eq, length) if sol.success else np.inf
-        if sol.success and sol.stable and moved <= opts.jump_tol:
+        fallback = not (newton_first and divisible)
+        sol, moved, off = attempt(sa, eq, sb, predict, fallback)
+        if accepted(sol, off):
             return sol
         if state["ended"]:  # no stable branch to follow any more: just carry on
             return sol
-        m = parts(sol, moved, sb - sa)
+        m = parts(sol, off, predict, sb - sa)
         if m >= 2:
             sub_rate = moved / (sb - sa) if sol.success and sol.stable else None
             cur, step = eq, (sb - sa) / m
             for k in range(1, m + 1):
                 nxt = leg(sa + (k - 1) * step, cur, sb if k == m else sa + k * step, sub_rate)
-                if not nxt.success:
+                if not nxt.success:  # the whole leg at once, by IPOPT where Newton gave up
+                    if not sol.success and sol.status == GAVE_UP_STATUS:
+                        sol = solve(sb, eq.x, eq.lam_g, False)
                     return sol if sol.success else nxt
                 cur = nxt
             return cur
+        if predict:  # the shortest leg: once more from the previous shape itself
+            sol, moved, off = attempt(sa, eq, sb, False, fallback)
+            if accepted(sol, off):
+                return sol
         if sol.success and not sol.stable:  # the branch ends here: fall off it
-            fell = solve(sb, eq, True)
+            fell = solve(sb, eq.x, eq.lam_g, True)
             if fell.success:
-                sol, moved = fell, _moved(fell, eq, length)
+                sol, moved = fell, _moved(fell.positions, eq.positions, length)
             state["ended"] = not sol.stable
         # a jump: more than jump_tol, and more than twice what the smooth branch predicted (when
         # the enclosing leg converged to a stable shape, so that it predicts anything)
@@ -170,7 +215,7 @@ def continue_to(
     sol = leg(0.0, start, 1.0, None)
     if state["ended"]:  # the branch ended on the way: the chain fell off it
         if sol.success and not sol.stable:
-            fell = solve(1.0, sol, True)
+            fell = solve(1.0, sol.x, sol.lam_g, True)
             sol = fell if fell.success else sol
         state["snap"] = True
     if sol.success and sol.stable and np.isnan(sol.min_eigenvalue):  # a certified verdict

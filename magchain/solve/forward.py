@@ -38,7 +38,8 @@ from ..models.base import PARAM_SLICES, SymbolicModel
 from ..results import ENERGY_TERMS, Equilibrium
 from .fastcall import DenseCall
 from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
-from .stability import StabilityVerdict, reduced_hessian_test
+from .kkt import kkt_factor
+from .stability import StabilityVerdict, active_set, reduced_hessian_test
 from .threads import single_threaded
 
 __all__ = [
@@ -341,9 +342,14 @@ class ForwardSolver:
         self._kkt = funcs["kkt"]
         self._shape_call = DenseCall(self._shape)
         self._kkt_call = DenseCall(self._kkt)
+        self._residual = funcs["residual"]
+        self._residual_call = DenseCall(self._residual)
         self._last_kkt: tuple[NDArray[np.float64], ...] | None = None
         """(x, p, λ, hess, jac, g) of the last :meth:`kkt_at`: a stability test of the same point
         reuses it, and a continuation step takes it as its first Newton matrix."""
+        self._chord: tuple[NDArray[np.float64], ...] | None = None
+        """(x, hess, jac, g) of the last :meth:`predict`: the predicted point, the KKT matrix it
+        was predicted with and the linearized g there, a Newton step's first matrix from it."""
 
     def _nlpsol_options(self, warm: bool) -> dict[str, Any]:
         opts = self.options.ipopt(warm)
@@ -399,6 +405,51 @@ class ForwardSolver:
         hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
         self._last_kkt = (*(np.array(v, dtype=float) for v in at), hess, jac, g)
         return hess, jac, g
+
+    def predict(
+        self,
+        x: NDArray[np.float64],
+        lam_g: NDArray[np.float64],
+        p_from: NDArray[np.float64],
+        p_to: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The tangent predictor: the first-order estimate of the equilibrium at loads ``p_to``
+        on the branch of the equilibrium (``x``, ``lam_g``) at ``p_from``.
+
+        On the active set A of (x, λ), the implicit function theorem
+        (:mod:`magchain.solve.sensitivity`) gives the move as the solution of
+
+            [ H    J_Aᵀ ] [ δx ]     [ ∇ₓL(x, λ, p_to)     ]
+            [ J_A  0    ] [ δλ ] = − [ g_A(x, p_to) − b_A  ],
+
+        with H and J_A at ``p_from``, the right side taken as the change of the KKT conditions
+        from ``p_from`` to ``p_to`` (they vanish at ``p_from``, up to the tolerance and to
+        multipliers a solve did not compute: the prediction does not correct those): to first
+        order, the first iteration of Newton's method from (x, λ) at ``p_to``. Returns the
+        predicted (x, λ) in scaled units, or None when the matrix is singular (at a fold, or
+        under loads symmetric about the base axis).
+        The matrix is kept as the chord of a Newton step that starts from the prediction.
+        """
+        model = self.model
+        x = np.asarray(x, dtype=float)
+        lam = np.asarray(lam_g, dtype=float)
+        hess, jac, g = self.kkt_at(x, np.asarray(p_from, dtype=float), lam)
+        idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
+        lu = kkt_factor(hess, jac[idx])
+        if lu is None:
+            return None
+        grad_to, g_to = self._residual_call(x, np.asarray(p_to, dtype=float), lam)
+        grad_from, g_from = self._residual_call(x, np.asarray(p_from, dtype=float), lam)
+        # the change of the conditions alone: what is left of them at p_from (multipliers a
+        # descent did not compute, a tolerance) is not the load's to correct
+        step = lu(-np.concatenate([grad_to - grad_from, g_to[idx] - g_from[idx]]))
+        if not np.all(np.isfinite(step)):
+            return None
+        dx = step[: model.nx]
+        x_pred, lam_pred = x + dx, lam.copy()
+        lam_pred[idx] += step[model.nx :]
+        self._chord = (x_pred, hess, jac, g_to + jac @ dx)
+        return x_pred, lam_pred
 
     @single_threaded
     def stability(

@@ -10,9 +10,10 @@ which Newton's method solves in two or three iterations from the previous shape 
 each a single evaluation of the Hessian of the Lagrangian and one dense linear solve, with none
 of an interior-point method's barrier and line-search machinery. The step is handed to IPOPT
 (warm-started from the same point, with the saddle escape) when Newton does not converge within
-``newton_max_iter`` iterations, takes a step longer than ``newton_max_step``, ends with an active
-inequality pulling instead of pushing (the active set changed: a contact opens), a violated
-constraint (a contact closes) or a reduced Hessian that is not positive definite. The stability
+``newton_max_iter`` iterations, takes a step longer than ``newton_max_step`` (with the KKT
+matrix of the point it is at: a chord step that long is first taken again with it), ends with
+an active inequality pulling instead of pushing (the active set changed: a contact opens), a
+violated constraint (a contact closes) or a reduced Hessian that is not positive definite. The stability
 test is run on every Newton result, whatever the caller asked, because Newton's method does not
 know minima from saddles.
 """
@@ -80,8 +81,6 @@ class NewtonSolver(ForwardSolver):
     def _build_functions(self) -> None:
         super()._build_functions()
         funcs = model_functions(self.model)
-        self._residual = funcs["residual"]
-        self._residual_call = DenseCall(self._residual)
         self._constraints = funcs["constraints"]
         self._constraints_call = DenseCall(self._constraints)
         self._objective = funcs["objective"]
@@ -187,7 +186,8 @@ class NewtonSolver(ForwardSolver):
         stability verdict may be a certificate when ``certify`` (:meth:`ForwardSolver.solve`).
 
         The iteration is a chord method: the KKT matrix is the one of the start point (reused
-        from the stability test that accepted it, when there was one) and is refreshed only
+        from the stability test that accepted it, when there was one, or from the
+        :meth:`~ForwardSolver.predict` that predicted the start point) and is refreshed only
         when the residual stops falling fast; each iteration then costs one evaluation of
         ∇L and g, not of the Hessian. The Hessian is evaluated once at the end, for the
         stability test of the result and as the next step's KKT matrix.
@@ -203,9 +203,11 @@ class NewtonSolver(ForwardSolver):
         lbg, n_eq = model.lbg, model.n_eq
         x = x.copy()
         lam = lam.copy()
-        cached = self._last_kkt
+        cached, chord = self._last_kkt, self._chord
         if cached is not None and np.array_equal(cached[0], x):  # the previous step's end
             hess, jac, g = cached[3:]
+        elif chord is not None and np.array_equal(chord[0], x):  # predicted from it
+            hess, jac, g = chord[1:]
         else:
             hess, jac, g, _ = self.kkt(x, p, lam)
         active = active_set(g, lbg, lam, n_eq)
@@ -263,16 +265,24 @@ class NewtonSolver(ForwardSolver):
                 break
             if it == o.newton_max_iter:
                 return None, "no convergence", None
-            if res > 0.1 * last:  # the chord is too old: a true Newton step
+            fresh = res > 0.1 * last  # the chord is too old: a true Newton step
+            if fresh:
                 hess, jac, _, _ = self.kkt(x, p, lam)
                 lu = kkt_factor(hess, jac[idx])
                 if lu is None:
                     return None, "singular KKT matrix", None
             last = res
             step = lu(-r)
-            dx = step[:nx]
-            if not np.all(np.isfinite(step)) or float(np.max(np.abs(dx))) > o.newton_max_step:
+            if not fresh and not _short(step, nx, o.newton_max_step):
+                # too long a chord step (its matrix is that of another point): a true one
+                hess, jac, _, _ = self.kkt(x, p, lam)
+                lu = kkt_factor(hess, jac[idx])
+                if lu is None:
+                    return None, "singular KKT matrix", None
+                step = lu(-r)
+            if not _short(step, nx, o.newton_max_step):
                 return None, "step too long", None
+            dx = step[:nx]
             x += dx
             lam[idx] += step[nx:]
         ineq = idx[idx >= n_eq]
@@ -285,3 +295,8 @@ class NewtonSolver(ForwardSolver):
         if not verdict.stable:
             return None, "not a minimum", None
         return self._found(x, lam, p, verdict, NEWTON_STATUS, it), "", None
+
+
+def _short(step: NDArray[np.float64], nx: int, max_step: float) -> bool:
+    """A finite Newton step that changes no scaled variable by more than ``max_step``."""
+    return bool(np.all(np.isfinite(step)) and float(np.max(np.abs(step[:nx]))) <= max_step)
