@@ -13,9 +13,9 @@ of an interior-point method's barrier and line-search machinery. The step is han
 ``newton_max_iter`` iterations, takes a step longer than ``newton_max_step`` (with the KKT
 matrix of the point it is at: a chord step that long is first taken again with it), ends with
 an active inequality pulling instead of pushing (the active set changed: a contact opens), a
-violated constraint (a contact closes) or a reduced Hessian that is not positive definite. The stability
-test is run on every Newton result, whatever the caller asked, because Newton's method does not
-know minima from saddles.
+violated constraint (a contact closes) or a reduced Hessian that is not positive definite. The
+stability test is run on every Newton result, whatever the caller asked, because Newton's method
+does not know minima from saddles.
 """
 
 from __future__ import annotations
