@@ -25,6 +25,7 @@ box is never active at a physical solution; if a solution comes within half the 
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -364,9 +365,20 @@ class ForwardSolver:
         return {"x": model.x, "p": model.p, "f": model.objective, "g": model.g}
 
     def _build_solvers(self) -> None:
-        nlp = self._nlp_problem()
-        self._cold = ca.nlpsol("cold", self.plugin, nlp, self._nlpsol_options(False))
-        self._warm = ca.nlpsol("warm", self.plugin, nlp, self._nlpsol_options(True))
+        """Build what :meth:`solve` calls. IPOPT's cold and warm solvers are built on first
+        use instead (:attr:`_cold`, :attr:`_warm`): each costs a derivative graph of the whole
+        NLP, a second or more for a long chain, and a continuation that a method's own solve
+        takes throughout never calls them. Methods on other NLP solvers set both here."""
+
+    @functools.cached_property
+    def _cold(self) -> Any:
+        """IPOPT (the method's ``plugin``) for a solve from a start point alone."""
+        return ca.nlpsol("cold", self.plugin, self._nlp_problem(), self._nlpsol_options(False))
+
+    @functools.cached_property
+    def _warm(self) -> Any:
+        """IPOPT for a solve warm-started with multipliers."""
+        return ca.nlpsol("warm", self.plugin, self._nlp_problem(), self._nlpsol_options(True))
 
     _escape_solver: Any = None
 
