@@ -59,11 +59,11 @@ def _children(pid: int) -> list[int]:
 
 def _working(pid: int, workers: int) -> bool:
     """The command is past its start-up: its ``workers`` processes exist, or (serial) it has
-    built a solver (the IPOPT plugin is loaded)."""
+    loaded CasADi (the solvers come next; IPOPT's plugin only when a solve needs it)."""
     if workers:
         return len(_children(pid)) >= workers
     try:
-        return "nlpsol_ipopt" in (Path("/proc") / str(pid) / "maps").read_text()
+        return "libcasadi" in (Path("/proc") / str(pid) / "maps").read_text()
     except OSError:
         return False
 
