@@ -222,8 +222,8 @@ def markdown(rows: list[SpeedRow], model_build: dict, header: str, compiles: dic
     if uni:
         out.write(
             "\n### Chain length (uniform 10 mT field turned from the axis, gravity)\n\n"
-            "Cold at ψ = 30°; warm: median step of 1° (continuation bisects a step that moves"
-            " a sphere more than 0.25 d, so long chains need several solves per step).\n\n"
+            "Cold at ψ = 30°; warm: median step of 1° (continuation subdivides a step where a"
+            " sphere lands more than 0.25 d from the tangent prediction).\n\n"
             "| spheres | method | model + Hessian (s) | build (s) | cold (ms) | warm step (ms) |"
             " solves / step | error (m) |\n|---:|---|---:|---:|---:|---:|---:|---:|\n"
         )
@@ -255,7 +255,7 @@ def figure(rows: list[SpeedRow], path: Path) -> None:
         warm = [(r.spheres, r.warm_ms) for r in rs if math.isfinite(r.warm_ms)]
         if warm:
             axes[1].plot(*zip(*warm, strict=True), "o-", c=colours[method], label=method)
-    titles = ("cold solve from the straight chain", "continuation step of 1° (with bisections)")
+    titles = ("cold solve from the straight chain", "continuation step of 1° (with subdivisions)")
     for ax, title in zip(axes, titles, strict=True):
         ax.set_xscale("log")
         ax.set_yscale("log")

@@ -20,8 +20,8 @@ With ``--measure [N ...]`` it measures instead (default 5 10 20 50 100 200 spher
 rung ``full``, the default method interpreted): the chain of the design comparison (0.9 mm N52
 spheres in a 0.05 mm skin) in a uniform 10 mT field at 30° from its axis, then turned to 31°.
 *Build* is the symbolic model, its Hessian and the solver; *cold* the solve from the straight
-chain; *warm* the continuation step (bisected where it moves a sphere by more than a quarter
-diameter). It writes the table, the fitted exponents and the graph sizes to ``--out`` (default
+chain; *warm* the continuation step (subdivided where a sphere lands more than a quarter diameter
+from the tangent prediction). It writes the table, the fitted exponents and the graph sizes to ``--out`` (default
 ``bench/cost_scaling.md``).
 """
 
@@ -210,6 +210,7 @@ def measure_one(n: int) -> dict[str, float]:
     funcs = model_functions(model)
     t2 = time.perf_counter()
     solver = make_method("newton", model)
+    solver.prepare()  # IPOPT's solvers too (otherwise built at their first use)
     t3 = time.perf_counter()
     cold = solver.solve(params(30.0))
     t4 = time.perf_counter()

@@ -136,7 +136,7 @@ class SpeedRow:
     warm_steps : int
         How many steps were timed.
     warm_solves : float
-        Mean solves per step (more than 1 when continuation bisected).
+        Mean solves per step (more than 1 when continuation subdivided the step).
     fallbacks : int
         Steps a Newton method handed to IPOPT.
     error_m : float
@@ -184,6 +184,7 @@ def measure(
     """
     t0 = time.perf_counter()
     solver = make_method(method, model, options)
+    solver.prepare()  # IPOPT's solvers are otherwise built at their first use
     build = time.perf_counter() - t0
     errors, ok, stable = [0.0], True, True
     cold_t, cold_it = [], []

@@ -370,6 +370,10 @@ class ForwardSolver:
         NLP, a second or more for a long chain, and a continuation that a method's own solve
         takes throughout never calls them. Methods on other NLP solvers set both here."""
 
+    def prepare(self) -> None:
+        """Build IPOPT's solvers now, not at their first use (a benchmark's build time)."""
+        _ = self._cold, self._warm
+
     @functools.cached_property
     def _cold(self) -> Any:
         """IPOPT (the method's ``plugin``) for a solve from a start point alone."""
