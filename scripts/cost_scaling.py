@@ -20,9 +20,9 @@ With ``--measure [N ...]`` it measures instead (default 5 10 20 50 100 200 spher
 rung ``full``, the default method interpreted): the chain of the design comparison (0.9 mm N52
 spheres in a 0.05 mm skin) in a uniform 10 mT field at 30° from its axis, then turned to 31°.
 *Build* is the symbolic model, its Hessian and the solver; *cold* the solve from the straight
-chain; *warm* the continuation step (subdivided where a sphere lands more than a quarter diameter
-from the tangent prediction). It writes the table, the fitted exponents and the graph sizes to ``--out`` (default
-``bench/cost_scaling.md``).
+chain; *warm* the continuation step (subdivided where a sphere lands more than a quarter
+diameter from the tangent prediction). It writes the table, the fitted exponents and the graph
+sizes to ``--out`` (default ``bench/cost_scaling.md``).
 """
 
 from __future__ import annotations
