@@ -8,7 +8,8 @@ model length, e.g. the sphere diameter) from the prediction is subdivided in the
 smooth branch the distance shrinks as the square of the leg, across a fold it does not. When the
 jump survives down to legs of ``2**-max_depth`` of the step, the leg is solved once more from
 the previous shape itself (no prediction, the move measured from that shape); a jump that
-remains there is the end of the branch at a fold: the step is accepted and flagged as a snap.
+remains there is the end of the branch at a fold: the step is accepted and flagged as a snap,
+and the rest of the step is continued without the prediction.
 With the solver option ``newton_subdivide``, a leg the Newton method gives up on is subdivided
 the same way, and only the shortest legs go to IPOPT.
 """
@@ -124,7 +125,10 @@ def continue_to(
     result is escaped from (the chain snaps to the stable shape nearby), and the step is
     flagged as a snap when the shape escaped, or moved more than ``jump_tol`` and more than
     twice what the enclosing leg's move predicted for a leg of its length (on a smooth branch
-    the move shrinks with the leg; across a fold it does not).
+    the move shrinks with the leg; across a fold it does not). After a snap, the rest of the
+    step is continued from the previous shapes, without the prediction. IPOPT never starts
+    from a prediction: a leg Newton's method gives up on from one is subdivided, and at the
+    shortest length solved from the previous shape.
     """
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
@@ -135,11 +139,9 @@ def continue_to(
 
     # the prediction needs the KKT matrix of a ForwardSolver (wrappers such as the sampled-field
     # rungs' solver start from the previous shape); a leg the method's own solve gives up on
-    # from a prediction is subdivided (the prediction is poor), not handed to IPOPT at once
+    # from a prediction is subdivided (the prediction is poor), not handed to IPOPT
     predict = opts.predict and isinstance(solver, ForwardSolver)
-    newton_first = predict or bool(
-        getattr(getattr(solver, "options", None), "newton_subdivide", False)
-    )
+    newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
 
     def loads(s):
         return pa0 if s <= 0.0 else pb0 if s >= 1.0 else interpolate_params(pa0, pb0, s)
@@ -178,13 +180,18 @@ def continue_to(
 
     def leg(sa, eq, sb, rate):
         divisible = sb - sa >= 2.0 * min_span - 1e-12
-        fallback = not (newton_first and divisible)
-        sol, moved, off = attempt(sa, eq, sb, predict, fallback)
+        # after a snap the rest of the step follows the new branch from the previous shape: the
+        # shape the chain fell to is where predictions (and Newton from them) fare worst
+        use = predict and not state["snap"]
+        fallback = not ((newton_first or use) and divisible)
+        # IPOPT never starts from a prediction: where Newton gives up on one, the prediction
+        # is poor (next to a fold), and IPOPT from it can take its whole budget
+        sol, moved, off = attempt(sa, eq, sb, use, fallback and not use)
         if accepted(sol, off):
             return sol
         if state["ended"]:  # no stable branch to follow any more: just carry on
-            return sol
-        m = parts(sol, off, predict, sb - sa)
+            return solve(sb, eq.x, eq.lam_g, False) if sol.status == GAVE_UP_STATUS else sol
+        m = parts(sol, off, use, sb - sa)
         if m >= 2:
             sub_rate = moved / (sb - sa) if sol.success and sol.stable else None
             cur, step = eq, (sb - sa) / m
@@ -196,8 +203,8 @@ def continue_to(
                     return sol if sol.success else nxt
                 cur = nxt
             return cur
-        if predict:  # the shortest leg: once more from the previous shape itself
-            sol, moved, off = attempt(sa, eq, sb, False, fallback)
+        if use:  # the shortest leg: once more from the previous shape itself
+            sol, moved, off = attempt(sa, eq, sb, False, True)
             if accepted(sol, off):
                 return sol
         if sol.success and not sol.stable:  # the branch ends here: fall off it
