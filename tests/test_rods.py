@@ -423,3 +423,25 @@ def test_bad_rod_scene_exits_2_with_one_line(tmp_path, capsys, table, key):
     assert err.count("\n") == 1 and "Traceback" not in err
     assert f"{path}: {key}:" in err
     assert not out.exists()
+
+
+def test_a_start_already_at_rest_is_certified_not_solved():
+    """A 40-segment rod (too large for the descent): straight in a field along it, the cold
+    solve is Newton's certificate at the start, the same shape IPOPT finds; straight against
+    the field it is a stationary saddle, which IPOPT and the saddle escape leave as before;
+    in a field across it, it is not at rest at all."""
+    robot = tip_rod()
+    solver = solver_for(robot, "s40")
+    assert not solver.descent_applies
+    along = field_params(B, 0.0)
+    eq = solver.solve(along)
+    assert eq.status == "Newton_Converged" and eq.iterations == 0 and eq.stable
+    ipopt = solver_for(robot, "s40", method="ipopt").solve(along)
+    assert ipopt.status == "Solve_Succeeded" and ipopt.stable
+    np.testing.assert_allclose(eq.positions, ipopt.positions, atol=1e-9 * robot.outer_diameter)
+    against = field_params(B, 180.0)
+    assert solver.rest_multipliers(against, solver.initial(against)) is not None
+    flipped = solver.solve(against)
+    assert flipped.status != "Newton_Converged" and flipped.escaped_saddle and flipped.stable
+    across = field_params(B, 30.0)
+    assert solver.rest_multipliers(across, solver.initial(across)) is None

@@ -483,12 +483,20 @@ def ladder_start(
     Cold solves of long chains with all pairs are slow and fragile from the straight chain (100
     spheres: IPOPT stops at its 500-iteration limit, unconverged); from the ``k8`` shape, which
     is within its error estimate of the answer, they converge in a few iterations (8, in 1 s).
+    None too when the straight chain is already a stable equilibrium at ``p0`` (a field along
+    it, or none): the rung's own solve certifies it, and the twin would be built for nothing.
     """
     if not design_of(robot).rung_ladder or robot.spheres <= PILOT_ALL_PAIRS_MAX:
         return None
     spec = ChainRung.parse(rung)
     if spec.neighbours is not None and spec.neighbours <= 8:
         return None
+    own = rung_solver(robot, rung, method, shape, options)  # built already by the caller
+    rest = getattr(own, "rest_multipliers", None)
+    x0 = own.initial(p0)
+    lam = None if rest is None else rest(p0, x0)
+    if lam is not None and own.stability(x0, p0, lam, certify=True).stable:
+        return None  # the straight chain is already a stable equilibrium: nothing to start
     twin = replace(spec, neighbours=8)
     eq = rung_solver(robot, twin.name, method, shape, options).solve(p0)
     return eq if eq.success else None

@@ -29,7 +29,13 @@ from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
 from .kkt import independent_rows, kkt_factor
-from .stability import ACTIVE_MULTIPLIER, StabilityVerdict, active_set, reduced_hessian
+from .stability import (
+    ACTIVE_GAP,
+    ACTIVE_MULTIPLIER,
+    StabilityVerdict,
+    active_set,
+    reduced_hessian,
+)
 
 __all__ = ["DESCENT_STATUS", "NEWTON_STATUS", "NewtonSolver"]
 
@@ -69,14 +75,39 @@ class NewtonSolver(ForwardSolver):
         certify: bool = False,
     ) -> tuple[Found | None, dict[str, Any] | None]:
         """Newton from (``x0``, ``lam_g0``), or without multipliers the descent from ``x0`` where
-        it applies (:attr:`descent_applies`); when either gives up, IPOPT's result says why."""
+        it applies (:attr:`descent_applies`); when either gives up, IPOPT's result says why.
+        Where the descent does not apply, a start that is already a KKT point
+        (:meth:`rest_multipliers`) goes to Newton's method, and to IPOPT when that does not
+        find it a minimum."""
         if lam_g0 is not None:
             found, reason = self.newton(p, x0, lam_g0, certify)
         elif self.descent_applies:
             found, reason = self.descend(p, x0, certify)
-        else:
-            return None, None
+        else:  # a start that is already an equilibrium needs only Newton's certificate
+            lam = self.rest_multipliers(p, x0)
+            found = None if lam is None else self.newton(p, x0, lam, certify)[0]
+            return found, None
         return (found, None) if found is not None else (None, {"fallback": reason})
+
+    def rest_multipliers(
+        self, p: NDArray[np.float64], x: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """Multipliers that make ``x`` a KKT point at ``p`` (the equalities' by least squares,
+        the inequalities' zero), or None when it is not one within ``newton_tol``: the
+        straight robot in a field along it, or in none, is already an equilibrium, which
+        Newton's method then certifies (stable or not) without an IPOPT solve."""
+        o, model = self.options, self.model
+        n_eq, lbg = model.n_eq, model.lbg
+        g, a = self._constraints_call(x, p)
+        if self.violation(g) > o.feasibility_tol or np.any(g[n_eq:] - lbg[n_eq:] < ACTIVE_GAP):
+            return None  # infeasible, or touching an inequality: not for a least-squares test
+        grad = self._objective_call(x, p)[1]
+        lam_eq = np.linalg.lstsq(a.T, -grad, rcond=None)[0]
+        if not float(np.max(np.abs(grad + a.T @ lam_eq), initial=0.0)) <= o.newton_tol:
+            return None
+        lam = np.zeros(lbg.shape[0])
+        lam[:n_eq] = lam_eq
+        return lam
 
     def _build_functions(self) -> None:
         super()._build_functions()
