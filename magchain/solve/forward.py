@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -254,7 +255,7 @@ def axial_generator(
 _FUNCTIONS: BuildCache[dict[str, ca.Function]] = BuildCache()
 
 
-def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
+def model_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     """The CasADi Functions every method of ``model`` evaluates, built once per model.
 
     ``shape(x, p) -> (positions, dipoles, tip, terms, g)``; ``hess_lag(x, p, σ, λ)``, the upper
@@ -263,12 +264,13 @@ def model_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     gradient of the Lagrangian)``, dense; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
     ``constraints(x, p) -> (g, ∂c/∂x)``, c the equalities (dense); ``objective(x, p) -> (f,
     ∇f)``. Generating the Hessian is most of the cost of building a solver for a long chain,
-    so the methods of one model share them (the cache lives as long as the model).
+    so the methods of one model share them (the cache lives as long as the model); ``hess_lag``
+    is built when first looked up (only IPOPT needs it).
     """
     return _FUNCTIONS.of(model, lambda: _build_functions(model))
 
 
-def _build_functions(model: SymbolicModel) -> dict[str, ca.Function]:
+def _build_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     x, p, g = model.x, model.p, model.g
     terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
     shape = ca.Function(
@@ -281,13 +283,16 @@ def _build_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     # assembled from the model's kernels where it has them: O(n²) for all pairs, not O(n³)
     hess = model.hessian(lam_f, lam)
     grad = ca.gradient(lam_f * model.objective + ca.dot(lam, g), x)
-    hess_lag = ca.Function(
-        "nlp_hess_l",
-        [x, p, lam_f, lam],
-        [ca.triu(hess)],
-        ["x", "p", "lam_f", "lam_g"],
-        ["triu_hess_gamma_x_x"],
-    )
+
+    def hess_lag() -> ca.Function:
+        return ca.Function(
+            "nlp_hess_l",
+            [x, p, lam_f, lam],
+            [ca.triu(hess)],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        )
+
     kkt = ca.Function(
         "kkt", [x, p, lam_f, lam], [ca.densify(hess), ca.densify(ca.jacobian(g, x)), g, grad]
     )
@@ -296,14 +301,35 @@ def _build_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     c = g[: model.n_eq]
     constraints = ca.Function("constraints", [x, p], [g, ca.densify(ca.jacobian(c, x))])
     objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
-    return {
+    built = {
         "shape": shape,
-        "hess_lag": hess_lag,
         "kkt": kkt,
         "residual": residual,
         "constraints": constraints,
         "objective": objective,
     }
+    return _Functions(built, {"hess_lag": hess_lag})
+
+
+class _Functions(Mapping[str, ca.Function]):
+    """The functions of :func:`model_functions`: some built at once, the others (IPOPT's
+    Hessian, a graph as large as the KKT function's) when first looked up."""
+
+    def __init__(
+        self, built: dict[str, ca.Function], later: dict[str, Callable[[], ca.Function]]
+    ) -> None:
+        self._built, self._later = dict(built), dict(later)
+
+    def __getitem__(self, name: str) -> ca.Function:
+        if name not in self._built:
+            self._built[name] = self._later.pop(name)()  # KeyError for an unknown name
+        return self._built[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter([*self._built, *self._later])
+
+    def __len__(self) -> int:
+        return len(self._built) + len(self._later)
 
 
 class ForwardSolver:
@@ -339,7 +365,6 @@ class ForwardSolver:
     def _build_functions(self) -> None:
         funcs = model_functions(self.model)
         self._shape = funcs["shape"]
-        self._hess_lag = funcs["hess_lag"]
         self._kkt = funcs["kkt"]
         self._shape_call = DenseCall(self._shape)
         self._kkt_call = DenseCall(self._kkt)
@@ -355,7 +380,7 @@ class ForwardSolver:
     def _nlpsol_options(self, warm: bool) -> dict[str, Any]:
         opts = self.options.ipopt(warm)
         if self.options.hessian == "exact":
-            opts["hess_lag"] = self._hess_lag
+            opts["hess_lag"] = model_functions(self.model)["hess_lag"]
         return opts
 
     def _nlp_problem(self) -> Any:
