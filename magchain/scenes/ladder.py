@@ -225,6 +225,25 @@ class RungSolver:
             return self.kkt3.stability(x, pm3, lam_g, certify)
         return self.inner.stability(x, pm3, lam_g, certify)
 
+    def predict(
+        self,
+        x: NDArray[np.float64],
+        lam_g: NDArray[np.float64],
+        p_from: NDArray[np.float64],
+        p_to: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The inner method's tangent prediction (``ForwardSolver.predict``) with the field
+        sampled at the shape ``x`` for both loads; None for a planar rung (its variables are
+        not the 3-D ones) or an inner method without one."""
+        inner = getattr(self.inner, "predict", None)
+        if self.planar or inner is None:
+            return None
+        x = np.asarray(x, dtype=float)
+        pa, pb = (
+            self.params(self.reduced, np.asarray(v, float)[:N_PARAMS], x) for v in (p_from, p_to)
+        )
+        return inner(x, lam_g, pa, pb)
+
     def solve(
         self,
         p: NDArray[np.float64],
@@ -235,11 +254,14 @@ class RungSolver:
         stability: bool = True,
         escape: bool = True,
         certify: bool = False,
+        fallback: bool = True,
     ) -> Equilibrium:
         """Equilibrium for the 18 shared parameters ``p`` from the 3-D point ``x0`` (None:
         straight) with 3-D multipliers ``lam_g0``; the result's ``x``/``lam_g`` are 3-D
-        (``certify``: :meth:`magchain.solve.forward.ForwardSolver.solve`)."""
+        (``certify``, ``fallback``: :meth:`magchain.solve.forward.ForwardSolver.solve`)."""
         t0 = time.perf_counter()
+        if x0 is None:  # a new sequence: what earlier ones contracted by is not its business
+            self._kappas = []
         p18 = np.asarray(p, dtype=float)[:N_PARAMS]
         xs = self.initial(p18) if x0 is None else np.asarray(x0, dtype=float)
         pm = self.params(self.reduced, p18, xs)
@@ -260,6 +282,7 @@ class RungSolver:
                 stability=stability and inner_test,
                 escape=escape,
                 certify=certify,
+                fallback=fallback,
             )
             if not resample or not eq.success:
                 break

@@ -137,10 +137,10 @@ def continue_to(
     min_span = 2.0**-opts.max_depth
     state = {"solves": 0, "snap": False, "ended": False}
 
-    # the prediction needs the KKT matrix of a ForwardSolver (wrappers such as the sampled-field
-    # rungs' solver start from the previous shape); a leg the method's own solve gives up on
-    # from a prediction is subdivided (the prediction is poor), not handed to IPOPT
-    predict = opts.predict and isinstance(solver, ForwardSolver)
+    # a method with a tangent prediction (ForwardSolver.predict, or a wrapper's); a leg the
+    # method's own solve gives up on from a prediction is subdivided (the prediction is poor),
+    # not handed to IPOPT
+    predict = opts.predict and callable(getattr(solver, "predict", None))
     newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
 
     def loads(s):
