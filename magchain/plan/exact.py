@@ -47,7 +47,7 @@ MAX_CORRECTIONS = 5
 """Re-plans with a shifted aim before the best realized pose is returned as it is."""
 MAX_LEGS = 6
 """Legs of the planned path the exact-field realization follows (the continuation subdivides
-each where the shape moves more than a quarter diameter)."""
+each where the shape lands more than a quarter diameter from its tangent prediction)."""
 FAR = 10.0
 """A dipole plan that ends more than this many tolerances from its aim has found the target out
 of reach: its pose is realized, not corrected."""
