@@ -82,8 +82,11 @@ class OuterMethod(PlannerBase):
             # loses the part of the tip path's curvature J can undo; used while the
             # acceleration is modest, 2|a| <= 0.75|v| (Transtrum & Sethna 2012)
             r2 = self._tip_curvature(st, v, tang) / d
-            acc = -np.linalg.solve(hess, jt.T @ r2)
             pred = decrease(v, r2)
+            try:
+                acc = -np.linalg.solve(hess, jt.T @ r2)
+            except np.linalg.LinAlgError:  # a singular Gauss–Newton matrix: no correction
+                return v, pred, pred_lin, tang
             if 2.0 * np.linalg.norm(acc) <= 0.75 * np.linalg.norm(v):
                 geo = np.clip(v + 0.5 * acc, lbx, ubx)
                 pred_geo = decrease(geo, r2)
