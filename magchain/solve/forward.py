@@ -374,8 +374,9 @@ class ForwardSolver:
         """(x, p, λ, hess, jac, g) of the last :meth:`kkt_at`: a stability test of the same point
         reuses it, and a continuation step takes it as its first Newton matrix."""
         self._chord: tuple[NDArray[np.float64], ...] | None = None
-        """(x, hess, jac, g) of the last :meth:`predict`: the predicted point, the KKT matrix it
-        was predicted with and the linearized g there, a Newton step's first matrix from it."""
+        """(x, hess, jac, g, rows, factorization) of the last :meth:`predict`: the predicted
+        point, the KKT matrix it was predicted with, the linearized g there, the active rows and
+        the factorized KKT matrix: a Newton step's first matrix from that point."""
 
     def _nlpsol_options(self, warm: bool) -> dict[str, Any]:
         opts = self.options.ipopt(warm)
@@ -489,7 +490,7 @@ class ForwardSolver:
         dx = step[: model.nx]
         x_pred, lam_pred = x + dx, lam.copy()
         lam_pred[idx] += step[model.nx :]
-        self._chord = (x_pred, hess, jac, g_to + jac @ dx)
+        self._chord = (x_pred, hess, jac, g_to + jac @ dx, idx, lu)
         return x_pred, lam_pred
 
     @single_threaded

@@ -238,7 +238,7 @@ class NewtonSolver(ForwardSolver):
         if cached is not None and np.array_equal(cached[0], x):  # the previous step's end
             hess, jac, g = cached[3:]
         elif chord is not None and np.array_equal(chord[0], x):  # predicted from it
-            hess, jac, g = chord[1:]
+            hess, jac, g = chord[1:4]
         else:
             hess, jac, g, _ = self.kkt(x, p, lam)
         active = active_set(g, lbg, lam, n_eq)
@@ -276,7 +276,7 @@ class NewtonSolver(ForwardSolver):
         lam = lam.copy()
         lam[~active] = 0.0
         idx = np.flatnonzero(active)
-        lu = kkt_factor(hess, jac[idx])
+        lu = self._chord_factor(hess, jac, idx)
         if lu is None:  # dependent active rows: Newton on an independent subset of them
             keep = idx[independent_rows(jac[idx])]
             if keep.size < idx.size:
@@ -297,18 +297,13 @@ class NewtonSolver(ForwardSolver):
             if it == o.newton_max_iter:
                 return None, "no convergence", None
             fresh = res > 0.1 * last  # the chord is too old: a true Newton step
-            if fresh:
-                hess, jac, _, _ = self.kkt(x, p, lam)
-                lu = kkt_factor(hess, jac[idx])
-                if lu is None:
-                    return None, "singular KKT matrix", None
+            if fresh and (lu := self._fresh_factor(x, p, lam, idx)) is None:
+                return None, "singular KKT matrix", None
             last = res
             step = lu(-r)
             if not fresh and not _short(step, nx, o.newton_max_step):
                 # too long a chord step (its matrix is that of another point): a true one
-                hess, jac, _, _ = self.kkt(x, p, lam)
-                lu = kkt_factor(hess, jac[idx])
-                if lu is None:
+                if (lu := self._fresh_factor(x, p, lam, idx)) is None:
                     return None, "singular KKT matrix", None
                 step = lu(-r)
             if not _short(step, nx, o.newton_max_step):
@@ -326,6 +321,29 @@ class NewtonSolver(ForwardSolver):
         if not verdict.stable:
             return None, "not a minimum", None
         return self._found(x, lam, p, verdict, NEWTON_STATUS, it), "", None
+
+    def _fresh_factor(
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        idx: NDArray[np.intp],
+    ) -> Any:
+        """The KKT matrix of the active rows ``idx`` at (``x``, ``p``, ``lam``), factorized
+        (None: singular)."""
+        hess, jac, _, _ = self.kkt(x, p, lam)
+        return kkt_factor(hess, jac[idx])
+
+    def _chord_factor(
+        self, hess: NDArray[np.float64], jac: NDArray[np.float64], idx: NDArray[np.intp]
+    ) -> Any:
+        """The KKT matrix of ``hess`` and the rows ``idx`` of ``jac``, factorized (None:
+        singular): the factorization :meth:`~ForwardSolver.predict` made, when these are the
+        matrix and rows it predicted with."""
+        chord = self._chord
+        if chord is not None and chord[1] is hess and np.array_equal(chord[4], idx):
+            return chord[5]
+        return kkt_factor(hess, jac[idx])
 
 
 def _short(step: NDArray[np.float64], nx: int, max_step: float) -> bool:
