@@ -198,7 +198,8 @@ class RungSolver:
         p18 = np.asarray(p, dtype=float)[:N_PARAMS]
         return p18 if augment is None else augment(p18, x3, self.exact)
 
-    def _positions(self, x3: NDArray[np.float64], p: NDArray[np.float64]):
+    def positions(self, x3: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Sphere centres (n, 3) in m at the 3-D point ``x3`` (no field sampled)."""
         return chain_state(self.robot, x3, np.asarray(p, float)).positions
 
     # -- the Method protocol ---------------------------------------------------------------
@@ -271,7 +272,7 @@ class RungSolver:
         inner_test = not self.planar
         # without a magnet the sampled correction is zero: nothing to iterate
         resample = self.spec.field == "exact" and self.magnet is not None
-        shape = self._positions(xs, p18) if resample else None
+        shape = self.positions(xs, p18) if resample else None
         samplings, converged, last_move = 1, not resample, np.inf
         while True:
             eq = self.inner.solve(

@@ -137,9 +137,9 @@ def continue_to(
     min_span = 2.0**-opts.max_depth
     state = {"solves": 0, "snap": False, "ended": False}
 
-    # a method with a tangent prediction (ForwardSolver.predict, or a wrapper's); a leg the
-    # method's own solve gives up on from a prediction is subdivided (the prediction is poor),
-    # not handed to IPOPT
+    # a method with a tangent prediction (ForwardSolver.predict, or a wrapper's, with the
+    # positions it aims at); a leg the method's own solve gives up on from a prediction is
+    # subdivided (the prediction is poor), not handed to IPOPT
     predict = opts.predict and callable(getattr(solver, "predict", None))
     newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
 
@@ -151,10 +151,16 @@ def continue_to(
         kw = {} if fallback else {"fallback": False}
         return solver.solve(loads(s), x0, lam0, stability=True, escape=escape, certify=True, **kw)
 
+    def by_ipopt(sb, eq, sol):
+        """``sol``, or where the method's own solve gave up on it, the leg solved at once from
+        ``eq`` with IPOPT as its fallback."""
+        return solve(sb, eq.x, eq.lam_g, False) if sol.status == GAVE_UP_STATUS else sol
+
     def attempt(sa, eq, sb, use, fallback):
         """The leg's solve, its move from ``eq`` and its distance from the prediction (the
         move, without one), both inf when it failed."""
-        pred = solver.predict(eq.x, eq.lam_g, loads(sa), loads(sb)) if use else None
+        pb = loads(sb)
+        pred = solver.predict(eq.x, eq.lam_g, loads(sa), pb) if use else None
         x0, lam0 = (eq.x, eq.lam_g) if pred is None else pred
         sol = solve(sb, x0, lam0, False, fallback)
         if not sol.success:
@@ -162,8 +168,7 @@ def continue_to(
         moved = _moved(sol.positions, eq.positions, length)
         if pred is None:
             return sol, moved, moved
-        aim = solver.evaluate(pred[0], loads(sb))["positions"]
-        return sol, moved, _moved(sol.positions, aim, length)
+        return sol, moved, _moved(sol.positions, solver.positions(pred[0], pb), length)
 
     def parts(sol, off, predicted, span):
         most = int(np.floor(span / min_span + 1e-9))
@@ -183,14 +188,14 @@ def continue_to(
         # after a snap the rest of the step follows the new branch from the previous shape: the
         # shape the chain fell to is where predictions (and Newton from them) fare worst
         use = predict and not state["snap"]
-        fallback = not ((newton_first or use) and divisible)
         # IPOPT never starts from a prediction: where Newton gives up on one, the prediction
         # is poor (next to a fold), and IPOPT from it can take its whole budget
-        sol, moved, off = attempt(sa, eq, sb, use, fallback and not use)
+        fallback = not use and not (newton_first and divisible)
+        sol, moved, off = attempt(sa, eq, sb, use, fallback)
         if accepted(sol, off):
             return sol
         if state["ended"]:  # no stable branch to follow any more: just carry on
-            return solve(sb, eq.x, eq.lam_g, False) if sol.status == GAVE_UP_STATUS else sol
+            return by_ipopt(sb, eq, sol)
         m = parts(sol, off, use, sb - sa)
         if m >= 2:
             sub_rate = moved / (sb - sa) if sol.success and sol.stable else None
@@ -198,8 +203,7 @@ def continue_to(
             for k in range(1, m + 1):
                 nxt = leg(sa + (k - 1) * step, cur, sb if k == m else sa + k * step, sub_rate)
                 if not nxt.success:  # the whole leg at once, by IPOPT where Newton gave up
-                    if not sol.success and sol.status == GAVE_UP_STATUS:
-                        sol = solve(sb, eq.x, eq.lam_g, False)
+                    sol = by_ipopt(sb, eq, sol)
                     return sol if sol.success else nxt
                 cur = nxt
             return cur

@@ -530,6 +530,10 @@ class ForwardSolver:
         energy["total"] = float(sum(energy.values()))
         return {"positions": pos, "dipoles": dip, "tip": tip, "energy": energy, "g": g}
 
+    def positions(self, x: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Sphere centres (rod nodes) (n, 3) in m at ``x``."""
+        return self._shape_call(x, p)[0]
+
     def violation(self, g: NDArray[np.float64]) -> float:
         """Largest constraint violation of constraint values ``g`` (scaled)."""
         n_eq = self.model.n_eq
