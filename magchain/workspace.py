@@ -39,10 +39,11 @@ from .errors import InputError
 from .executor import SerialExecutor
 from .models.base import pack_params
 from .models.factory import build_model
+from .models.rods import joint_cells
 from .physics.bending import bend_angle
 from .scene import Base, Environment, Scene, UniformField
 from .scene_io import parse_scene, read_toml
-from .scenes.solvers import solver_for
+from .scenes.solvers import length_solver_for
 from .solve.continuation import ContinuationOptions, solve_path
 from .tables import check_keys
 from .validate import RANGES, count, in_range, positive, string
@@ -192,7 +193,8 @@ class SweepResult:
     solves : int
         Forward solves used (continuation substeps included).
     time_s, build_time_s : float
-        Wall time of the task and of building its solver, in s.
+        Wall time of the task and of building its solver in it (0 when an earlier task of
+        the process built it: a rod's model serves every length), in s.
     model : str
         The model rung solved ("rigid" for a robot without a flexible part).
     """
@@ -254,7 +256,9 @@ def sweep(
 ) -> SweepResult:
     """Turn the field from 0 to 180° with ``robot`` (None: rigid) at ``length`` m.
 
-    Every angle is solved from the previous shape (:func:`magchain.solve.continuation.solve_path`)
+    A rod's model takes its length as a parameter, built once per process for every length
+    (:func:`magchain.scenes.solvers.length_solver_for`). Every angle is solved from the
+    previous shape (:func:`magchain.solve.continuation.solve_path`)
     with a jump tolerance of 1.5 times the tip's move if the whole robot turned rigidly by one
     step: a leg landing farther than that from its tangent prediction is subdivided, and a jump
     that survives subdivision is flagged as a snap.
@@ -271,12 +275,15 @@ def sweep(
             key, length, reach, angles, tips, shapes, 0.0, np.full(k, np.inf), ones, ones,
             ~ones, 0, time.perf_counter() - t0, 0.0, "rigid",
         )  # fmt: skip
-    solver = solver_for(robot, rung)
-    params = [_params(settings.field_strength, a) for a in angles]
+    t_build = time.perf_counter()
+    solver, extra = length_solver_for(robot, rung, settings.full_length)
+    t_build = time.perf_counter() - t_build
+    params = [np.concatenate([_params(settings.field_strength, a), extra]) for a in angles]
     step = math.radians(float(angles[1] - angles[0]))
     jump = max(0.25, 1.5 * reach * step / solver.model.length_scale)
-    eqs = solve_path(solver, params, ContinuationOptions(jump_tol=jump))
-    cells = solver.model.meta["joint_cells"]
+    # the study needs the stability verdicts, not the eigenvalues
+    eqs = solve_path(solver, params, ContinuationOptions(jump_tol=jump, eigenvalue=False))
+    cells = joint_cells(solver.model, params[0])
     pos = np.stack([eq.positions for eq in eqs])
     radii = np.array([np.min(turning_radii(p, np.array([1.0, 0.0, 0.0]), cells)) for p in pos])
     return SweepResult(
@@ -293,7 +300,7 @@ def sweep(
         snap=np.array([eq.snap for eq in eqs]),
         solves=int(sum(eq.substeps for eq in eqs)),
         time_s=time.perf_counter() - t0,
-        build_time_s=float(solver.build_time_s),
+        build_time_s=t_build,
         model=solver.model.rung,
     )
 

@@ -365,6 +365,26 @@ def test_reduced_hessian_matches_an_svd_null_space(rng):
         assert d @ h @ d == pytest.approx(want, rel=1e-8)
 
 
+def test_dense_call_scatters_sparse_outputs_into_dense_arrays():
+    # a banded Hessian, a Jacobian with empty rows and a column vector with structural zeros
+    x = ca.SX.sym("x", 5)
+    f_x = ca.sum1(ca.sin(x[1:] * x[:-1])) + x[0] ** 3
+    c = ca.vertcat(x[0] * x[4], ca.SX(1, 1), x[2] ** 2)
+    f = ca.Function(
+        "f",
+        [x],
+        [ca.hessian(f_x, x)[0], ca.jacobian(c, x), ca.vertcat(x[3] ** 2, ca.SX(3, 1), x[1])],
+    )
+    assert not any(f.sparsity_out(i).is_dense() for i in range(3))
+    xv = np.array([0.3, -1.2, 0.7, 2.0, -0.4])
+    got = DenseCall(f)(xv)
+    for out, want in zip(got, f(xv), strict=True):
+        np.testing.assert_array_equal(
+            out, np.squeeze(want.full(), axis=1) if want.size2() == 1 else want.full()
+        )
+    assert got[0][0, 4] == 0.0 and got[0].shape == (5, 5) and got[2].shape == (5,)
+
+
 def test_dense_call_equals_a_casadi_call_in_every_thread():
     x = ca.SX.sym("x", 3)
     p = ca.SX.sym("p", 2)

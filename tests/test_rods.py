@@ -17,15 +17,15 @@ from scipy.constants import mu_0
 
 from magchain.cli import main
 from magchain.errors import InputError, SceneError
-from magchain.models.base import pack_params
+from magchain.models.base import N_PARAMS, pack_params
 from magchain.models.factory import build_model
-from magchain.models.rods import build_rod, rod_rung, segment_lengths
+from magchain.models.rods import build_rod, joint_cells, rod_rung, segment_lengths
 from magchain.physics.bending import bend_angle
 from magchain.references import particle_rod_bvp, tip_magnet_arc
 from magchain.robots import ParticleRod, TipMagnetRod, rod_second_moment
 from magchain.scene import Base, Environment, Gravity, UniformField
 from magchain.scene_io import load_scene
-from magchain.scenes.solvers import solver_for
+from magchain.scenes.solvers import length_solver_for, solver_for
 from magchain.solve.continuation import solve_path
 from magchain.workspace import turning_radii
 
@@ -445,3 +445,32 @@ def test_a_start_already_at_rest_is_certified_not_solved():
     assert flipped.status != "Newton_Converged" and flipped.escaped_saddle and flipped.stable
     across = field_params(B, 30.0)
     assert solver.rest_multipliers(across, solver.initial(across)) is None
+
+
+@pytest.mark.parametrize("make", [tip_rod, particle_rod], ids=["tip_magnet", "particle"])
+def test_one_model_with_the_length_as_parameter_is_the_model_at_each_length(make):
+    # the workspace's rod model (length appended to p, built at 20 mm) against the model built
+    # at each length: same straight start, joint cells, energies in J and equilibria, with
+    # gravity so that the masses' scaling with the length is checked too
+    template = make(20e-3, mass_per_length=2e-3)
+    family, extra20 = length_solver_for(template, "s12", 20e-3)
+    assert family.model.p.numel() == N_PARAMS + 1 and extra20[0] == template.rod_length
+    g = Gravity((0.0, -9.81, 0.0))
+    for length in (4e-3, 13e-3):
+        robot = replace(template, length=length)
+        own = solver_for(robot, "s12")
+        solver, extra = length_solver_for(robot, "s12", 20e-3)
+        assert solver is family  # one model serves every length
+        p = field_params(B, 120.0, g)
+        pe = np.concatenate([p, extra])
+        np.testing.assert_allclose(family.initial(pe), own.initial(p), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            joint_cells(family.model, pe), joint_cells(own.model, p), rtol=1e-14
+        )
+        x = own.initial(p) + 0.01 * np.sin(np.arange(own.model.nx))
+        e_fam, e_own = family.evaluate(x, pe)["energy"], own.evaluate(x, p)["energy"]
+        for term in ("external", "skin", "gravity"):
+            assert e_fam[term] == pytest.approx(e_own[term], rel=1e-12, abs=1e-22)
+        a, b = family.solve(pe), own.solve(p)
+        assert a.success and b.success and a.stable == b.stable
+        np.testing.assert_allclose(a.positions, b.positions, rtol=0, atol=1e-11)

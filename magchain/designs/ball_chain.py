@@ -53,6 +53,12 @@ class BallChainDesign:
         # documented and parsed in magchain.models.ball_chain; bad names raise InputError
         return build_ball_chain(robot, rung=rung)
 
+    def length_model(self, robot: Any, rung: str) -> SymbolicModel | None:
+        return None  # the sphere count is the length: one model per length
+
+    def length_parameters(self, robot: Any) -> NDArray[np.float64]:
+        return np.zeros(0)
+
     def uses_magnet_shape(self, rung: str) -> bool:
         return ChainRung.parse(rung).field in ("exact", "uniform", "gradient")
 

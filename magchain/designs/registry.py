@@ -61,6 +61,16 @@ class RobotDesign(Protocol):
         """The symbolic model of ``robot`` at model rung ``rung`` (InputError on a bad rung)."""
         ...
 
+    def length_model(self, robot: Any, rung: str) -> SymbolicModel | None:
+        """One model of ``robot`` at rung ``rung`` for every length: p gets the values of
+        :meth:`length_parameters` appended. None when the design's model structure depends on
+        its length (a ball chain's sphere count): one model per length."""
+        ...
+
+    def length_parameters(self, robot: Any) -> NDArray[np.float64]:
+        """What a model of :meth:`length_model` appends to p for ``robot`` (SI units)."""
+        ...
+
     def uses_magnet_shape(self, rung: str) -> bool:
         """Whether rung ``rung`` evaluates the magnet's field from its cylinder shape."""
         ...

@@ -31,6 +31,14 @@ class RodDesign:
         segments, grading = rod_rung(robot, rung)
         return build_rod(robot, segments, grading)
 
+    def length_model(self, robot: Any, rung: str) -> SymbolicModel | None:
+        # the mesh is fractions of the flexible length: the length is a parameter
+        segments, grading = rod_rung(robot, rung)
+        return build_rod(robot, segments, grading, length_parameter=True)
+
+    def length_parameters(self, robot: Any) -> NDArray[np.float64]:
+        return np.array([robot.rod_length])
+
     def uses_magnet_shape(self, rung: str) -> bool:
         return False
 

@@ -52,6 +52,7 @@ __all__ = [
     "DEFAULT_RUNGS",
     "GRADING",
     "build_rod",
+    "joint_cells",
     "rod_rung",
     "segment_lengths",
 ]
@@ -97,7 +98,10 @@ def segment_lengths(length: float, segments: int, grading: float = 1.0) -> NDArr
 
 
 def build_rod(
-    robot: TipMagnetRod | ParticleRod, segments: int, grading: float = 1.0
+    robot: TipMagnetRod | ParticleRod,
+    segments: int,
+    grading: float = 1.0,
+    length_parameter: bool = False,
 ) -> SymbolicModel:
     """The symbolic model of a rod design.
 
@@ -109,6 +113,13 @@ def build_rod(
     grading : float
         Local segment length at the free end over that at the clamp (>= 1; 1: equal
         segments), see :func:`segment_lengths`.
+    length_parameter : bool
+        Make the flexible length L (m) a parameter, appended to p (shape (N_PARAMS + 1,)):
+        one model for the rod at every length, as the workspace study needs (a model per
+        length costs a symbolic Hessian each). The segments stay the same fractions of L, the
+        tip magnet keeps its length, and energies stay in units of E0 = E·I/L_r with L_r the
+        flexible length of ``robot``; ``meta["joint_cells"]`` are the cells at L_r (at L they
+        scale by L/L_r, :func:`joint_cells`).
     """
     if isinstance(segments, bool) or not isinstance(segments, int) or segments < 1:
         raise InputError("segments", f"must be an integer >= 1; instead received {segments!r}")
@@ -117,8 +128,16 @@ def build_rod(
     tip_magnet = isinstance(robot, TipMagnetRod)
     n_flex = segments
     flex_length = robot.rod_length
-    flex = segment_lengths(flex_length, n_flex, grading)
-    lengths = [float(v) for v in flex] + ([robot.magnet_length] if tip_magnet else [])
+    magnet = [robot.magnet_length] if tip_magnet else []
+    ell = ca.SX.sym("rod_length") if length_parameter else None
+
+    def lengths_at(value: Any) -> list[Any]:
+        """Segment lengths (m) at flexible length ``value`` (None: the robot's own)."""
+        if value is None:
+            return [float(v) for v in segment_lengths(flex_length, n_flex, grading)] + magnet
+        return [value * float(f) for f in segment_lengths(1.0, n_flex, grading)] + magnet
+
+    lengths = lengths_at(ell)
     n_seg = len(lengths)
     ei = robot.bending_stiffness
     e0 = ei / flex_length
@@ -136,11 +155,15 @@ def build_rod(
     mids = [0.5 * (nodes[j] + nodes[j + 1]) for j in range(n_seg)]
 
     # bending: joint j (0..n_flex-1 for a particle rod; 0..n_flex for a tip magnet rod)
-    cells = []
-    for j in range(n_flex + (1 if tip_magnet else 0)):
-        before = 0.5 * lengths[j - 1] if j >= 1 else 0.0
-        after = 0.5 * lengths[j] if j < n_flex else 0.0
-        cells.append(before + after)
+    def cells_of(ls: list[Any]) -> list[Any]:
+        out = []
+        for j in range(n_flex + (1 if tip_magnet else 0)):
+            before = 0.5 * ls[j - 1] if j >= 1 else 0.0
+            after = 0.5 * ls[j] if j < n_flex else 0.0
+            out.append(before + after)
+        return out
+
+    cells = cells_of(lengths)
     skin = ca.SX(0)
     directions = [u0, *tangents]
     for j, c in enumerate(cells):
@@ -158,13 +181,15 @@ def build_rod(
             external += -(mj / e0) * ca.dot(tangents[j], field_at(mids[j]))
 
     masses = [robot.mass_per_length * lj for lj in lengths[:n_flex]]
+    heavy = [robot.mass_per_length > 0.0] * n_flex
     if tip_magnet:
         masses.append(robot.magnet_mass)
-    has_mass = any(mu > 0.0 for mu in masses)
+        heavy.append(robot.magnet_mass > 0.0)
+    has_mass = any(heavy)
     gravity = ca.SX(0)
     if has_mass:
         for j, mu in enumerate(masses):
-            if mu > 0.0:
+            if heavy[j]:
                 gravity += gravity_energy_sym(mu / e0, par["gravity"], mids[j])
 
     rel = [lj / scale for lj in lengths]
@@ -172,17 +197,18 @@ def build_rod(
     g = ca.vertcat(*[ca.dot(t, t) - 1.0 for t in tangents], *links)
     positions = ca.horzcat(*nodes).T
     dipoles = ca.horzcat(u0, *[t / ca.sqrt(ca.dot(t, t)) for t in tangents]).T
-    reach = np.cumsum(rel)
 
     def initial(pv: NDArray[np.float64]) -> NDArray[np.float64]:
         u = np.asarray(pv[PARAM_SLICES["base_dir"]], dtype=float)
+        at = None if ell is None else float(pv[N_PARAMS])
+        reach = np.cumsum([lj / scale for lj in lengths_at(at)])
         return np.concatenate([np.tile(u, n_seg), np.concatenate([r * u for r in reach])])
 
     return SymbolicModel(
         name=robot.design,
         rung=f"{'s' if grading == 1.0 else 'g'}{n_flex}",
         x=x,
-        p=p,
+        p=p if ell is None else ca.vertcat(p, ell),
         terms={"chain": ca.SX(0), "external": external, "skin": skin, "gravity": gravity},
         g=g,
         lbg=np.zeros(g.numel()),
@@ -194,5 +220,19 @@ def build_rod(
         energy_scale=e0,
         length_scale=robot.outer_diameter,
         initial=initial,
-        meta={"gravity": has_mass, "joint_cells": np.asarray(cells, dtype=float)},
+        meta={
+            "gravity": has_mass,
+            "joint_cells": np.asarray(cells_of(lengths_at(None)), dtype=float),
+            "length_parameter": ell is not None,
+            "reference_length": flex_length,
+        },
     )
+
+
+def joint_cells(model: SymbolicModel, p: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The length of rod in m each joint of a rod ``model`` stands for, at parameters ``p``
+    (a model with the length as parameter: its cells scaled to the length in ``p``)."""
+    cells = np.asarray(model.meta["joint_cells"], dtype=float)
+    if not model.meta.get("length_parameter", False):
+        return cells
+    return cells * (float(p[N_PARAMS]) / float(model.meta["reference_length"]))

@@ -47,11 +47,17 @@ class ContinuationOptions:
     predict : bool
         Start each leg from the tangent prediction (module doc); False: from the previous
         shape, every leg limited to a move of ``jump_tol`` (many more legs on long chains).
+    eigenvalue : bool
+        Compute every step's smallest reduced-Hessian eigenvalue (``Equilibrium.
+        min_eigenvalue``); False: a step whose stability the Cholesky certificate proved keeps
+        that verdict with the eigenvalue NaN (:mod:`magchain.solve.stability`; a study that
+        needs only the verdicts saves the full test, a null space and an eigensolver).
     """
 
     jump_tol: float = 0.25
     max_depth: int = 6
     predict: bool = True
+    eigenvalue: bool = True
 
 
 def slerp(a: NDArray[np.float64], b: NDArray[np.float64], s: float) -> NDArray[np.float64]:
@@ -113,7 +119,8 @@ def continue_to(
 
     Every leg is solved from the tangent prediction of the previous leg's shape and multipliers
     (``options.predict``) and tested for stability (a certificate suffices,
-    :mod:`magchain.solve.stability`; the result's eigenvalue is computed at the end), without
+    :mod:`magchain.solve.stability`; the result's eigenvalue is computed at the end unless
+    ``options.eigenvalue`` is False), without
     the saddle escape. A leg is accepted when it converged to a stable shape at most
     ``jump_tol`` from the prediction; otherwise it is subdivided: into two when it failed or
     ended on an unstable point, and into about ``sqrt(distance / jump_tol)`` equal parts when
@@ -229,7 +236,7 @@ def continue_to(
             fell = solve(1.0, sol.x, sol.lam_g, True)
             sol = fell if fell.success else sol
         state["snap"] = True
-    if sol.success and sol.stable and np.isnan(sol.min_eigenvalue):  # a certified verdict
+    if opts.eigenvalue and sol.success and sol.stable and np.isnan(sol.min_eigenvalue):
         verdict = solver.stability(sol.x, pb0, sol.lam_g)
         sol = replace(sol, stable=verdict.stable, min_eigenvalue=verdict.min_eigenvalue)
     return replace(

@@ -4,6 +4,11 @@ Calling a :class:`casadi.Function` from Python converts every argument and resul
 ``DM``, which costs more than evaluating a small graph. :class:`DenseCall` binds preallocated
 NumPy buffers to the Function's inputs and outputs once (``Function.buffer``) and only triggers the
 evaluation on each call.
+
+A sparse output (a Hessian or Jacobian of a rod or a long chain, mostly zeros) is evaluated as its
+nonzeros and scattered into a dense array here: densifying it in the graph costs one instruction
+per zero entry, which made such graphs several times larger (too large to compile) and slower
+to interpret.
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ class DenseCall:
     Parameters
     ----------
     function : casadi.Function
-        Every output must be dense (use ``casadi.densify``); inputs are column vectors.
+        Inputs are column vectors; outputs are returned dense (a sparse one scattered from its
+        nonzeros).
 
     Notes
     -----
@@ -35,10 +41,17 @@ class DenseCall:
         self.function = function
         self._n_in = [int(function.numel_in(i)) for i in range(function.n_in())]
         self._shapes: list[tuple[int, int]] = []
+        self._scatter: list[tuple[NDArray[np.intp], NDArray[np.intp]] | None] = []
         for i in range(function.n_out()):
-            if not function.sparsity_out(i).is_dense():
-                raise ValueError(f"output {i} of {function.name()} is not dense")
+            sp = function.sparsity_out(i)
             self._shapes.append(tuple(function.size_out(i)))
+            if sp.is_dense():
+                self._scatter.append(None)
+            else:
+                rows, cols = sp.get_triplet()
+                self._scatter.append(
+                    (np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp))
+                )
         self._local = threading.local()
 
     def _bind(self) -> tuple:
@@ -50,9 +63,14 @@ class DenseCall:
             args.append(a)
         outs = []
         for i, (r, c) in enumerate(self._shapes):
-            arr = np.zeros((c, r))  # CasADi stores column-major
+            where = self._scatter[i]
+            if where is None:
+                arr = np.zeros((c, r))  # CasADi stores column-major
+                outs.append((arr, c > 1, None))
+            else:
+                arr = np.zeros(where[0].shape[0])  # the nonzeros, column-major order
+                outs.append((arr, c > 1, (r, c, *where)))
             buf.set_res(i, memoryview(arr))
-            outs.append((arr, c > 1))
         bound = (buf, trigger, args, outs)
         self._local.bound = bound
         return bound
@@ -71,4 +89,17 @@ class DenseCall:
                 )
             buf[:] = a
         trigger()
-        return tuple(o.T.copy() if mat else o.ravel().copy() for o, mat in outs)
+        return tuple(_dense(o, mat, where) for o, mat, where in outs)
+
+
+def _dense(
+    arr: NDArray[np.float64],
+    mat: bool,
+    where: tuple[int, int, NDArray[np.intp], NDArray[np.intp]] | None,
+) -> NDArray[np.float64]:
+    if where is None:
+        return arr.T.copy() if mat else arr.ravel().copy()
+    r, c, rows, cols = where
+    out = np.zeros((r, c))
+    out[rows, cols] = arr
+    return out if mat else out.ravel()

@@ -261,11 +261,12 @@ def model_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     ``shape(x, p) -> (positions, dipoles, tip, terms, g)``; ``hess_lag(x, p, σ, λ)``, the upper
     triangle of the Hessian of σ·f + λᵀg in IPOPT's convention (given to every IPOPT instance,
     which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g,
-    gradient of the Lagrangian)``, dense; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
-    ``constraints(x, p) -> (g, ∂c/∂x)``, c the equalities (dense); ``objective(x, p) -> (f,
-    ∇f)``. Generating the Hessian is most of the cost of building a solver for a long chain,
-    so the methods of one model share them (the cache lives as long as the model); ``hess_lag``
-    is built when first looked up (only IPOPT needs it).
+    gradient of the Lagrangian)``; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
+    ``constraints(x, p) -> (g, ∂c/∂x)``, c the equalities; ``objective(x, p) -> (f, ∇f)``.
+    Hessians and Jacobians keep their sparsity (:class:`~magchain.solve.fastcall.DenseCall`
+    returns them dense). Generating the Hessian is most of the cost of building a solver for a
+    long chain, so the methods of one model share them (the cache lives as long as the model);
+    ``hess_lag`` is built when first looked up (only IPOPT needs it).
     """
     return _FUNCTIONS.of(model, lambda: _build_functions(model))
 
@@ -293,13 +294,12 @@ def _build_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
             ["triu_hess_gamma_x_x"],
         )
 
-    kkt = ca.Function(
-        "kkt", [x, p, lam_f, lam], [ca.densify(hess), ca.densify(ca.jacobian(g, x)), g, grad]
-    )
+    # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
+    kkt = ca.Function("kkt", [x, p, lam_f, lam], [hess, ca.jacobian(g, x), g, grad])
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
     c = g[: model.n_eq]
-    constraints = ca.Function("constraints", [x, p], [g, ca.densify(ca.jacobian(c, x))])
+    constraints = ca.Function("constraints", [x, p], [g, ca.jacobian(c, x)])
     objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
     built = {
         "shape": shape,
