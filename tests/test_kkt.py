@@ -10,9 +10,9 @@ import pytest
 import scipy.sparse.linalg
 
 from magchain.bench.loads import uniform_path
-from magchain.solve import stability
+from magchain.solve import forward, stability
 from magchain.solve.continuation import solve_path
-from magchain.solve.kkt import constrained_response, independent_rows, kkt_factor
+from magchain.solve.kkt import KKTPattern, constrained_response, independent_rows, kkt_factor
 from magchain.solve.stability import (
     CERTIFY_MIN_NX,
     SPARSE_MIN_NX,
@@ -105,6 +105,50 @@ def test_singular_kkt_matrix_is_reported(rng, nx):
     assert kkt_factor(h, a) is None
 
 
+def _pattern(h, a):
+    return KKTPattern(np.nonzero(h), np.nonzero(a), h.shape[0], a.shape[0])
+
+
+@pytest.mark.parametrize("nx", [40, 240, 480])
+def test_band_factorization_and_certificate_agree_with_the_dense_ones(rng, nx):
+    h, a = _banded_problem(rng, nx, nx // 4, 3, 0.5)
+    rows = np.arange(a.shape[0])
+    pattern = _pattern(h, a)
+    banded = pattern.plan(rows) is not None
+    assert banded == (nx >= 200)  # small matrices are factorized dense
+    k = np.block([[h, a.T], [a, np.zeros((a.shape[0], a.shape[0]))]])
+    rhs = rng.normal(size=(k.shape[0], 2))
+    solve = pattern.factor(h, a, rows)
+    np.testing.assert_allclose(solve(rhs), np.linalg.solve(k, rhs), rtol=1e-8, atol=1e-10)
+    half = rows[::2]  # another active set: its own layout
+    k2 = np.block([[h, a[half].T], [a[half], np.zeros((half.size, half.size))]])
+    np.testing.assert_allclose(
+        pattern.factor(h, a, half)(rhs[: k2.shape[0]]),
+        np.linalg.solve(k2, rhs[: k2.shape[0]]),
+        rtol=1e-8,
+        atol=1e-10,
+    )
+    for lowest in (0.5, -0.5, 1e-3, -1e-3):
+        h2, a2 = _banded_problem(rng, nx, nx // 4, 3, lowest)
+        proved = _pattern(h2, a2).certify(h2, a2, rows)
+        assert proved == (certify_stable(h2, a2) if banded else None)
+        assert proved is None or proved == (lowest > 0)  # never a saddle
+    repeated = np.vstack([a, a[:1]])  # a repeated constraint row: singular
+    assert _pattern(h, repeated).factor(h, repeated, np.arange(repeated.shape[0])) is None
+
+
+def test_a_wide_band_is_left_to_the_dense_factorization(rng):
+    h, a = _banded_problem(rng, 240, 60, 3, 0.5)
+    h[0, :] = h[:, 0] = 1e-3  # one variable coupled to all: no narrow ordering
+    h[0, 0] = 10.0
+    pattern = _pattern(h, a)
+    rows = np.arange(60)
+    assert pattern.plan(rows) is None and pattern.certify(h, a, rows) is None
+    k = np.block([[h, a.T], [a, np.zeros((60, 60))]])
+    rhs = rng.normal(size=300)
+    np.testing.assert_allclose(pattern.factor(h, a, rows)(rhs), np.linalg.solve(k, rhs), rtol=1e-8)
+
+
 def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monkeypatch):
     """40 spheres (234 variables, above CERTIFY_MIN_NX) at k3: every leg certified, then the same
     path with the certificate off; same shapes, verdicts and reported eigenvalues."""
@@ -116,13 +160,16 @@ def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monke
     assert model.nx >= CERTIFY_MIN_NX
     params = [path.params(a) for a in (30.0, 45.0, 60.0)]
     verdicts = []
-    certify = stability.certify_stable
+    certify = KKTPattern.certify  # k3 is banded: the band certificate
     monkeypatch.setattr(
-        stability, "certify_stable", lambda h, a: verdicts.append(certify(h, a)) or verdicts[-1]
+        KKTPattern,
+        "certify",
+        lambda self, h, j, i: verdicts.append(certify(self, h, j, i)) or verdicts[-1],
     )
     fast = solve_path(make_method("newton", model), params)
     assert len(verdicts) >= 4 and all(verdicts)  # the inner legs were certified
     monkeypatch.setattr(stability, "CERTIFY_MIN_NX", 10**9)
+    monkeypatch.setattr(forward, "CERTIFY_MIN_NX", 10**9)
     slow = solve_path(make_method("newton", model), params)
     for f, s in zip(fast, slow, strict=True):
         assert f.success and s.success and f.stable and s.stable

@@ -40,8 +40,8 @@ from ..models.base import PARAM_SLICES, SymbolicModel
 from ..results import ENERGY_TERMS, Equilibrium
 from .fastcall import DenseCall
 from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
-from .kkt import kkt_factor
-from .stability import StabilityVerdict, active_set, reduced_hessian_test
+from .kkt import KKTPattern
+from .stability import CERTIFY_MIN_NX, StabilityVerdict, active_set, reduced_hessian
 from .threads import single_threaded
 
 __all__ = [
@@ -435,6 +435,20 @@ class ForwardSolver:
         gradient of the Lagrangian (nx,) at ``x`` (scaled units, Lagrangian f + λᵀg)."""
         return self._kkt_call(x, p, _ONE, lam_g)
 
+    @functools.cached_property
+    def _kkt_pattern(self) -> KKTPattern:
+        """The structure of the model's KKT matrices (band LU where it is narrow)."""
+        hess, jac = (self._kkt.sparsity_out(i).get_triplet() for i in (0, 1))
+        return KKTPattern(hess, jac, self.model.nx, int(self.model.g.numel()))
+
+    def factor_kkt(
+        self, hess: NDArray[np.float64], jac: NDArray[np.float64], idx: NDArray[np.intp]
+    ) -> Any:
+        """The KKT matrix of ``hess`` and the rows ``idx`` of ``jac`` (both from :meth:`kkt`),
+        factorized: a solver of the system, or None when it is singular (band LU when the
+        model's structure makes it narrow, :class:`~magchain.solve.kkt.KKTPattern`)."""
+        return self._kkt_pattern.factor(hess, jac, idx)
+
     def kkt_at(
         self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], ...]:
@@ -477,7 +491,7 @@ class ForwardSolver:
         lam = np.asarray(lam_g, dtype=float)
         hess, jac, g = self.kkt_at(x, np.asarray(p_from, dtype=float), lam)
         idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
-        lu = kkt_factor(hess, jac[idx])
+        lu = self.factor_kkt(hess, jac, idx)
         if lu is None:
             return None
         grad_to, g_to = self._residual_call(x, np.asarray(p_to, dtype=float), lam)
@@ -504,16 +518,32 @@ class ForwardSolver:
         """Reduced-Hessian test at ``x`` with multipliers ``lam_g`` (``certify``: only the
         verdict is needed, :func:`magchain.solve.stability.reduced_hessian`)."""
         hess, jac, g = self.kkt_at(x, p, lam_g)
-        return reduced_hessian_test(
-            hess,
-            jac,
-            g,
-            self.model.lbg,
-            np.asarray(lam_g, dtype=float).ravel(),
-            self.model.n_eq,
-            symmetry=self.symmetry_generator(x, p),
-            certify=certify,
-        )
+        lam = np.asarray(lam_g, dtype=float).ravel()
+        active = active_set(g, self.model.lbg, lam, self.model.n_eq)
+        sym = self.symmetry_generator(x, p)
+        return self.verdict(hess, jac, np.flatnonzero(active), sym, active, certify)
+
+    def verdict(
+        self,
+        hess: NDArray[np.float64],
+        jac: NDArray[np.float64],
+        idx: NDArray[np.intp],
+        symmetry: NDArray[np.float64] | None,
+        active: NDArray[np.bool_],
+        certify: bool,
+    ) -> StabilityVerdict:
+        """The second-order test of ``hess`` on the rows ``idx`` of ``jac``
+        (:func:`~magchain.solve.stability.reduced_hessian`, ``symmetry`` and ``active`` as
+        there). When only the verdict is needed (``certify``) and the model's structure makes
+        the certificate's matrix a narrow band, the certificate is a band Cholesky
+        factorization (:meth:`~magchain.solve.kkt.KKTPattern.certify`) instead of a dense one."""
+        no_symmetry = symmetry is None or float(np.linalg.norm(symmetry)) <= 1e-9
+        if certify and no_symmetry and self.model.nx >= CERTIFY_MIN_NX:
+            proved = self._kkt_pattern.certify(hess, jac, idx)
+            if proved:
+                return StabilityVerdict(True, float("nan"), np.zeros(self.model.nx), active)
+            certify = proved is None  # a failed band certificate: the dense one fails too
+        return reduced_hessian(hess, jac[idx], symmetry, active, certify)
 
     def symmetry_generator(
         self, x: NDArray[np.float64], p: NDArray[np.float64]

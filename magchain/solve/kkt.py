@@ -16,6 +16,8 @@ here.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -23,10 +25,19 @@ import scipy.sparse
 import scipy.sparse.linalg
 from numpy.typing import NDArray
 from scipy.linalg import lapack
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-from .stability import certify_stable, null_space, sparse_hessian
+from .stability import (
+    CERTIFY_MARGIN,
+    STABLE_EIGENVALUE,
+    certify_stable,
+    null_space,
+    sparse_hessian,
+)
 
 __all__ = [
+    "BAND_MIN_SIZE",
+    "KKTPattern",
     "constrained_response",
     "dense_kkt_factor",
     "independent_rows",
@@ -99,6 +110,243 @@ def dense_kkt_factor(
         return lapack.dgetrs(lu, piv, rhs)[0]
 
     return solve
+
+
+BAND_MIN_SIZE = 200
+"""Smallest KKT matrix (rows) factorized in band form when its ordering makes it narrow; a
+smaller one is factorized dense (0.26 ms at 192 rows, ``bench/kkt.md``)."""
+_BAND_MAX_WIDTH = 1.0 / 8.0
+"""Widest band, as a fraction of the rows, that is factorized in band form."""
+_MAX_PLANS = 64
+"""Active sets whose band layout a :class:`KKTPattern` keeps (the oldest dropped beyond)."""
+
+
+class KKTPattern:
+    """The KKT matrices [[H, A_Iᵀ], [A_I, 0]] of one model, factorized in band form where a
+    reverse Cuthill–McKee ordering of their structure makes them narrow.
+
+    A discretized rod, or a chain with neighbour truncation, couples each variable to a few
+    neighbours only; ordered so that these sit next to each other, its KKT matrix of a few
+    hundred rows is a band of width about ten, and LAPACK's band LU (partial pivoting within
+    the band) costs a small fraction of the dense LU. The ordering and the places of the
+    entries depend only on the structural sparsity of H and A and on the active rows I, so
+    they are computed once per active set; each factorization gathers the band from the dense
+    matrices, with no sparse-matrix construction on the way. A matrix whose band is wide (the
+    all-pairs chain) goes to :func:`kkt_factor`.
+
+    Parameters
+    ----------
+    hess_pattern, jac_pattern : tuple of int arrays
+        (rows, columns) of the structural nonzeros of H (nx, nx) and of the Jacobian A (ng, nx).
+    nx, ng : int
+        Variables and constraints.
+    """
+
+    def __init__(
+        self,
+        hess_pattern: tuple[NDArray[np.intp], NDArray[np.intp]],
+        jac_pattern: tuple[NDArray[np.intp], NDArray[np.intp]],
+        nx: int,
+        ng: int,
+    ) -> None:
+        self.nx, self.ng = int(nx), int(ng)
+        self._hr, self._hc = (np.asarray(v, dtype=np.intp) for v in hess_pattern)
+        self._jr, self._jc = (np.asarray(v, dtype=np.intp) for v in jac_pattern)
+        self._plans: dict[tuple[str, bytes], Any] = {}
+
+    def _cached(self, kind: str, idx: NDArray[np.intp], make: Callable[[NDArray[np.intp]], Any]):
+        key = (kind, np.asarray(idx, dtype=np.intp).tobytes())
+        if key not in self._plans:
+            if len(self._plans) >= _MAX_PLANS:
+                self._plans.pop(next(iter(self._plans)))
+            self._plans[key] = make(np.asarray(idx, dtype=np.intp))
+        return self._plans[key]
+
+    def plan(self, idx: NDArray[np.intp]) -> _BandPlan | None:
+        """The band layout of the KKT matrix of active rows ``idx`` (None: not narrow)."""
+        return self._cached("kkt", idx, self._layout)
+
+    def _layout(self, idx: NDArray[np.intp]) -> _BandPlan | None:
+        nx, na = self.nx, idx.size
+        n = nx + na
+        if n < BAND_MIN_SIZE:
+            return None
+        pos = np.full(self.ng, -1, dtype=np.intp)
+        pos[idx] = np.arange(na)
+        keep = pos[self._jr] >= 0
+        ar, ac = pos[self._jr[keep]] + nx, self._jc[keep]
+        rows = np.concatenate([self._hr, ar, ac])
+        cols = np.concatenate([self._hc, ac, ar])
+        shape = (n, n)
+        pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=shape)
+        perm = reverse_cuthill_mckee(pattern + pattern.T, symmetric_mode=True)
+        inv = np.empty(n, dtype=np.intp)
+        inv[perm] = np.arange(n)
+        pr, pc = inv[rows], inv[cols]
+        kl, ku = int(np.max(pr - pc, initial=0)), int(np.max(pc - pr, initial=0))
+        if max(kl, ku) > _BAND_MAX_WIDTH * n:
+            return None
+        # where each entry goes in LAPACK's band storage (ab[kl + ku + i - j, j] = K[i, j]) and
+        # where its value comes from in the dense H and Jacobian
+        jac_flat = self._jr[keep] * nx + ac
+        return _BandPlan(
+            n=n,
+            kl=kl,
+            ku=ku,
+            perm=perm,
+            dest=(kl + ku + pr - pc, pc),
+            hess_flat=self._hr * nx + self._hc,
+            jac_flat=jac_flat,
+        )
+
+    def _certificate_layout(self, idx: NDArray[np.intp]) -> _CertificatePlan | None:
+        nx, na = self.nx, idx.size
+        if nx < BAND_MIN_SIZE:
+            return None
+        pos = np.full(self.ng, -1, dtype=np.intp)
+        pos[idx] = np.arange(na)
+        keep = np.flatnonzero(pos[self._jr] >= 0)
+        a_row, a_col = pos[self._jr[keep]], self._jc[keep]
+        # the entries of AᵀA: every pair of entries in one row of A
+        order = np.argsort(a_row, kind="stable")
+        starts = np.searchsorted(a_row[order], np.arange(na + 1))
+        e1, e2 = [], []
+        for r in range(na):
+            ents = order[starts[r] : starts[r + 1]]
+            e1.append(np.repeat(ents, ents.size))
+            e2.append(np.tile(ents, ents.size))
+        e1 = np.concatenate(e1) if e1 else np.zeros(0, dtype=np.intp)
+        e2 = np.concatenate(e2) if e2 else np.zeros(0, dtype=np.intp)
+        rows = np.concatenate([self._hr, a_col[e1], np.arange(nx)])
+        cols = np.concatenate([self._hc, a_col[e2], np.arange(nx)])
+        shape = (nx, nx)
+        pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=shape)
+        perm = reverse_cuthill_mckee(pattern + pattern.T, symmetric_mode=True)
+        inv = np.empty(nx, dtype=np.intp)
+        inv[perm] = np.arange(nx)
+        pr, pc = inv[rows], inv[cols]
+        width = int(np.max(np.abs(pr - pc), initial=0))
+        if width > _BAND_MAX_WIDTH * nx:
+            return None
+
+        def upper(i: NDArray[np.intp], j: NDArray[np.intp]) -> tuple[NDArray, NDArray]:
+            """Entries (i, j) of the ordered matrix on or above the diagonal, and their place
+            in the flattened upper band storage (ab[width + i - j, j], column-major)."""
+            up = np.flatnonzero(i <= j)
+            return up, j[up] * (width + 1) + width + i[up] - j[up]
+
+        h_up, h_dest = upper(inv[self._hr], inv[self._hc])
+        p_up, p_dest = upper(inv[a_col[e1]], inv[a_col[e2]])
+        return _CertificatePlan(
+            nx=nx,
+            width=width,
+            rows=na,
+            h_flat=(self._hr * nx + self._hc)[h_up],
+            h_flat_t=(self._hc * nx + self._hr)[h_up],
+            h_dest=h_dest,
+            a_flat=self._jr[keep] * nx + a_col,
+            a_row=a_row,
+            e1=e1[p_up],
+            e2=e2[p_up],
+            p_dest=p_dest,
+        )
+
+    def certify(
+        self, hess: NDArray[np.float64], jac: NDArray[np.float64], idx: NDArray[np.intp]
+    ) -> bool | None:
+        """:func:`~magchain.solve.stability.certify_stable` of ``hess`` on the rows ``idx`` of
+        ``jac`` by a band Cholesky factorization in the ordering of its structure: True proves
+        the point a strict minimum, False proves nothing; None when the band is not narrow
+        (use the dense certificate)."""
+        plan = self._cached("certificate", idx, self._certificate_layout)
+        if plan is None:
+            return None
+        return plan.certify(hess, jac)
+
+    def factor(
+        self, hess: NDArray[np.float64], jac: NDArray[np.float64], idx: NDArray[np.intp]
+    ) -> Callable[[NDArray[np.float64]], NDArray[np.float64]] | None:
+        """A solver of the KKT system of ``hess`` (nx, nx) and the rows ``idx`` of ``jac``
+        (ng, nx), or None when it is numerically singular (band LU where narrow, else
+        :func:`kkt_factor`)."""
+        plan = self.plan(idx)
+        if plan is None:
+            return kkt_factor(hess, jac[idx])
+        return plan.factor(hess, jac)
+
+
+@dataclass(frozen=True)
+class _BandPlan:
+    """Band layout of one KKT matrix (:class:`KKTPattern`): its size, the band's widths below
+    and above the diagonal, the ordering, where each entry goes in the band storage, and where
+    its value is in the flattened H and Jacobian (the Jacobian's entries twice: A and Aᵀ)."""
+
+    n: int
+    kl: int
+    ku: int
+    perm: NDArray[np.intp]
+    dest: tuple[NDArray[np.intp], NDArray[np.intp]]
+    hess_flat: NDArray[np.intp]
+    jac_flat: NDArray[np.intp]
+
+    def factor(
+        self, hess: NDArray[np.float64], jac: NDArray[np.float64]
+    ) -> Callable[[NDArray[np.float64]], NDArray[np.float64]] | None:
+        kl, ku, perm = self.kl, self.ku, self.perm
+        a_vals = np.take(jac, self.jac_flat)
+        vals = np.concatenate([np.take(hess, self.hess_flat), a_vals, a_vals])
+        ab = np.zeros((2 * kl + ku + 1, self.n), order="F")
+        ab[self.dest] = vals
+        lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)
+        if info != 0 or _singular(lu[kl + ku]):
+            return None
+
+        def solve(rhs: NDArray[np.float64]) -> NDArray[np.float64]:
+            out = np.empty_like(rhs, dtype=float)
+            out[perm] = lapack.dgbtrs(lu, kl, ku, rhs[perm], piv)[0]
+            return out
+
+        return solve
+
+
+@dataclass(frozen=True)
+class _CertificatePlan:
+    """Band layout of the certificate's matrix H + ρAᵀA − τI (:meth:`KKTPattern.certify`):
+    where the upper triangle's entries of H (and of Hᵀ, averaged) and of AᵀA (the products of
+    entries e1, e2 of A) go in the flattened band storage, and where A's entries and rows are."""
+
+    nx: int
+    width: int
+    rows: int
+    h_flat: NDArray[np.intp]
+    h_flat_t: NDArray[np.intp]
+    h_dest: NDArray[np.intp]
+    a_flat: NDArray[np.intp]
+    a_row: NDArray[np.intp]
+    e1: NDArray[np.intp]
+    e2: NDArray[np.intp]
+    p_dest: NDArray[np.intp]
+
+    def certify(self, hess: NDArray[np.float64], jac: NDArray[np.float64]) -> bool:
+        if not np.all(np.isfinite(hess)):
+            return False
+        a = np.take(jac, self.a_flat)
+        row_sq = np.bincount(self.a_row, a * a, minlength=self.rows)
+        row_min = float(row_sq.min()) if self.rows else 1.0
+        if not row_min > 0.0:
+            return False
+        scale = max(float(np.abs(np.diagonal(hess)).max()), 1.0)
+        size = (self.width + 1) * self.nx
+        h = 0.5 * (np.take(hess, self.h_flat) + np.take(hess, self.h_flat_t))
+        h_band = np.bincount(self.h_dest, h, minlength=size)
+        p_band = np.bincount(self.p_dest, a[self.e1] * a[self.e2], minlength=size)
+        for rho in (10.0 * scale / row_min, 1000.0 * scale / row_min):
+            ab = (h_band + rho * p_band).reshape((self.width + 1, self.nx), order="F")
+            diag = ab[self.width]
+            diag -= max(10.0 * STABLE_EIGENVALUE, CERTIFY_MARGIN * float(np.max(diag)))
+            if lapack.dpbtrf(ab, lower=0, overwrite_ab=1)[1] == 0:
+                return True
+        return False
 
 
 def constrained_response(

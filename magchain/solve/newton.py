@@ -28,13 +28,12 @@ from numpy.typing import NDArray
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
-from .kkt import independent_rows, kkt_factor
+from .kkt import independent_rows
 from .stability import (
     ACTIVE_GAP,
     ACTIVE_MULTIPLIER,
     StabilityVerdict,
     active_set,
-    reduced_hessian,
 )
 
 __all__ = ["DESCENT_STATUS", "NEWTON_STATUS", "NewtonSolver"]
@@ -282,7 +281,7 @@ class NewtonSolver(ForwardSolver):
             if keep.size < idx.size:
                 lam[np.setdiff1d(idx, keep)] = 0.0  # the kept rows take the whole force
                 idx = keep
-                lu = kkt_factor(hess, jac[idx])
+                lu = self.factor_kkt(hess, jac, idx)
         if lu is None:
             return None, "singular KKT matrix", None
         last = np.inf
@@ -317,7 +316,7 @@ class NewtonSolver(ForwardSolver):
         if self.violation(g) > o.feasibility_tol:
             return None, "active set changed (a constraint is violated)", (x, lam, g)
         hess, jac, g = self.kkt_at(x, p, lam)
-        verdict = reduced_hessian(hess, jac[idx], self.symmetry_generator(x, p), active, certify)
+        verdict = self.verdict(hess, jac, idx, self.symmetry_generator(x, p), active, certify)
         if not verdict.stable:
             return None, "not a minimum", None
         return self._found(x, lam, p, verdict, NEWTON_STATUS, it), "", None
@@ -332,7 +331,7 @@ class NewtonSolver(ForwardSolver):
         """The KKT matrix of the active rows ``idx`` at (``x``, ``p``, ``lam``), factorized
         (None: singular)."""
         hess, jac, _, _ = self.kkt(x, p, lam)
-        return kkt_factor(hess, jac[idx])
+        return self.factor_kkt(hess, jac, idx)
 
     def _chord_factor(
         self, hess: NDArray[np.float64], jac: NDArray[np.float64], idx: NDArray[np.intp]
@@ -343,7 +342,7 @@ class NewtonSolver(ForwardSolver):
         chord = self._chord
         if chord is not None and chord[1] is hess and np.array_equal(chord[4], idx):
             return chord[5]
-        return kkt_factor(hess, jac[idx])
+        return self.factor_kkt(hess, jac, idx)
 
 
 def _short(step: NDArray[np.float64], nx: int, max_step: float) -> bool:
