@@ -94,10 +94,17 @@ def factored_model(model: SymbolicModel) -> SymbolicModel:
     for i, key in enumerate(TERM_FACTORS):
         terms[key] = f[i] * terms[key]
     initial = model.initial
+    # the kernels' Hessian scaled the same way (without, Newton's matrix and the stability
+    # test were those of the unscaled terms once a factor left 1)
+    inner = dict(model.hessian_factors or {})
+    factors = {
+        key: inner[key] * f[i] if key in inner else f[i] for i, key in enumerate(TERM_FACTORS)
+    }
     return replace(
         model,
         p=ca.vertcat(model.p, f),
         terms=terms,
+        hessian_factors=factors,
         initial=lambda p: initial(np.asarray(p, dtype=float)[:N_PARAMS]),
         meta={**model.meta, "term_factors": TERM_FACTORS},
     )

@@ -22,12 +22,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Family", "family_values", "lagrangian_hessian"]
+__all__ = ["Family", "family_values", "lagrangian_hessian", "lagrangian_hessian_function"]
 
 
 @dataclass(frozen=True)
@@ -119,11 +120,59 @@ def lagrangian_hessian(
     casadi.SX, shape (nx, nx)
         Symmetric, with the sparsity of the blocks the families couple.
     """
+    insts = [fam._inst() for fam, _ in weighted]
+    weights = [ca.SX(w) for _, w in weighted]
+    jac = ca.jacobian(ca.vec(blocks), x)
+    out = _assemble([f for f, _ in weighted], weights, insts, blocks, shared, jac)
+    return ca.SX(x.numel(), x.numel()) if out is None else out
+
+
+def lagrangian_hessian_function(
+    weighted: Sequence[tuple[Family, ca.SX]],
+    blocks: ca.SX,
+    shared: ca.SX,
+    x: ca.SX,
+    symbols: Sequence[ca.SX],
+) -> ca.Function:
+    """:func:`lagrangian_hessian` as a Function of ``symbols`` (the SX symbols the blocks,
+    weights and per-instance numbers depend on, ``x`` and ``shared`` among them) whose graph
+    *calls* each family's kernel Hessian, mapped over its instances, instead of inlining it.
+
+    Inlined, the all-pairs Hessian of a 50-sphere chain is a graph of 1.2 million
+    instructions, a second or two to build and too large to compile; called, the graph is a
+    few dozen operations around the small kernels, built in milliseconds and generated as
+    compact C (a loop over the instances per kernel). The values are the same sums.
+    """
+    fams = [f for f, _ in weighted]
+    pre_out = [ca.vec(blocks), ca.jacobian(ca.vec(blocks), x), shared]
+    pre_out += [f._inst() for f in fams] + [ca.SX(w) for _, w in weighted]
+    pre = ca.Function("hessian_inputs", list(symbols), pre_out)
+    args = [ca.MX.sym(f"in{i}", sym.sparsity()) for i, sym in enumerate(symbols)]
+    got = pre(*args)
+    k = len(fams)
+    bs, nb = blocks.shape
+    blocks_mx = ca.reshape(got[0], bs, nb)
+    out = _assemble(fams, got[3 + k :], got[3 : 3 + k], blocks_mx, got[2], got[1])
+    n = int(x.numel())
+    return ca.Function("lagrangian_hessian", args, [ca.MX(n, n) if out is None else out])
+
+
+def _assemble(
+    fams: Sequence[Family],
+    weights: Sequence[Any],
+    insts: Sequence[Any],
+    blocks: Any,
+    shared: Any,
+    jac: Any,
+) -> Any:
+    """Σ over families of the weighted kernel Hessians scattered into their blocks, mapped to
+    x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x); SX or MX alike. None when no family has a
+    Hessian."""
     bs, nb = blocks.shape
     nz_total = bs * nb
-    entries: list[ca.SX] = []
+    entries = []
     targets: list[NDArray[np.intp]] = []
-    for fam, w in weighted:
+    for fam, w, inst in zip(fams, weights, insts, strict=True):
         m = fam.size
         if m == 0:
             continue
@@ -132,10 +181,9 @@ def lagrangian_hessian(
         if nnz == 0:  # a term linear in the blocks
             continue
         args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
-        vals = fun.map(m)(*args, fam._inst(), shared)  # (nnz, m)
-        w = ca.SX(w)
-        weights = ca.repmat(w.T if w.numel() == m else w, nnz, 1 if w.numel() == m else m)
-        weighted_vals = ca.vec(vals * weights)
+        vals = fun.map(m)(*args, inst, shared)  # (nnz, m)
+        weights_rep = ca.repmat(w.T if w.numel() == m else w, nnz, 1 if w.numel() == m else m)
+        weighted_vals = ca.vec(vals * weights_rep)
         # local row r of instance t sits in block index[t, r // bs], entry r % bs
         grow = fam.index[:, rows // bs] * bs + rows % bs  # (m, nnz)
         gcol = fam.index[:, cols // bs] * bs + cols % bs
@@ -145,9 +193,8 @@ def lagrangian_hessian(
         if off.size:
             entries.append(weighted_vals[off.tolist()])
             targets.append((grow * nz_total + gcol).ravel()[off])
-    jac = ca.jacobian(ca.vec(blocks), x)
     if not entries:
-        return ca.SX(x.numel(), x.numel())
+        return None
     target = np.concatenate(targets)
     scatter = ca.DM(
         ca.Sparsity.triplet(

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -62,7 +63,7 @@ from ..physics.cylinder import dipole_field_and_gradient
 from ..physics.dipole import KM, dipole_coupling, dipole_coupling_sym, dipole_field_sym
 from ..physics.gravity import gravity_energy_sym
 from ..robots import BallChain
-from .assembly import Family, family_values, lagrangian_hessian
+from .assembly import Family, family_values, lagrangian_hessian, lagrangian_hessian_function
 from .base import N_PARAMS, PARAM_SLICES, SymbolicModel, split_params
 
 __all__ = [
@@ -287,15 +288,22 @@ def build_ball_chain(
     lbg = np.zeros(g.numel())
     ubg = np.concatenate([np.zeros(n_eq), np.full(g.numel() - n_eq, np.inf)])
 
-    def hessian(sigma: ca.SX, lam: ca.SX) -> ca.SX:
-        """Hessian in x of σ·f + λᵀg, assembled from the kernels."""
-        weighted = [(fam["chain"], sigma), (fam["external"], sigma)]
-        weighted.append((fam["skin"], sigma * skin_scale))
+    def hessian(sigma: ca.SX, lam: ca.SX, factors: Any = None, symbols: Any = None) -> Any:
+        """Hessian in x of σ·f + λᵀg, assembled from the kernels (SymbolicModel doc)."""
+
+        def scaled(term: str, w: ca.SX) -> ca.SX:
+            return w * factors[term] if factors and term in factors else w
+
+        weighted = [(fam["chain"], scaled("chain", sigma))]
+        weighted.append((fam["external"], scaled("external", sigma)))
+        weighted.append((fam["skin"], scaled("skin", sigma * skin_scale)))
         start = 0
         for k in order:
             weighted.append((fam[k], lam[start : start + fam[k].size]))
             start += fam[k].size
-        return lagrangian_hessian(weighted, blocks, p, x)
+        if symbols is None:
+            return lagrangian_hessian(weighted, blocks, p, x)
+        return lagrangian_hessian_function(weighted, blocks, p, x, symbols)
 
     positions = ca.horzcat(*[par["base_pos"] + d * q for q in pos]).T
     dipoles = ca.horzcat(*dip).T

@@ -21,8 +21,9 @@ energy) so that IPOPT sees numbers near one; models convert back to SI in ``posi
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -96,15 +97,22 @@ class SymbolicModel:
     meta : dict
         Design- and rung-specific extras (see each builder).
     lagrangian_hessian : callable or None
-        ``lagrangian_hessian(σ, λ) -> H``, the Hessian (nx, nx) in ``x`` of σ·objective + λᵀg₀
-        for symbols σ (scalar) and λ (shape (``hessian_rows``,)), g₀ the first
+        ``lagrangian_hessian(σ, λ, factors, symbols) -> H``, the Hessian (nx, nx) in ``x`` of
+        σ·objective + λᵀg₀ for σ (scalar) and λ (shape (``hessian_rows``,)), g₀ the first
         ``hessian_rows`` rows of ``g``, assembled from the model's local terms
         (:mod:`magchain.models.assembly`): O(terms) to build where differentiating the summed
-        expression costs O(terms · nx). None: differentiate the expression. Use
-        :meth:`hessian`, which adds the rows an augmentation appended to ``g``. A model derived
-        with other ``terms`` must set it to None.
+        expression costs O(terms · nx). ``factors`` (None or a mapping from term names to SX
+        scalars) multiplies the terms named; with ``symbols`` None, H is an SX expression,
+        otherwise a Function of those symbols whose graph calls the kernels
+        (:func:`~magchain.models.assembly.lagrangian_hessian_function`). None: differentiate
+        the expression. Use :meth:`hessian` or :meth:`hessian_function`, which add the rows an
+        augmentation appended to ``g``. A model derived with other ``terms`` must set it to
+        None, or, when its terms are the model's scaled, say so in ``hessian_factors``.
     hessian_rows : int
         The rows of ``g`` that ``lagrangian_hessian`` covers.
+    hessian_factors : mapping or None
+        Term name -> SX factor the terms of ``lagrangian_hessian`` are multiplied by (a model
+        whose terms are scaled by parameters, :func:`magchain.fitting.parameters.factored_model`).
     """
 
     name: str
@@ -123,8 +131,9 @@ class SymbolicModel:
     length_scale: float
     initial: Callable[[NDArray[np.float64]], NDArray[np.float64]]
     meta: dict[str, object] = field(default_factory=dict)
-    lagrangian_hessian: Callable[[ca.SX, ca.SX], ca.SX] | None = None
+    lagrangian_hessian: Callable[..., Any] | None = None
     hessian_rows: int = 0
+    hessian_factors: Mapping[str, ca.SX] | None = None
 
     @property
     def objective(self) -> ca.SX:
@@ -137,10 +146,26 @@ class SymbolicModel:
         n = self.hessian_rows
         if self.lagrangian_hessian is None:
             return ca.hessian(sigma * self.objective + ca.dot(lam, self.g), self.x)[0]
-        hess = self.lagrangian_hessian(sigma, lam[:n])
+        hess = self.lagrangian_hessian(sigma, lam[:n], self.hessian_factors, None)
         if self.g.numel() > n:
             hess = hess + ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]
         return hess
+
+    def hessian_function(self, sigma: ca.SX, lam: ca.SX) -> ca.Function | None:
+        """:meth:`hessian` as a Function of (x, p, σ, λ) (symbols σ, λ (ng,)) whose graph calls
+        the model's kernels instead of inlining them, or None for a model without kernels."""
+        if self.lagrangian_hessian is None:
+            return None
+        n = self.hessian_rows
+        symbols = (self.x, self.p, sigma, lam)
+        core = self.lagrangian_hessian(sigma, lam[:n], self.hessian_factors, symbols)
+        if self.g.numel() <= n:
+            return core
+        rest = ca.Function(
+            "hessian_rest", symbols, [ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]]
+        )
+        args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
+        return ca.Function("lagrangian_hessian", args, [core(*args) + rest(*args)])
 
     @property
     def nx(self) -> int:

@@ -68,6 +68,7 @@ __all__ = [
     "compile_functions",
     "compile_policy",
     "compiler",
+    "graph_size",
     "load_library",
     "probe_key",
 ]
@@ -195,7 +196,7 @@ def compile_functions(functions: list[ca.Function], name: str) -> Path:
     CodegenUnavailable
         The graph is too large, there is no compiler, or compiling failed.
     """
-    size = sum(int(f.n_instructions()) for f in functions if f.is_a("SXFunction"))
+    size = sum(graph_size(f) for f in functions)
     if size > MAX_INSTRUCTIONS:
         raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
     return _compile(_generate(functions, name), name)
@@ -314,6 +315,20 @@ def _queue(source: str, target: Path, flags: tuple[str, ...]) -> None:
     )
 
 
+def graph_size(function: ca.Function) -> int:
+    """The instructions of ``function``'s graph, the functions it calls included (each once, as
+    its generated code has them once): what compiling it costs."""
+    if function.is_a("SXFunction"):
+        return int(function.n_instructions())
+    size = int(function.n_instructions()) if function.is_a("MXFunction") else 0
+    seen = set()
+    for dep in function.find_functions():
+        if dep.is_a("SXFunction") and dep.name() not in seen:
+            seen.add(dep.name())
+            size += int(dep.n_instructions())
+    return size
+
+
 def load_library(
     functions: list[ca.Function],
     name: str,
@@ -338,7 +353,7 @@ def load_library(
         The graph is larger than ``max_instructions``, there is no compiler, compiling failed,
         or the library built here does not agree with the graphs.
     """
-    size = sum(int(f.n_instructions()) for f in functions if f.is_a("SXFunction"))
+    size = sum(graph_size(f) for f in functions)
     if size > max_instructions:
         raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
     if compiler() is None:
@@ -386,7 +401,7 @@ class CompiledMixin:
         names = ("_kkt", "_shape", "_residual", "_constraints", "_objective")
         try:
             funcs = [shared[n[1:]] for n in names]
-            size = sum(int(f.n_instructions()) for f in funcs)
+            size = sum(graph_size(f) for f in funcs)
             if size > MAX_INSTRUCTIONS:
                 raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
             opts = self._nlpsol_options(False)
@@ -470,7 +485,7 @@ class AutoNewton(NewtonSolver):
         shared = model_functions(self.model)
         funcs = [shared[n] for n in NEWTON_FUNCTIONS]
         limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
-        size = sum(int(f.n_instructions()) for f in funcs)
+        size = sum(graph_size(f) for f in funcs)
         wait = policy == "on" or size <= SYNC_MAX_INSTRUCTIONS
         try:
             loaded, self.library_cached = load_library(funcs, "magchain_newton", limit, wait)

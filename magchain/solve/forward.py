@@ -271,6 +271,13 @@ def model_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     return _FUNCTIONS.of(model, lambda: _build_functions(model))
 
 
+def kernel_graph(model: SymbolicModel) -> bool:
+    """Whether ``model``'s KKT Hessian is a graph that calls its kernels (mapped over their
+    instances) rather than one that inlines them: for models with kernels
+    (:attr:`~magchain.models.base.SymbolicModel.lagrangian_hessian`)."""
+    return model.lagrangian_hessian is not None
+
+
 def _build_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     x, p, g = model.x, model.p, model.g
     terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
@@ -281,21 +288,28 @@ def _build_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     )
     lam_f = ca.SX.sym("lam_f")
     lam = ca.SX.sym("lam", g.numel())
-    # assembled from the model's kernels where it has them: O(n²) for all pairs, not O(n³)
-    hess = model.hessian(lam_f, lam)
     grad = ca.gradient(lam_f * model.objective + ca.dot(lam, g), x)
+    symbols = [x, p, lam_f, lam]
+    # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
+    rest = [ca.jacobian(g, x), g, grad]
+    # the Hessian assembled from the model's kernels where it has them (O(n²) for all pairs,
+    # not O(n³)), by a graph that calls them (kernel_graph) or with them inlined
+    hess_fn = model.hessian_function(lam_f, lam) if kernel_graph(model) else None
+    if hess_fn is None:
+        hess = model.hessian(lam_f, lam)
+        kkt = ca.Function("kkt", symbols, [hess, *rest])
+        lag = symbols, ca.triu(hess)
+    else:
+        args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
+        kkt_rest = ca.Function("kkt_rest", symbols, rest)
+        kkt = ca.Function("kkt", args, [hess_fn(*args), *kkt_rest(*args)])
+        lag = args, ca.triu(hess_fn(*args))
 
     def hess_lag() -> ca.Function:
-        return ca.Function(
-            "nlp_hess_l",
-            [x, p, lam_f, lam],
-            [ca.triu(hess)],
-            ["x", "p", "lam_f", "lam_g"],
-            ["triu_hess_gamma_x_x"],
-        )
+        inputs, triu = lag
+        names = ["x", "p", "lam_f", "lam_g"]
+        return ca.Function("nlp_hess_l", inputs, [triu], names, ["triu_hess_gamma_x_x"])
 
-    # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
-    kkt = ca.Function("kkt", [x, p, lam_f, lam], [hess, ca.jacobian(g, x), g, grad])
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
     c = g[: model.n_eq]
