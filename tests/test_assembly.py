@@ -10,6 +10,7 @@ import pytest
 
 from magchain.models.assembly import Family, family_values, lagrangian_hessian
 from magchain.models.ball_chain import build_ball_chain
+from magchain.models.base import N_PARAMS
 from magchain.physics.dipole import KM, dipole_coupling, dipole_pair_energy
 from magchain.robots import BallChain
 
@@ -88,3 +89,41 @@ def test_dipole_coupling_is_the_pair_energy_in_model_units():
     r, a, b = rng.normal(size=(3, 5, 3))
     # the pair energy is (μ0/4π) times the coupling for moments a and b
     assert np.allclose(dipole_pair_energy(r, a, b), KM * dipole_coupling(r, a, b), rtol=1e-12)
+
+
+@pytest.mark.parametrize("rung", ["full", "k2", "planar-k3-gradient-noskin", "exact"])
+def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung, monkeypatch):
+    # the KKT function of a kernel model calls the mapped kernel Hessians (MX); same numbers
+    # as the SX graph with them inlined, with rows appended to g and with term factors
+    from magchain.fitting.parameters import factored_model
+    from magchain.solve import forward
+
+    base = build_ball_chain(ROBOT, rung=rung)
+    extra = ca.vertcat(ca.sin(base.x[0]) * base.x[5], base.x[3] ** 3)
+    walled = replace(base, g=ca.vertcat(base.g, extra), lbg=np.r_[base.lbg, 0, 0])
+    rng = np.random.default_rng(2)
+    factored = [factored_model(base)] if base.p.numel() == N_PARAMS else []
+    for m in (walled, *factored):
+        sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", m.g.numel())
+        graph = m.hessian_function(sigma, lam)
+        assert graph.is_a("MXFunction") and int(graph.n_instructions()) < 200
+        want = ca.hessian(sigma * m.objective + ca.dot(lam, m.g), m.x)[0]
+        inlined = ca.Function("h", [m.x, m.p, sigma, lam], [m.hessian(sigma, lam), want])
+        p = rng.normal(size=m.p.numel()) * 1e-2
+        p[3:6] = [0.6, 0.0, 0.8]
+        p[12:15] = [1.0, -2.0, 0.5]
+        if m.p.numel() > base.p.numel():  # the term factors away from 1
+            p[-4:] = [1.3, 0.8, 1.7, 1.1]
+        x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
+        args = (x, p, 1.7, rng.normal(size=m.g.numel()))
+        a = graph(*args).full()
+        b, expanded = (v.full() for v in inlined(*args))
+        np.testing.assert_array_equal(a, b)
+        assert np.max(np.abs(a - expanded)) <= 1e-12 * np.max(np.abs(expanded))
+        kkt = forward._build_functions(m)["kkt"]
+        monkeypatch.setattr(forward, "kernel_graph", lambda model: False)
+        kkt_sx = forward._build_functions(m)["kkt"]
+        monkeypatch.undo()
+        assert kkt.is_a("MXFunction") and kkt_sx.is_a("SXFunction")
+        for u, v in zip(kkt(*args), kkt_sx(*args), strict=True):
+            np.testing.assert_array_equal(u.full(), v.full())
