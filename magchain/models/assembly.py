@@ -123,7 +123,7 @@ def lagrangian_hessian(
     insts = [fam._inst() for fam, _ in weighted]
     weights = [ca.SX(w) for _, w in weighted]
     jac = ca.jacobian(ca.vec(blocks), x)
-    out = _assemble([f for f, _ in weighted], weights, insts, blocks, shared, jac)
+    out = _assemble([f for f, _ in weighted], weights, insts, blocks, shared, jac, _selection(jac))
     return ca.SX(x.numel(), x.numel()) if out is None else out
 
 
@@ -144,7 +144,8 @@ def lagrangian_hessian_function(
     compact C (a loop over the instances per kernel). The values are the same sums.
     """
     fams = [f for f, _ in weighted]
-    pre_out = [ca.vec(blocks), ca.jacobian(ca.vec(blocks), x), shared]
+    jac = ca.jacobian(ca.vec(blocks), x)
+    pre_out = [ca.vec(blocks), jac, shared]
     pre_out += [f._inst() for f in fams] + [ca.SX(w) for _, w in weighted]
     pre = ca.Function("hessian_inputs", list(symbols), pre_out)
     args = [ca.MX.sym(f"in{i}", sym.sparsity()) for i, sym in enumerate(symbols)]
@@ -152,7 +153,7 @@ def lagrangian_hessian_function(
     k = len(fams)
     bs, nb = blocks.shape
     blocks_mx = ca.reshape(got[0], bs, nb)
-    out = _assemble(fams, got[3 + k :], got[3 : 3 + k], blocks_mx, got[2], got[1])
+    out = _assemble(fams, got[3 + k :], got[3 : 3 + k], blocks_mx, got[2], got[1], _selection(jac))
     n = int(x.numel())
     return ca.Function("lagrangian_hessian", args, [ca.MX(n, n) if out is None else out])
 
@@ -164,10 +165,12 @@ def _assemble(
     blocks: Any,
     shared: Any,
     jac: Any,
+    select: NDArray[np.intp] | None,
 ) -> Any:
     """Σ over families of the weighted kernel Hessians scattered into their blocks, mapped to
-    x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x); SX or MX alike. None when no family has a
-    Hessian."""
+    x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x), or straight into x's Hessian when ``select``
+    gives each block entry's variable (:func:`_selection`); SX or MX alike. None when no
+    family has a Hessian."""
     bs, nb = blocks.shape
     nz_total = bs * nb
     entries = []
@@ -196,6 +199,17 @@ def _assemble(
     if not entries:
         return None
     target = np.concatenate(targets)
+    if select is not None:
+        # every block entry is one variable or a constant: scatter straight into x's Hessian
+        # (the products with J would only pick entries), without the blocks' own Hessian
+        nx = int(jac.shape[1])
+        row, col = select[target % nz_total], select[target // nz_total]
+        keep = np.flatnonzero((row >= 0) & (col >= 0))
+        to = col[keep] * nx + row[keep]
+        scatter = ca.DM(
+            ca.Sparsity.triplet(nx * nx, target.shape[0], to.tolist(), keep.tolist()), 1.0
+        )
+        return ca.reshape(ca.mtimes(scatter, ca.vertcat(*entries)), nx, nx)
     scatter = ca.DM(
         ca.Sparsity.triplet(
             nz_total * nz_total, target.shape[0], target.tolist(), list(range(target.shape[0]))
@@ -204,3 +218,19 @@ def _assemble(
     )
     hz = ca.reshape(ca.mtimes(scatter, ca.vertcat(*entries)), nz_total, nz_total)
     return ca.mtimes(jac.T, ca.mtimes(hz, jac))
+
+
+def _selection(jac: Any) -> NDArray[np.intp] | None:
+    """For ∂vec(blocks)/∂x (SX) a constant 0/1 matrix with at most one 1 per row (each block
+    entry one variable or a constant), the variable of each entry (-1: a constant); else
+    None."""
+    if not jac.is_constant():
+        return None
+    dm = ca.DM(jac)
+    rows, cols = (np.asarray(v, dtype=np.intp) for v in dm.sparsity().get_triplet())
+    vals = np.asarray(dm.nonzeros(), dtype=float)
+    if np.any(vals != 1.0) or np.unique(rows).size != rows.size:
+        return None
+    out = np.full(int(jac.shape[0]), -1, dtype=np.intp)
+    out[rows] = cols
+    return out
