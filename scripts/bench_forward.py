@@ -33,7 +33,7 @@ from magchain.bench.loads import SpeedRow, measure, reference_path, uniform_path
 from magchain.bench.runner import csv_text
 from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
-from magchain.solve.codegen import COMPILE_ENV, NEWTON_FUNCTIONS, cache_dir
+from magchain.solve.codegen import COMPILE_ENV, NEWTON_FUNCTIONS, cache_dir, graph_size
 from magchain.solve.forward import model_functions
 from magchain.solve.methods import METHODS, make_method
 
@@ -100,8 +100,8 @@ def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list
 
 def first_compile(model) -> tuple[float, str, int]:
     """Build the compiled default method in an empty cache: (wall s, its codegen, the compiled
-    functions' SX instructions)."""
-    size = sum(int(model_functions(model)[n].n_instructions()) for n in NEWTON_FUNCTIONS)
+    functions' instructions, :func:`~magchain.solve.codegen.graph_size`)."""
+    size = sum(graph_size(model_functions(model)[n]) for n in NEWTON_FUNCTIONS)
     with tempfile.TemporaryDirectory() as tmp:
         old = os.environ.get("MAGCHAIN_CACHE_DIR")
         os.environ["MAGCHAIN_CACHE_DIR"] = tmp
@@ -188,7 +188,8 @@ def markdown(rows: list[SpeedRow], model_build: dict, header: str, compiles: dic
                 float("nan"),
             )
             out.write(
-                f"- {family}, {n} spheres: {size} SX instructions, first compile {secs:.2f} s"
+                f"- {family}, {n} spheres: {size} instructions (each kernel once), first compile"
+                f" {secs:.2f} s"
                 f" ({how}); cached start {1e3 * start:.0f} ms\n"
             )
     val = [r for r in rows if r.family == "validation"]

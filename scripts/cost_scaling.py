@@ -191,6 +191,7 @@ def measure_one(n: int) -> dict[str, float]:
     from magchain.models.factory import build_model
     from magchain.robots import BallChain
     from magchain.scene import Base, Environment, UniformField
+    from magchain.solve.codegen import graph_size
     from magchain.solve.continuation import continue_to
     from magchain.solve.forward import model_functions
     from magchain.solve.methods import make_method
@@ -227,7 +228,7 @@ def measure_one(n: int) -> dict[str, float]:
         "cold_status": cold.status,
         "warm_solves": warm.substeps,
         "ok": cold.success and warm.success and cold.stable and warm.stable,
-        "kkt_instructions": int(funcs["kkt"].n_instructions()),
+        "kkt_instructions": graph_size(funcs["kkt"]),
     }
 
 

@@ -92,7 +92,7 @@ def test_dipole_coupling_is_the_pair_energy_in_model_units():
 
 
 @pytest.mark.parametrize("rung", ["full", "k2", "planar-k3-gradient-noskin", "exact"])
-def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung, monkeypatch):
+def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung):
     # the KKT function of a kernel model calls the mapped kernel Hessians (MX); same numbers
     # as the SX graph with them inlined, with rows appended to g and with term factors
     from magchain.fitting.parameters import factored_model
@@ -120,10 +120,31 @@ def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung, monkeypa
         b, expanded = (v.full() for v in inlined(*args))
         np.testing.assert_array_equal(a, b)
         assert np.max(np.abs(a - expanded)) <= 1e-12 * np.max(np.abs(expanded))
-        kkt = forward._build_functions(m)["kkt"]
-        monkeypatch.setattr(forward, "kernel_graph", lambda model: False)
-        kkt_sx = forward._build_functions(m)["kkt"]
-        monkeypatch.undo()
+        kkt = forward._build_functions(m, True)["kkt"]
+        kkt_sx = forward._build_functions(m, False)["kkt"]
         assert kkt.is_a("MXFunction") and kkt_sx.is_a("SXFunction")
         for u, v in zip(kkt(*args), kkt_sx(*args), strict=True):
             np.testing.assert_array_equal(u.full(), v.full())
+
+
+def test_which_graph_a_kernel_model_gets(monkeypatch):
+    from magchain.solve import codegen, forward
+
+    small, large = build_ball_chain(ROBOT), build_ball_chain(replace(ROBOT, spheres=20))
+    assert small.nx < forward.KERNEL_GRAPH_MIN_NX <= large.nx
+    monkeypatch.setenv(codegen.COMPILE_ENV, "off")  # interpreted: calls only where they pay
+    assert not forward.kernel_graph(small) and forward.kernel_graph(large)
+    monkeypatch.setenv(codegen.COMPILE_ENV, "auto")
+    monkeypatch.setenv("CC", "no-such-compiler-here")
+    assert not forward.kernel_graph(small)
+    monkeypatch.delenv("CC")
+    if codegen.compiler() is not None:  # compiled: each kernel's code once
+        assert forward.kernel_graph(small)
+    assert not forward.kernel_graph(build_rod_model())  # no kernels
+
+
+def build_rod_model():
+    from magchain.models.rods import build_rod
+    from magchain.robots import ParticleRod
+
+    return build_rod(ParticleRod.from_remanence(5e-3, 1e-3, 1e5, 0.5), 4)

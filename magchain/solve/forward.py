@@ -26,6 +26,7 @@ box is never active at a physical solution; if a solution comes within half the 
 from __future__ import annotations
 
 import functools
+import os
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
@@ -268,17 +269,34 @@ def model_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     long chain, so the methods of one model share them (the cache lives as long as the model);
     ``hess_lag`` is built when first looked up (only IPOPT needs it).
     """
-    return _FUNCTIONS.of(model, lambda: _build_functions(model))
+    graph = kernel_graph(model)
+    return _FUNCTIONS.of(model, lambda: _build_functions(model, graph), graph)
+
+
+KERNEL_GRAPH_MIN_NX = 100
+"""Fewest variables from which a kernel model's Hessian calls its kernels even when it will be
+interpreted (:func:`kernel_graph`)."""
 
 
 def kernel_graph(model: SymbolicModel) -> bool:
     """Whether ``model``'s KKT Hessian is a graph that calls its kernels (mapped over their
-    instances) rather than one that inlines them: for models with kernels
-    (:attr:`~magchain.models.base.SymbolicModel.lagrangian_hessian`)."""
-    return model.lagrangian_hessian is not None
+    instances) rather than one that inlines them, for a model with kernels
+    (:attr:`~magchain.models.base.SymbolicModel.lagrangian_hessian`): where it may be compiled
+    (a C compiler, and ``$MAGCHAIN_COMPILE`` not ``off``), since its C code has each kernel
+    once instead of once per instance; and from :data:`KERNEL_GRAPH_MIN_NX` variables, where
+    building the inlined graph costs more than interpreting the calls (at 10 spheres the
+    interpreted calls take 1.7 times as long as the inlined graph, at 50 spheres 1.2 times,
+    while building it takes 0.7 s instead of 1.7 s)."""
+    if model.lagrangian_hessian is None:
+        return False
+    if model.nx >= KERNEL_GRAPH_MIN_NX:
+        return True
+    from .codegen import COMPILE_ENV, compiler  # codegen imports this module
+
+    return os.environ.get(COMPILE_ENV, "").strip().lower() != "off" and compiler() is not None
 
 
-def _build_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
+def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Function]:
     x, p, g = model.x, model.p, model.g
     terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
     shape = ca.Function(
@@ -294,7 +312,7 @@ def _build_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     rest = [ca.jacobian(g, x), g, grad]
     # the Hessian assembled from the model's kernels where it has them (O(n²) for all pairs,
     # not O(n³)), by a graph that calls them (kernel_graph) or with them inlined
-    hess_fn = model.hessian_function(lam_f, lam) if kernel_graph(model) else None
+    hess_fn = model.hessian_function(lam_f, lam) if graph else None
     if hess_fn is None:
         hess = model.hessian(lam_f, lam)
         kkt = ca.Function("kkt", symbols, [hess, *rest])
