@@ -39,7 +39,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shlex
-import shutil
 import subprocess
 import tempfile
 import time
@@ -49,10 +48,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions
 from .newton import NewtonSolver
+from .toolchain import COMPILE_ENV, POLICIES, compile_policy, compiler
 
 __all__ = [
     "AUTO_MAX_INSTRUCTIONS",
@@ -88,9 +87,6 @@ O1_MAX_INSTRUCTIONS = 20_000
 (gcc's time at ``-O1`` grows fast with the size of CasADi's single-block functions)."""
 FLAGS = ("-O1", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 600.0
-COMPILE_ENV = "MAGCHAIN_COMPILE"
-"""Environment variable of the compile policy (:func:`compile_policy`)."""
-POLICIES = ("auto", "on", "off")
 NEWTON_FUNCTIONS = ("kkt", "shape", "residual", "constraints", "objective")
 """The functions of :func:`magchain.solve.forward.model_functions` the default method compiles."""
 PROBE_SEED = 20_261_217
@@ -108,30 +104,6 @@ def cache_dir() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "magchain"
-
-
-def compile_policy() -> str:
-    """``$MAGCHAIN_COMPILE``: ``"auto"`` (default), ``"on"`` or ``"off"``.
-
-    Raises
-    ------
-    InputError
-        Any other value (key ``MAGCHAIN_COMPILE``).
-    """
-    value = os.environ.get(COMPILE_ENV, "").strip().lower() or "auto"
-    if value not in POLICIES:
-        raise InputError(
-            COMPILE_ENV, f"must be one of {', '.join(POLICIES)}; instead received {value!r}"
-        )
-    return value
-
-
-def compiler() -> str | None:
-    """The C compiler: ``$CC``, else ``gcc`` or ``cc`` on the path, else None."""
-    cc = os.environ.get("CC")
-    if cc:
-        return shutil.which(cc) or None
-    return shutil.which("gcc") or shutil.which("cc")
 
 
 def _generate(functions: list[ca.Function], name: str) -> str:

@@ -44,6 +44,7 @@ from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
 from .kkt import KKTPattern
 from .stability import CERTIFY_MIN_NX, StabilityVerdict, active_set, reduced_hessian
 from .threads import single_threaded
+from .toolchain import COMPILE_ENV, compiler
 
 __all__ = [
     "GAVE_UP_STATUS",
@@ -291,8 +292,6 @@ def kernel_graph(model: SymbolicModel) -> bool:
         return False
     if model.nx >= KERNEL_GRAPH_MIN_NX:
         return True
-    from .codegen import COMPILE_ENV, compiler  # codegen imports this module
-
     return os.environ.get(COMPILE_ENV, "").strip().lower() != "off" and compiler() is not None
 
 
