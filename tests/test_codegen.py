@@ -171,3 +171,38 @@ def test_cli_compile_option_and_the_json_field(tmp_path):
     env["MAGCHAIN_COMPILE"] = "never"
     done = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert done.returncode == 2 and "MAGCHAIN_COMPILE" in done.stderr
+
+
+@needs_cc
+def test_kernels_compiled_where_the_whole_graph_is_not(tmp_path, monkeypatch):
+    # a graph larger than the policy compiles calls its kernel Hessians compiled; the same KKT
+    # values as the graphs'; and the JSON's codegen says so
+    from magchain.models.ball_chain import build_ball_chain
+    from magchain.solve import forward
+
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "auto")
+    monkeypatch.setattr(codegen, "AUTO_MAX_INSTRUCTIONS", 10)
+    robot = BallChain(
+        spheres=6,
+        sphere_diameter=0.9e-3,
+        sphere_moment=5e-4,
+        sphere_mass=3e-6,
+        skin_youngs_modulus=4e4,
+        skin_thickness=1e-4,
+    )
+    model = build_ball_chain(robot)
+    funcs = forward.model_functions(model)
+    assert funcs.kernels == "compiled"
+    assert list(tmp_path.glob("magchain_kernels-*.so"))
+    monkeypatch.setattr(forward, "_KERNEL_COMPILER", [])  # none registered: kernels as graphs
+    plain = forward._build_functions(model, True)
+    assert plain.kernels == "graphs"
+    rng = np.random.default_rng(5)
+    p = np.r_[np.zeros(3), 1.0, 0.0, 0.0, rng.normal(size=12) * 1e-2]
+    x = model.initial(p) + 0.2 * rng.normal(size=model.nx)
+    lam = rng.normal(size=model.g.numel())
+    for a, b in zip(funcs["kkt"](x, p, 1.0, lam), plain["kkt"](x, p, 1.0, lam), strict=True):
+        np.testing.assert_allclose(a.full(), b.full(), rtol=1e-13, atol=1e-13)
+    solver = make_method("newton", model)
+    assert solver.codegen.startswith("interpreted") and "kernels compiled" in solver.codegen

@@ -20,7 +20,7 @@ Hessian in x is Tᵀ·H_z·T with T = ∂z/∂x and H_z the Hessian in the stack
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -133,7 +133,9 @@ def lagrangian_hessian_function(
     shared: ca.SX,
     x: ca.SX,
     symbols: Sequence[ca.SX],
-) -> ca.Function:
+    compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int]
+    | None = None,
+) -> tuple[ca.Function, bool]:
     """:func:`lagrangian_hessian` as a Function of ``symbols`` (the SX symbols the blocks,
     weights and per-instance numbers depend on, ``x`` and ``shared`` among them) whose graph
     *calls* each family's kernel Hessian, mapped over its instances, instead of inlining it.
@@ -142,6 +144,10 @@ def lagrangian_hessian_function(
     instructions, a second or two to build and too large to compile; called, the graph is a
     few dozen operations around the small kernels, built in milliseconds and generated as
     compact C (a loop over the instances per kernel). The values are the same sums.
+
+    ``compiler`` = (compile, size): ``compile(kernel Hessians, size)`` returns them compiled
+    (the same functions as C, called from the graph) or None to keep them graphs; the second
+    value returned says which.
     """
     fams = [f for f, _ in weighted]
     jac = ca.jacobian(ca.vec(blocks), x)
@@ -153,9 +159,32 @@ def lagrangian_hessian_function(
     k = len(fams)
     bs, nb = blocks.shape
     blocks_mx = ca.reshape(got[0], bs, nb)
-    out = _assemble(fams, got[3 + k :], got[3 : 3 + k], blocks_mx, got[2], got[1], _selection(jac))
+    hessians = _kernel_hessians(fams)
+    compiled = False
+    if compiler is not None:
+        keys = [k for k, (_, rows, _) in hessians.items() if rows.shape[0]]
+        done = compiler[0]([hessians[k][0] for k in keys], compiler[1]) if keys else None
+        if done is not None:
+            compiled = True
+            for key, fun in zip(keys, done, strict=True):
+                hessians[key] = (fun, *hessians[key][1:])
+    out = _assemble(
+        fams, got[3 + k :], got[3 : 3 + k], blocks_mx, got[2], got[1], _selection(jac), hessians
+    )
     n = int(x.numel())
-    return ca.Function("lagrangian_hessian", args, [ca.MX(n, n) if out is None else out])
+    return ca.Function("lagrangian_hessian", args, [ca.MX(n, n) if out is None else out]), compiled
+
+
+def _kernel_hessians(
+    fams: Sequence[Family],
+) -> dict[int, tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]]:
+    """:func:`_kernel_hessian` of every distinct kernel of ``fams`` (by identity: families that
+    share a kernel, contact and no-interpenetration rows, share its Hessian)."""
+    out: dict[int, tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]] = {}
+    for fam in fams:
+        if fam.size and id(fam.kernel) not in out:
+            out[id(fam.kernel)] = _kernel_hessian(fam.kernel)
+    return out
 
 
 def _assemble(
@@ -166,6 +195,7 @@ def _assemble(
     shared: Any,
     jac: Any,
     select: NDArray[np.intp] | None,
+    hessians: dict[int, tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]] | None = None,
 ) -> Any:
     """Σ over families of the weighted kernel Hessians scattered into their blocks, mapped to
     x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x), or straight into x's Hessian when ``select``
@@ -175,11 +205,12 @@ def _assemble(
     nz_total = bs * nb
     entries = []
     targets: list[NDArray[np.intp]] = []
+    hessians = _kernel_hessians(fams) if hessians is None else hessians
     for fam, w, inst in zip(fams, weights, insts, strict=True):
         m = fam.size
         if m == 0:
             continue
-        fun, rows, cols = _kernel_hessian(fam.kernel)
+        fun, rows, cols = hessians[id(fam.kernel)]
         nnz = rows.shape[0]
         if nnz == 0:  # a term linear in the blocks
             continue

@@ -288,7 +288,9 @@ def build_ball_chain(
     lbg = np.zeros(g.numel())
     ubg = np.concatenate([np.zeros(n_eq), np.full(g.numel() - n_eq, np.inf)])
 
-    def hessian(sigma: ca.SX, lam: ca.SX, factors: Any = None, symbols: Any = None) -> Any:
+    def hessian(
+        sigma: ca.SX, lam: ca.SX, factors: Any = None, symbols: Any = None, compiler: Any = None
+    ) -> Any:
         """Hessian in x of σ·f + λᵀg, assembled from the kernels (SymbolicModel doc)."""
 
         def scaled(term: str, w: ca.SX) -> ca.SX:
@@ -303,7 +305,7 @@ def build_ball_chain(
             start += fam[k].size
         if symbols is None:
             return lagrangian_hessian(weighted, blocks, p, x)
-        return lagrangian_hessian_function(weighted, blocks, p, x, symbols)
+        return lagrangian_hessian_function(weighted, blocks, p, x, symbols, compiler)
 
     positions = ca.horzcat(*[par["base_pos"] + d * q for q in pos]).T
     dipoles = ca.horzcat(*dip).T

@@ -97,14 +97,16 @@ class SymbolicModel:
     meta : dict
         Design- and rung-specific extras (see each builder).
     lagrangian_hessian : callable or None
-        ``lagrangian_hessian(σ, λ, factors, symbols) -> H``, the Hessian (nx, nx) in ``x`` of
+        ``lagrangian_hessian(σ, λ, factors, symbols, compiler) -> H``, the Hessian (nx, nx) in
+        ``x`` of
         σ·objective + λᵀg₀ for σ (scalar) and λ (shape (``hessian_rows``,)), g₀ the first
         ``hessian_rows`` rows of ``g``, assembled from the model's local terms
         (:mod:`magchain.models.assembly`): O(terms) to build where differentiating the summed
         expression costs O(terms · nx). ``factors`` (None or a mapping from term names to SX
         scalars) multiplies the terms named; with ``symbols`` None, H is an SX expression,
-        otherwise a Function of those symbols whose graph calls the kernels
-        (:func:`~magchain.models.assembly.lagrangian_hessian_function`). None: differentiate
+        otherwise (Function, compiled) with a Function of those symbols whose graph calls the
+        kernels (:func:`~magchain.models.assembly.lagrangian_hessian_function`; ``compiler``
+        None or (compile, size) as there). None: differentiate
         the expression. Use :meth:`hessian` or :meth:`hessian_function`, which add the rows an
         augmentation appended to ``g``. A model derived with other ``terms`` must set it to
         None, or, when its terms are the model's scaled, say so in ``hessian_factors``.
@@ -146,26 +148,38 @@ class SymbolicModel:
         n = self.hessian_rows
         if self.lagrangian_hessian is None:
             return ca.hessian(sigma * self.objective + ca.dot(lam, self.g), self.x)[0]
-        hess = self.lagrangian_hessian(sigma, lam[:n], self.hessian_factors, None)
+        hess = self.lagrangian_hessian(sigma, lam[:n], self.hessian_factors, None, None)
         if self.g.numel() > n:
             hess = hess + ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]
         return hess
 
-    def hessian_function(self, sigma: ca.SX, lam: ca.SX) -> ca.Function | None:
+    def hessian_function(
+        self,
+        sigma: ca.SX,
+        lam: ca.SX,
+        compile_kernels: Callable[[list[ca.Function], int], list[ca.Function] | None] | None = None,
+        size: int = 0,
+    ) -> tuple[ca.Function, bool]:
         """:meth:`hessian` as a Function of (x, p, σ, λ) (symbols σ, λ (ng,)) whose graph calls
-        the model's kernels instead of inlining them, or None for a model without kernels."""
+        the model's kernels instead of inlining them, and whether it calls them compiled:
+        ``compile_kernels(kernel Hessians, size)`` returns them compiled, or None to keep them
+        graphs (``size``: the instructions of the model's other functions). Raises ValueError
+        for a model without kernels."""
         if self.lagrangian_hessian is None:
-            return None
+            raise ValueError(f"model {self.name!r} has no kernels")
         n = self.hessian_rows
         symbols = (self.x, self.p, sigma, lam)
-        core = self.lagrangian_hessian(sigma, lam[:n], self.hessian_factors, symbols)
+        compiler = None if compile_kernels is None else (compile_kernels, size)
+        core, compiled = self.lagrangian_hessian(
+            sigma, lam[:n], self.hessian_factors, symbols, compiler
+        )
         if self.g.numel() <= n:
-            return core
+            return core, compiled
         rest = ca.Function(
             "hessian_rest", symbols, [ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]]
         )
         args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
-        return ca.Function("lagrangian_hessian", args, [core(*args) + rest(*args)])
+        return ca.Function("lagrangian_hessian", args, [core(*args) + rest(*args)]), compiled
 
     @property
     def nx(self) -> int:

@@ -311,27 +311,33 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
     rest = [ca.jacobian(g, x), g, grad]
     # the Hessian assembled from the model's kernels where it has them (O(n²) for all pairs,
     # not O(n³)), by a graph that calls them (kernel_graph) or with them inlined
-    hess_fn = model.hessian_function(lam_f, lam) if graph else None
-    if hess_fn is None:
+    grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
+    residual = ca.Function("residual", [x, p, lam], [grad1, g])
+    c = g[: model.n_eq]
+    constraints = ca.Function("constraints", [x, p], [g, ca.jacobian(c, x)])
+    objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
+    kernels = "inlined"
+    if graph:
+        kkt_rest = ca.Function("kkt_rest", symbols, rest)
+        # the graph's size without the kernels: what a compiler of the whole would be given
+        size = sum(int(f.n_instructions()) for f in (shape, kkt_rest, residual, constraints))
+        size += int(objective.n_instructions())
+        compile_kernels = _KERNEL_COMPILER[0] if _KERNEL_COMPILER else None
+        hess_fn, compiled = model.hessian_function(lam_f, lam, compile_kernels, size)
+        kernels = "compiled" if compiled else "graphs"
+        args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
+        kkt = ca.Function("kkt", args, [hess_fn(*args), *kkt_rest(*args)])
+        lag = args, ca.triu(hess_fn(*args))
+    else:
         hess = model.hessian(lam_f, lam)
         kkt = ca.Function("kkt", symbols, [hess, *rest])
         lag = symbols, ca.triu(hess)
-    else:
-        args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
-        kkt_rest = ca.Function("kkt_rest", symbols, rest)
-        kkt = ca.Function("kkt", args, [hess_fn(*args), *kkt_rest(*args)])
-        lag = args, ca.triu(hess_fn(*args))
 
     def hess_lag() -> ca.Function:
         inputs, triu = lag
         names = ["x", "p", "lam_f", "lam_g"]
         return ca.Function("nlp_hess_l", inputs, [triu], names, ["triu_hess_gamma_x_x"])
 
-    grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
-    residual = ca.Function("residual", [x, p, lam], [grad1, g])
-    c = g[: model.n_eq]
-    constraints = ca.Function("constraints", [x, p], [g, ca.jacobian(c, x)])
-    objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
     built = {
         "shape": shape,
         "kkt": kkt,
@@ -339,7 +345,20 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
         "constraints": constraints,
         "objective": objective,
     }
-    return _Functions(built, {"hess_lag": hess_lag})
+    return _Functions(built, {"hess_lag": hess_lag}, kernels)
+
+
+KernelCompiler = Callable[[list[ca.Function], int], list[ca.Function] | None]
+"""``compile(kernels, size) -> compiled or None``: the kernel Hessians of a model compiled, or
+None where they stay graphs (``size``: the instructions of the model's other functions)."""
+_KERNEL_COMPILER: list[KernelCompiler] = []
+
+
+def register_kernel_compiler(compile_kernels: KernelCompiler) -> None:
+    """Set what compiles the kernel Hessians a kernel graph calls (:mod:`magchain.solve.codegen`
+    registers its own when imported: it compiles them where the whole graph is too large to
+    be compiled, so that at least the kernels run as C)."""
+    _KERNEL_COMPILER[:] = [compile_kernels]
 
 
 class _Functions(Mapping[str, ca.Function]):
@@ -347,9 +366,15 @@ class _Functions(Mapping[str, ca.Function]):
     Hessian, a graph as large as the KKT function's) when first looked up."""
 
     def __init__(
-        self, built: dict[str, ca.Function], later: dict[str, Callable[[], ca.Function]]
+        self,
+        built: dict[str, ca.Function],
+        later: dict[str, Callable[[], ca.Function]],
+        kernels: str = "inlined",
     ) -> None:
         self._built, self._later = dict(built), dict(later)
+        self.kernels = kernels
+        """How the KKT Hessian has the kernels: ``"inlined"``, called as ``"graphs"``, or
+        called ``"compiled"``."""
 
     def __getitem__(self, name: str) -> ca.Function:
         if name not in self._built:
