@@ -12,12 +12,13 @@ graph generated as C and compiled evaluates several times faster. Two uses:
     the first solve (a second or two); a larger one, up to :data:`AUTO_MAX_INSTRUCTIONS`, is
     queued for a compiler that runs detached in the background, one library after the other,
     so that no run waits for it: this process runs on the graphs, the next ones find the
-    library. Larger graphs run on the graphs.
+    library. Larger graphs run on the graphs, calling their kernel Hessians compiled
+    (:func:`compile_kernels`: one small library, compiled before the first solve).
   - ``on``: compile up to :data:`MAX_INSTRUCTIONS` before the first solve, waiting for it.
   - ``off``: the interpreted graphs, exactly as before.
 
   Every result says which path ran in ``extra["codegen"]``: ``"compiled"`` or
-  ``"interpreted: why"``.
+  ``"interpreted: why"`` (``"...; its kernels compiled"`` where the kernels are).
 - ``"ipopt-codegen"`` and ``"newton-codegen"`` (:class:`CodegenIpopt`, :class:`CodegenNewton`):
   every function the method evaluates, IPOPT's included, compiled whatever the policy; without a
   compiler they fall back to the graphs and say so in :attr:`CompiledMixin.codegen`.
