@@ -105,8 +105,8 @@ def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung):
     factored = [factored_model(base)] if base.p.numel() == N_PARAMS else []
     for m in (walled, *factored):
         sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", m.g.numel())
-        graph = m.hessian_function(sigma, lam)
-        assert graph.is_a("MXFunction") and int(graph.n_instructions()) < 200
+        graph, compiled = m.hessian_function(sigma, lam)
+        assert graph.is_a("MXFunction") and int(graph.n_instructions()) < 200 and not compiled
         want = ca.hessian(sigma * m.objective + ca.dot(lam, m.g), m.x)[0]
         inlined = ca.Function("h", [m.x, m.p, sigma, lam], [m.hessian(sigma, lam), want])
         p = rng.normal(size=m.p.numel()) * 1e-2

@@ -15,6 +15,7 @@ here.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -153,14 +154,29 @@ class KKTPattern:
         self._hr, self._hc = (np.asarray(v, dtype=np.intp) for v in hess_pattern)
         self._jr, self._jc = (np.asarray(v, dtype=np.intp) for v in jac_pattern)
         self._plans: dict[tuple[str, bytes], Any] = {}
+        self._lock = threading.Lock()
 
     def _cached(self, kind: str, idx: NDArray[np.intp], make: Callable[[NDArray[np.intp]], Any]):
-        key = (kind, np.asarray(idx, dtype=np.intp).tobytes())
-        if key not in self._plans:
+        idx = np.asarray(idx, dtype=np.intp)
+        key = (kind, idx.tobytes())
+        with self._lock:  # one pattern may serve solves in several threads
+            if key in self._plans:
+                return self._plans[key]
+        value = make(idx)
+        with self._lock:
             if len(self._plans) >= _MAX_PLANS:
                 self._plans.pop(next(iter(self._plans)))
-            self._plans[key] = make(np.asarray(idx, dtype=np.intp))
-        return self._plans[key]
+            return self._plans.setdefault(key, value)
+
+    def _active_entries(
+        self, idx: NDArray[np.intp]
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+        """The Jacobian's structural entries in the active rows ``idx``: their indices in the
+        pattern, their row among the active rows and their column."""
+        pos = np.full(self.ng, -1, dtype=np.intp)
+        pos[idx] = np.arange(idx.size)
+        keep = np.flatnonzero(pos[self._jr] >= 0)
+        return keep, pos[self._jr[keep]], self._jc[keep]
 
     def plan(self, idx: NDArray[np.intp]) -> _BandPlan | None:
         """The band layout of the KKT matrix of active rows ``idx`` (None: not narrow)."""
@@ -171,17 +187,11 @@ class KKTPattern:
         n = nx + na
         if n < BAND_MIN_SIZE:
             return None
-        pos = np.full(self.ng, -1, dtype=np.intp)
-        pos[idx] = np.arange(na)
-        keep = pos[self._jr] >= 0
-        ar, ac = pos[self._jr[keep]] + nx, self._jc[keep]
+        keep, a_row, ac = self._active_entries(idx)
+        ar = a_row + nx
         rows = np.concatenate([self._hr, ar, ac])
         cols = np.concatenate([self._hc, ac, ar])
-        shape = (n, n)
-        pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=shape)
-        perm = reverse_cuthill_mckee(pattern + pattern.T, symmetric_mode=True)
-        inv = np.empty(n, dtype=np.intp)
-        inv[perm] = np.arange(n)
+        perm, inv = _ordering(rows, cols, n)
         pr, pc = inv[rows], inv[cols]
         kl, ku = int(np.max(pr - pc, initial=0)), int(np.max(pc - pr, initial=0))
         if max(kl, ku) > _BAND_MAX_WIDTH * n:
@@ -203,10 +213,7 @@ class KKTPattern:
         nx, na = self.nx, idx.size
         if nx < BAND_MIN_SIZE:
             return None
-        pos = np.full(self.ng, -1, dtype=np.intp)
-        pos[idx] = np.arange(na)
-        keep = np.flatnonzero(pos[self._jr] >= 0)
-        a_row, a_col = pos[self._jr[keep]], self._jc[keep]
+        keep, a_row, a_col = self._active_entries(idx)
         # the entries of AᵀA: every pair of entries in one row of A
         order = np.argsort(a_row, kind="stable")
         starts = np.searchsorted(a_row[order], np.arange(na + 1))
@@ -219,11 +226,7 @@ class KKTPattern:
         e2 = np.concatenate(e2) if e2 else np.zeros(0, dtype=np.intp)
         rows = np.concatenate([self._hr, a_col[e1], np.arange(nx)])
         cols = np.concatenate([self._hc, a_col[e2], np.arange(nx)])
-        shape = (nx, nx)
-        pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=shape)
-        perm = reverse_cuthill_mckee(pattern + pattern.T, symmetric_mode=True)
-        inv = np.empty(nx, dtype=np.intp)
-        inv[perm] = np.arange(nx)
+        _, inv = _ordering(rows, cols, nx)
         pr, pc = inv[rows], inv[cols]
         width = int(np.max(np.abs(pr - pc), initial=0))
         if width > _BAND_MAX_WIDTH * nx:
@@ -347,6 +350,18 @@ class _CertificatePlan:
             if lapack.dpbtrf(ab, lower=0, overwrite_ab=1)[1] == 0:
                 return True
         return False
+
+
+def _ordering(
+    rows: NDArray[np.intp], cols: NDArray[np.intp], n: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The reverse Cuthill–McKee ordering of the symmetrized pattern (``rows``, ``cols``) of an
+    n × n matrix, and its inverse (the new place of each row)."""
+    pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    perm = reverse_cuthill_mckee(pattern + pattern.T, symmetric_mode=True)
+    inv = np.empty(n, dtype=np.intp)
+    inv[perm] = np.arange(n)
+    return perm, inv
 
 
 def constrained_response(
