@@ -68,6 +68,7 @@ __all__ = [
     "compile_functions",
     "compile_kernels",
     "compile_policy",
+    "compiled_by_policy",
     "compiler",
     "graph_size",
     "load_library",
@@ -354,6 +355,26 @@ def load_library(
     raise CodegenUnavailable(f"the library {target.name} {why}")
 
 
+def compiled_by_policy(
+    functions: list[ca.Function], name: str
+) -> tuple[list[ca.Function] | None, str, bool]:
+    """``functions`` compiled as the policy says (module doc: ``auto`` compiles small graphs
+    now, queues larger ones for the background compiler, leaves the largest interpreted;
+    ``on`` compiles up to :data:`MAX_INSTRUCTIONS` now; ``off`` never): (the compiled
+    functions or None, why not, whether the library came from the cache)."""
+    policy = compile_policy()
+    if policy == "off":
+        return None, f"switched off ({COMPILE_ENV}=off)", False
+    limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
+    size = sum(graph_size(f) for f in functions)
+    wait = policy == "on" or size <= SYNC_MAX_INSTRUCTIONS
+    try:
+        loaded, cached = load_library(functions, name, limit, wait)
+    except CodegenUnavailable as exc:
+        return None, str(exc), False
+    return loaded, "", cached
+
+
 def compile_kernels(kernels: list[ca.Function], size: int) -> list[ca.Function] | None:
     """The kernel Hessians a model's KKT graph calls, compiled (into one library, cached like
     the others), where the default method will not compile the whole graph: its other
@@ -474,21 +495,12 @@ class AutoNewton(NewtonSolver):
         self.result_extra = {"codegen": self.codegen}
 
     def _compiled_or_why(self) -> str:
-        policy = compile_policy()
-        if policy == "off":
-            return f"interpreted: switched off ({COMPILE_ENV}=off)"
         shared = model_functions(self.model)
         funcs = [shared[n] for n in NEWTON_FUNCTIONS]
-        limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
-        size = sum(graph_size(f) for f in funcs)
-        wait = policy == "on" or size <= SYNC_MAX_INSTRUCTIONS
-        try:
-            loaded, self.library_cached = load_library(funcs, "magchain_newton", limit, wait)
-        except CodegenUnavailable as exc:
-            kernels = (
-                "; its kernels compiled" if getattr(shared, "kernels", "") == "compiled" else ""
-            )
-            return f"interpreted: {exc}{kernels}"
+        loaded, why, self.library_cached = compiled_by_policy(funcs, "magchain_newton")
+        if loaded is None:
+            compiled_kernels = getattr(shared, "kernels", "") == "compiled"
+            return f"interpreted: {why}" + ("; its kernels compiled" if compiled_kernels else "")
         for n, compiled in zip(NEWTON_FUNCTIONS, loaded, strict=True):
             setattr(self, f"_{n}", compiled)
             setattr(self, f"_{n}_call", DenseCall(compiled))

@@ -37,6 +37,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..models.base import SymbolicModel
+from .codegen import compiled_by_policy
 from .fastcall import DenseCall
 from .stability import StabilityVerdict, reduced_hessian_test
 
@@ -133,9 +134,7 @@ class KKTSensitivity:
             ca.jacobian(pos, x),
             ca.jacobian(pos, p),
         ]
-        self._fn = DenseCall(
-            ca.Function("kkt_sensitivity", [x, p, lam], [ca.densify(o) for o in outs])
-        )
+        first = ca.Function("kkt_sensitivity", [x, p, lam], outs)
         # second directional derivatives along w' = (dx, dp, dλ), plus the p'' term
         dx, dp, dlam, ddp = (
             ca.SX.sym(k, v.numel()) for k, v in (("dx", x), ("dp", p), ("dl", lam), ("ddp", p))
@@ -147,17 +146,19 @@ class KKTSensitivity:
         def second(expr: ca.SX, ww: ca.SX, dww: ca.SX) -> ca.SX:
             return ca.jtimes(ca.jtimes(expr, ww, dww), ww, dww) + ca.jtimes(expr, p, ddp)
 
-        self._fn2 = DenseCall(
-            ca.Function(
-                "kkt_second",
-                [x, p, lam, dx, dp, dlam, ddp],
-                [
-                    ca.densify(second(big, w, dw)),
-                    ca.densify(second(model.tip, wxp, dwxp)),
-                    ca.densify(second(pos, wxp, dwxp)),
-                ],
-            )
+        second_fn = ca.Function(
+            "kkt_second",
+            [x, p, lam, dx, dp, dlam, ddp],
+            [second(big, w, dw), second(model.tip, wxp, dwxp), second(pos, wxp, dwxp)],
         )
+        # compiled as the forward solver's functions are (magchain.solve.codegen): the planners
+        # evaluate both at every Gauss-Newton iteration
+        compiled, why, _ = compiled_by_policy([first, second_fn], "magchain_sensitivity")
+        first, second_fn = compiled or (first, second_fn)
+        self.codegen = "compiled" if compiled else f"interpreted: {why}"
+        """Which path the two functions run, as the forward solver's ``codegen``."""
+        self._fn = DenseCall(first)
+        self._fn2 = DenseCall(second_fn)
 
     def evaluate(
         self,
