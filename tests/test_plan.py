@@ -14,12 +14,15 @@ import pytest
 from magchain.cli import main
 from magchain.errors import InputError
 from magchain.models.base import PARAM_SLICES
+from magchain.models.factory import build_model
 from magchain.plan.planner import Planner
 from magchain.plan.problem import PlanConstraints, PlanOptions, Pose
 from magchain.plots.plan import magnet_outline
 from magchain.scene import PlanSettings
 from magchain.scene_io import load_scene, parse_scene
 from magchain.scenes.solvers import solver_for
+from magchain.solve import codegen
+from magchain.solve.sensitivity import KKTSensitivity
 
 SCENE = Path(__file__).resolve().parents[1] / "problems" / "plan_validation.toml"
 D = 3.175e-3  # sphere diameter of the validation chain (m)
@@ -452,3 +455,23 @@ def test_cli_plan_model_fidelity(capsys, tmp_path):
     rc, _, err = _cli(capsys, "plan", str(bad), "--out", str(tmp_path / "bad.json"))
     assert rc == 2 and "model.fidelity" in err and str(bad) in err
     assert not (tmp_path / "bad.json").exists()
+
+
+@pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
+def test_compiled_sensitivities_equal_the_graphs(scene, start, tmp_path, monkeypatch):
+    # compiled under the default method's policy; the same derivatives as the interpreted ones
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    model = build_model(scene.robot)
+    graphs = KKTSensitivity(model)  # the test suite's policy: off
+    assert graphs.codegen.startswith("interpreted: switched off")
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
+    compiled = KKTSensitivity(model)
+    assert compiled.codegen == "compiled"
+    eq = start.eq
+    a, b = (s.evaluate(eq.x, start.p, eq.lam_g) for s in (graphs, compiled))
+    for name in ("tip", "positions", "dtip_dp", "dpositions_dp", "dx_dp", "dlam_dp"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-11, atol=1e-14)
+    dp = np.zeros(start.p.size)
+    dp[PARAM_SLICES["mag_pos"]] = [1e-3, -2e-3, 5e-4]
+    sa, sb = graphs.second_order(a, dp), compiled.second_order(b, dp)
+    np.testing.assert_allclose(sb.dtip2, sa.dtip2, rtol=1e-9, atol=1e-14)
