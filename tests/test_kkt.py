@@ -10,7 +10,7 @@ import pytest
 import scipy.sparse.linalg
 
 from magchain.bench.loads import uniform_path
-from magchain.solve import forward, stability
+from magchain.solve import stability
 from magchain.solve.continuation import solve_path
 from magchain.solve.kkt import KKTPattern, constrained_response, independent_rows, kkt_factor
 from magchain.solve.stability import (
@@ -169,7 +169,6 @@ def test_long_chain_continuation_with_certificates_matches_the_dense_tests(monke
     fast = solve_path(make_method("newton", model), params)
     assert len(verdicts) >= 4 and all(verdicts)  # the inner legs were certified
     monkeypatch.setattr(stability, "CERTIFY_MIN_NX", 10**9)
-    monkeypatch.setattr(forward, "CERTIFY_MIN_NX", 10**9)
     slow = solve_path(make_method("newton", model), params)
     for f, s in zip(fast, slow, strict=True):
         assert f.success and s.success and f.stable and s.stable

@@ -42,7 +42,7 @@ from ..results import ENERGY_TERMS, Equilibrium
 from .fastcall import DenseCall
 from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
 from .kkt import KKTPattern
-from .stability import CERTIFY_MIN_NX, StabilityVerdict, active_set, reduced_hessian
+from .stability import StabilityVerdict, active_set, reduced_hessian
 from .threads import single_threaded
 from .toolchain import COMPILE_ENV, compiler
 
@@ -589,17 +589,18 @@ class ForwardSolver:
         certify: bool,
     ) -> StabilityVerdict:
         """The second-order test of ``hess`` on the rows ``idx`` of ``jac``
-        (:func:`~magchain.solve.stability.reduced_hessian`, ``symmetry`` and ``active`` as
-        there). When only the verdict is needed (``certify``) and the model's structure makes
-        the certificate's matrix a narrow band, the certificate is a band Cholesky
-        factorization (:meth:`~magchain.solve.kkt.KKTPattern.certify`) instead of a dense one."""
-        no_symmetry = symmetry is None or float(np.linalg.norm(symmetry)) <= 1e-9
-        if certify and no_symmetry and self.model.nx >= CERTIFY_MIN_NX:
-            proved = self._kkt_pattern.certify(hess, jac, idx)
-            if proved:
-                return StabilityVerdict(True, float("nan"), np.zeros(self.model.nx), active)
-            certify = proved is None  # a failed band certificate: the dense one fails too
-        return reduced_hessian(hess, jac[idx], symmetry, active, certify)
+        (:func:`~magchain.solve.stability.reduced_hessian`, ``symmetry``, ``active`` and
+        ``certify`` as there), its certificate a band Cholesky factorization where the model's
+        structure makes the matrix a narrow band
+        (:meth:`~magchain.solve.kkt.KKTPattern.certify`)."""
+        return reduced_hessian(
+            hess,
+            jac[idx],
+            symmetry,
+            active,
+            certify,
+            band=lambda: self._kkt_pattern.certify(hess, jac, idx),
+        )
 
     def symmetry_generator(
         self, x: NDArray[np.float64], p: NDArray[np.float64]

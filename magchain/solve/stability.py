@@ -28,6 +28,7 @@ the full test runs. A certified verdict has ``min_eigenvalue`` NaN (not computed
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,6 +224,7 @@ def reduced_hessian(
     symmetry: NDArray[np.float64] | None = None,
     active: NDArray[np.bool_] | None = None,
     certify: bool = False,
+    band: Callable[[], bool | None] | None = None,
 ) -> StabilityVerdict:
     """Second-order test given the active constraint rows directly.
 
@@ -240,13 +242,24 @@ def reduced_hessian(
     certify : bool
         Only the verdict is needed: try :func:`certify_stable` first from ``CERTIFY_MIN_NX``
         variables (module doc).
+    band : callable or None
+        The same certificate of these rows by a band factorization
+        (:meth:`magchain.solve.kkt.KKTPattern.certify`): True or False as
+        :func:`certify_stable`, None where the band is not narrow. Tried instead of the dense
+        one when there is no symmetry row; when it fails, the dense one would too, and the full
+        test runs.
     """
     nx = hess.shape[0]
-    if symmetry is not None and np.linalg.norm(symmetry) > 1e-9:
+    with_symmetry = symmetry is not None and np.linalg.norm(symmetry) > 1e-9
+    if with_symmetry:
         a = np.vstack([a, symmetry / np.linalg.norm(symmetry)])
     act = np.zeros(0, dtype=bool) if active is None else active
-    if certify and nx >= CERTIFY_MIN_NX and certify_stable(hess, a):
-        return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
+    if certify and nx >= CERTIFY_MIN_NX:
+        proved = None if band is None or with_symmetry else band()
+        if proved is None:
+            proved = certify_stable(hess, a)
+        if proved:
+            return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
     z = null_space(a, nx)
     if z.shape[1] == 0:
         return StabilityVerdict(True, np.inf, np.zeros(nx), act)
