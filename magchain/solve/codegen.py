@@ -52,7 +52,7 @@ import numpy as np
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
 from .newton import NewtonSolver
-from .toolchain import COMPILE_ENV, POLICIES, compile_policy, compiler
+from .toolchain import COMPILE_ENV, POLICIES, compile_policy, compiler, graph_size
 
 __all__ = [
     "AUTO_MAX_INSTRUCTIONS",
@@ -163,6 +163,15 @@ def _compile(source: str, name: str) -> Path:
     return target
 
 
+def _size_within(functions: list[ca.Function], limit: int) -> int:
+    """The instructions of ``functions`` (:func:`graph_size`), or CodegenUnavailable when they
+    are more than ``limit``."""
+    size = sum(graph_size(f) for f in functions)
+    if size > limit:
+        raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
+    return size
+
+
 def compile_functions(functions: list[ca.Function], name: str) -> Path:
     """Generate C for ``functions``, compile it into a shared object (cached), return its path.
 
@@ -171,9 +180,7 @@ def compile_functions(functions: list[ca.Function], name: str) -> Path:
     CodegenUnavailable
         The graph is too large, there is no compiler, or compiling failed.
     """
-    size = sum(graph_size(f) for f in functions)
-    if size > MAX_INSTRUCTIONS:
-        raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
+    _size_within(functions, MAX_INSTRUCTIONS)
     return _compile(_generate(functions, name), name)
 
 
@@ -290,20 +297,6 @@ def _queue(source: str, target: Path, flags: tuple[str, ...]) -> None:
     )
 
 
-def graph_size(function: ca.Function) -> int:
-    """The instructions of ``function``'s graph, the functions it calls included (each once, as
-    its generated code has them once): what compiling it costs."""
-    if function.is_a("SXFunction"):
-        return int(function.n_instructions())
-    size = int(function.n_instructions()) if function.is_a("MXFunction") else 0
-    seen = set()
-    for dep in function.find_functions():
-        if dep.is_a("SXFunction") and dep.name() not in seen:
-            seen.add(dep.name())
-            size += int(dep.n_instructions())
-    return size
-
-
 def load_library(
     functions: list[ca.Function],
     name: str,
@@ -328,9 +321,7 @@ def load_library(
         The graph is larger than ``max_instructions``, there is no compiler, compiling failed,
         or the library built here does not agree with the graphs.
     """
-    size = sum(graph_size(f) for f in functions)
-    if size > max_instructions:
-        raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
+    size = _size_within(functions, max_instructions)
     if compiler() is None:
         raise CodegenUnavailable("no C compiler (set CC or install gcc)")
     flags = ("-O1" if size <= O1_MAX_INSTRUCTIONS else "-O0", "-shared", "-fPIC")
@@ -355,6 +346,11 @@ def load_library(
     raise CodegenUnavailable(f"the library {target.name} {why}")
 
 
+def _policy_limit(policy: str) -> int:
+    """The largest graph the default method compiles under ``policy`` (``auto`` or ``on``)."""
+    return AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
+
+
 def compiled_by_policy(
     functions: list[ca.Function], name: str
 ) -> tuple[list[ca.Function] | None, str, bool]:
@@ -365,7 +361,7 @@ def compiled_by_policy(
     policy = compile_policy()
     if policy == "off":
         return None, f"switched off ({COMPILE_ENV}=off)", False
-    limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
+    limit = _policy_limit(policy)
     size = sum(graph_size(f) for f in functions)
     wait = policy == "on" or size <= SYNC_MAX_INSTRUCTIONS
     try:
@@ -384,8 +380,7 @@ def compile_kernels(kernels: list[ca.Function], size: int) -> list[ca.Function] 
     all; called from the interpreted graph, a 100-sphere chain's 4950 pair Hessians take a
     tenth of the time."""
     policy = compile_policy()
-    limit = AUTO_MAX_INSTRUCTIONS if policy == "auto" else MAX_INSTRUCTIONS
-    if policy == "off" or size <= limit:
+    if policy == "off" or size <= _policy_limit(policy):
         return None
     try:
         return load_library(kernels, "magchain_kernels", MAX_INSTRUCTIONS, wait=True)[0]
@@ -417,9 +412,7 @@ class CompiledMixin:
         names = ("_kkt", "_shape", "_residual", "_constraints", "_objective")
         try:
             funcs = [shared[n[1:]] for n in names]
-            size = sum(graph_size(f) for f in funcs)
-            if size > MAX_INSTRUCTIONS:
-                raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
+            _size_within(funcs, MAX_INSTRUCTIONS)
             opts = self._nlpsol_options(False)
             oracle = ca.nlpsol("oracle", self.plugin, self._nlp_problem(), opts)  # type: ignore[attr-defined]
             deps = [oracle.oracle()] + [oracle.get_function(n) for n in oracle.get_function()]

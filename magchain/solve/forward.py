@@ -26,7 +26,6 @@ box is never active at a physical solution; if a solution comes within half the 
 from __future__ import annotations
 
 import functools
-import os
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
@@ -44,7 +43,7 @@ from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
 from .kkt import KKTPattern
 from .stability import StabilityVerdict, active_set, reduced_hessian
 from .threads import single_threaded
-from .toolchain import COMPILE_ENV, compiler
+from .toolchain import compile_policy, compiler, graph_size
 
 __all__ = [
     "GAVE_UP_STATUS",
@@ -292,7 +291,7 @@ def kernel_graph(model: SymbolicModel) -> bool:
         return False
     if model.nx >= KERNEL_GRAPH_MIN_NX:
         return True
-    return os.environ.get(COMPILE_ENV, "").strip().lower() != "off" and compiler() is not None
+    return compile_policy() != "off" and compiler() is not None
 
 
 def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Function]:
@@ -309,25 +308,26 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
     symbols = [x, p, lam_f, lam]
     # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
     rest = [ca.jacobian(g, x), g, grad]
-    # the Hessian assembled from the model's kernels where it has them (O(n²) for all pairs,
-    # not O(n³)), by a graph that calls them (kernel_graph) or with them inlined
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
     c = g[: model.n_eq]
     constraints = ca.Function("constraints", [x, p], [g, ca.jacobian(c, x)])
     objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
+    # the Hessian assembled from the model's kernels where it has them (O(n²) for all pairs,
+    # not O(n³)), by a graph that calls them (kernel_graph) or with them inlined
     kernels = "inlined"
     if graph:
         kkt_rest = ca.Function("kkt_rest", symbols, rest)
         # the graph's size without the kernels: what a compiler of the whole would be given
-        size = sum(int(f.n_instructions()) for f in (shape, kkt_rest, residual, constraints))
-        size += int(objective.n_instructions())
+        others = (shape, kkt_rest, residual, constraints, objective)
+        size = sum(graph_size(f) for f in others)
         compile_kernels = _KERNEL_COMPILER[0] if _KERNEL_COMPILER else None
         hess_fn, compiled = model.hessian_function(lam_f, lam, compile_kernels, size)
         kernels = "compiled" if compiled else "graphs"
         args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
-        kkt = ca.Function("kkt", args, [hess_fn(*args), *kkt_rest(*args)])
-        lag = args, ca.triu(hess_fn(*args))
+        hess_mx = hess_fn(*args)
+        kkt = ca.Function("kkt", args, [hess_mx, *kkt_rest(*args)])
+        lag = args, ca.triu(hess_mx)
     else:
         hess = model.hessian(lam_f, lam)
         kkt = ca.Function("kkt", symbols, [hess, *rest])
