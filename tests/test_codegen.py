@@ -142,7 +142,8 @@ def test_larger_graphs_compile_in_the_background_for_the_next_run(model, cache, 
         if not marker.exists():
             break
         time.sleep(0.1)
-    assert not marker.exists() and list((cache / "pending").glob("*.c")) == []
+    assert not marker.exists()
+    assert [job for job in (cache / "pending").iterdir() if job.name[0] != "."] == []
     later = make_method("newton", model)
     assert later.codegen == "compiled" and later.library_cached
 
@@ -206,3 +207,29 @@ def test_kernels_compiled_where_the_whole_graph_is_not(tmp_path, monkeypatch):
         np.testing.assert_allclose(a.full(), b.full(), rtol=1e-13, atol=1e-13)
     solver = make_method("newton", model)
     assert solver.codegen.startswith("interpreted") and "kernels compiled" in solver.codegen
+
+
+@needs_cc
+def test_one_object_per_function_at_its_level_and_a_failing_part_reported(tmp_path, monkeypatch):
+    import casadi as ca
+
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x", 3)
+    small = ca.Function("t_small", [x], [ca.sin(x)])
+    large = ca.Function("t_large", [x], [ca.sum1(ca.cos(x) * ca.exp(x)) * x + ca.norm_2(x)])
+    limit = codegen.graph_size(small)
+    assert codegen.graph_size(large) > limit
+    monkeypatch.setattr(codegen, "OPTIMIZE_MAX_INSTRUCTIONS", limit)
+    parts = codegen._generate([small, large], "t")
+    assert [q.opt for q in parts] == ["-Og", "-O0"]
+    assert codegen._levels([small, large]) == ("t_small-Og", "t_large-O0")
+    loaded, cached = codegen.load_library([small, large], "t")
+    assert not cached
+    v = np.array([0.3, -1.2, 2.0])
+    for got, want in zip(loaded, (small, large), strict=True):
+        np.testing.assert_allclose(got(v).full(), want(v).full(), rtol=1e-14, atol=0)
+    broken = [parts[0], codegen._Part(parts[1].stem, "this is not C", "-O0", 1)]
+    target = tmp_path / "broken.so"
+    with pytest.raises(codegen.CodegenUnavailable, match="compiler failed"):
+        codegen._build(broken, "t", target)
+    assert not target.exists()

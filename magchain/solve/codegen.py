@@ -24,15 +24,18 @@ graph generated as C and compiled evaluates several times faster. Two uses:
   compiler they fall back to the graphs and say so in :attr:`CompiledMixin.codegen`.
 
 Libraries live under :func:`cache_dir` (``$MAGCHAIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/magchain``,
-else ``~/.cache/magchain``). A library is written to a temporary file in that directory and
-renamed into place, so processes that build the same one concurrently do not race. The default
-method's libraries are named by a *probe key* (:func:`probe_key`): a hash of the functions'
-names and sparsity, their values at a fixed pseudo-random point, CasADi's version, the compiler
-and its flags, so that a start with a warm cache neither generates nor hashes C code (generating
-it takes longer than the cached start may). Any change of the model changes the values, hence
-the key. A library that does not load, or whose functions disagree with the graphs at the probe
-point (a truncated or foreign file), is deleted and rebuilt. The explicit ``*-codegen``
-methods name theirs by a hash of the generated source.
+else ``~/.cache/magchain``). Each function of a library is generated as its own C file and the
+files are compiled in parallel (at ``-Og`` up to :data:`OPTIMIZE_MAX_INSTRUCTIONS` each, else
+``-O0``), then linked: a build takes about as long as its largest function. A library is written to
+a temporary file in that directory and renamed into place, so processes that build the same one
+concurrently do not race. The default method's libraries are named by a *probe key*
+(:func:`probe_key`): a hash of the functions' names and sparsity, their values at a fixed pseudo-
+random point, CasADi's version, the compiler and the functions' optimization levels, so that a
+start with a warm cache neither generates nor hashes C code (generating it takes longer than the
+cached start may). Any change of the model changes the values, hence the key. A library that does
+not load, or whose functions disagree with the graphs at the probe point (a truncated or foreign
+file), is deleted and rebuilt.
+The explicit ``*-codegen`` methods name theirs by a hash of the generated source.
 """
 
 from __future__ import annotations
@@ -40,9 +43,11 @@ from __future__ import annotations
 import hashlib
 import os
 import shlex
+import shutil
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -85,10 +90,13 @@ SYNC_MAX_INSTRUCTIONS = 20_000
 or two); larger ones by a compiler in the background, for the next process (module doc)."""
 WORKER_STALE_S = 3600.0
 """Age in s after which the background compiler's marker counts as left by a killed one."""
-O1_MAX_INSTRUCTIONS = 20_000
-"""Graphs up to this size are compiled at ``-O1`` by the default method, larger ones at ``-O0``
-(gcc's time at ``-O1`` grows fast with the size of CasADi's single-block functions)."""
-FLAGS = ("-O1", "-shared", "-fPIC")
+OPTIMIZE_MAX_INSTRUCTIONS = 20_000
+"""A function of up to this size is compiled at ``-Og`` by the default method, a larger one at
+``-O0``: for the validation chain's KKT function ``-Og`` took 1.7 s against 1.1 s at ``-O0`` and
+2.7 s at ``-O1``, and its code ran about twice as fast as at ``-O0``, as fast as at ``-O1``
+(gcc 12; gcc's time grows fast with the size of CasADi's single-block functions)."""
+MAX_JOBS = 4
+"""Most compiler processes one build runs at once (never more than the machine's cores)."""
 COMPILE_TIMEOUT_S = 600.0
 NEWTON_FUNCTIONS = ("kkt", "shape", "residual", "constraints", "objective")
 """The functions of :func:`magchain.solve.forward.model_functions` the default method compiles."""
@@ -109,57 +117,123 @@ def cache_dir() -> Path:
     return Path(base) / "magchain"
 
 
-def _generate(functions: list[ca.Function], name: str) -> str:
+@dataclass(frozen=True)
+class _Part:
+    """One function's C code, compiled as its own object file: ``stem.c`` at ``opt``; ``size``:
+    its instructions, what compiling it costs."""
+
+    stem: str
+    source: str
+    opt: str
+    size: int
+
+
+def _opt(function: ca.Function) -> str:
+    """The default method's optimization level for ``function``
+    (:data:`OPTIMIZE_MAX_INSTRUCTIONS`)."""
+    return "-Og" if graph_size(function) <= OPTIMIZE_MAX_INSTRUCTIONS else "-O0"
+
+
+def _levels(functions: list[ca.Function], opt: str | None = None) -> tuple[str, ...]:
+    """Each function's optimization level, ``opt`` for all or by its size: part of a library's
+    key, known without generating code."""
+    return tuple(f"{f.name()}{opt or _opt(f)}" for f in functions)
+
+
+def _generate(functions: list[ca.Function], name: str, opt: str | None = None) -> list[_Part]:
+    """C code of ``functions``, one file each (the functions they call repeated, static), at
+    ``opt`` or at the level their size allows (:func:`_opt`): compiled in parallel and linked
+    into one library, a build takes the time of its largest function rather than of all."""
+    parts = []
     with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator(f"{name}.c")
-        for f in functions:
+        for i, f in enumerate(functions):
+            stem = f"{name}_{i}"
+            gen = ca.CodeGenerator(f"{stem}.c")
             gen.add(f)
-        gen.generate(tmp + os.sep)
-        return Path(tmp, f"{name}.c").read_text()
+            gen.generate(tmp + os.sep)
+            source = Path(tmp, f"{stem}.c").read_text()
+            parts.append(_Part(stem, source, opt or _opt(f), graph_size(f)))
+    return parts
 
 
-def _target(source: str, name: str) -> Path:
+def _recipe(parts: list[_Part]) -> str:
+    """A POSIX shell script, run in a directory holding the parts' sources with the compiler as
+    its argument, that compiles them into ``lib.so``: the parts in at most :data:`MAX_JOBS`
+    parallel queues (the largest first, each into the least loaded queue), then one link."""
+    jobs = max(1, min(len(parts), MAX_JOBS, os.cpu_count() or 1))
+    queues: list[list[_Part]] = [[] for _ in range(jobs)]
+    loads = [0] * jobs
+    for part in sorted(parts, key=lambda q: -q.size):
+        k = loads.index(min(loads))
+        queues[k].append(part)
+        loads[k] += part.size
+    lines = ["cc=$1", "ok=1"]
+    for k, queue in enumerate(queues):
+        steps = " && ".join(f'"$cc" {q.opt} -fPIC -c {q.stem}.c -o {q.stem}.o' for q in queue)
+        lines.append(f"( {steps} ) & j{k}=$!")
+    lines += [f"wait $j{k} || ok=0" for k in range(jobs)]
+    objects = " ".join(f"{q.stem}.o" for q in parts)
+    lines.append(f'[ $ok = 1 ] && "$cc" -shared -o lib.so {objects} -lm')
+    return "\n".join(lines) + "\n"
+
+
+def _write_job(parts: list[_Part], where: Path) -> None:
+    """The parts' sources and their build script (``build.sh``) into the directory ``where``."""
+    for part in parts:
+        Path(where, f"{part.stem}.c").write_text(part.source)
+    Path(where, "build.sh").write_text(_recipe(parts))
+
+
+def _source_key(parts: list[_Part]) -> str:
     cc = compiler()
     if cc is None:
         raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    key = "\0".join([source, cc, *FLAGS, ca.__version__]).encode()
-    return cache_dir() / f"{name}-{hashlib.sha256(key).hexdigest()[:24]}.so"
+    h = hashlib.sha256("\0".join([cc, ca.__version__]).encode())
+    for part in parts:
+        h.update(f"\0{part.opt}\0".encode())
+        h.update(part.source.encode())
+    return h.hexdigest()[:24]
 
 
-def _cached(source: str, name: str) -> bool:
-    return _target(source, name).exists()
+def _target(parts: list[_Part], name: str) -> Path:
+    return cache_dir() / f"{name}-{_source_key(parts)}.so"
 
 
-def _build(source: str, name: str, target: Path, flags: tuple[str, ...]) -> None:
-    """Compile ``source`` into ``target``: in a temporary directory beside it, then an atomic
-    rename, so that concurrent builders of one library agree and a reader never sees half."""
+def _cached(parts: list[_Part], name: str) -> bool:
+    return _target(parts, name).exists()
+
+
+def _build(parts: list[_Part], name: str, target: Path) -> None:
+    """Compile ``parts`` into ``target`` (:func:`_recipe`): in a temporary directory beside it,
+    then an atomic rename, so that concurrent builders of one library agree and a reader never
+    sees half."""
     cc = compiler()
     if cc is None:
         raise CodegenUnavailable("no C compiler (set CC or install gcc)")
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        src = Path(tmp, f"{name}.c")
-        src.write_text(source)
-        out = Path(tmp, f"{name}.so")
+        _write_job(parts, Path(tmp))
         try:
             done = subprocess.run(
-                [str(cc), *flags, "-o", str(out), str(src), "-lm"],
+                ["sh", "build.sh", str(cc)],
+                cwd=tmp,
                 capture_output=True,
                 text=True,
                 timeout=COMPILE_TIMEOUT_S,
             )
         except (OSError, subprocess.TimeoutExpired) as exc:
             raise CodegenUnavailable(f"compiler failed: {exc}") from None
-        if done.returncode != 0:
+        out = Path(tmp, "lib.so")
+        if done.returncode != 0 or not out.exists():
             first = (done.stderr.strip().splitlines() or ["?"])[0]
             raise CodegenUnavailable(f"compiler failed: {first[:200]}")
         os.replace(out, target)
 
 
-def _compile(source: str, name: str) -> Path:
-    target = _target(source, name)
+def _compile(parts: list[_Part], name: str) -> Path:
+    target = _target(parts, name)
     if not target.exists():
-        _build(source, name, target, FLAGS)
+        _build(parts, name, target)
     return target
 
 
@@ -181,7 +255,7 @@ def compile_functions(functions: list[ca.Function], name: str) -> Path:
         The graph is too large, there is no compiler, or compiling failed.
     """
     _size_within(functions, MAX_INSTRUCTIONS)
-    return _compile(_generate(functions, name), name)
+    return _compile(_generate(functions, name, "-O1"), name)
 
 
 def _probe_inputs(functions: list[ca.Function]) -> list[list[ca.DM]]:
@@ -198,7 +272,8 @@ def _outputs(f: ca.Function, args: list[ca.DM]) -> list[np.ndarray]:
 
 def probe_key(functions: list[ca.Function], flags: tuple[str, ...]) -> str:
     """Cache key of a library of ``functions``: a hash of their names, sparsity patterns and
-    values at a fixed pseudo-random point, with CasADi's version, the compiler and ``flags``.
+    values at a fixed pseudo-random point, with CasADi's version, the compiler and ``flags``
+    (the functions' optimization levels, :func:`_levels`).
 
     Two graphs that differ anywhere give different values there (with probability one), so the
     key identifies the generated code without generating it.
@@ -248,34 +323,35 @@ cd "$dir/pending" || exit 0
 trap 'rm -f .worker' EXIT
 while :; do
   found=
-  for src in *.c; do
-    [ -e "$src" ] || continue
+  for job in */; do
+    [ -d "$job" ] || continue
     found=1
-    stem=${src%.c}
-    flags=$(cat "$stem.flags" 2>/dev/null)
-    if "$cc" $flags -o "$stem.so.tmp" "$src" -lm >/dev/null 2>&1; then
-      mv -f "$stem.so.tmp" "$dir/$stem.so"
+    stem=${job%/}
+    if (cd "$stem" && sh build.sh "$cc") >/dev/null 2>&1; then
+      mv -f "$stem/lib.so" "$dir/$stem.so"
     fi
-    rm -f "$src" "$stem.flags" "$stem.so.tmp"
+    rm -rf "$stem"
   done
   [ -n "$found" ] || break
 done
 """
-"""The background compiler: compiles every source queued in ``pending/`` one after the other,
-moving each library into the cache when it is complete, until the queue is empty."""
+"""The background compiler: builds every job queued in ``pending/`` (a directory of sources and
+their ``build.sh``, :func:`_recipe`) one after the other, moving each library into the cache
+when it is complete, until the queue is empty."""
 
 
-def _queue(source: str, target: Path, flags: tuple[str, ...]) -> None:
-    """Queue ``source`` to be compiled into ``target`` by the background compiler, and start
+def _queue(parts: list[_Part], target: Path) -> None:
+    """Queue ``parts`` to be compiled into ``target`` by the background compiler, and start
     it unless it runs: one compiler at a time per cache, detached, so that it outlives this
     process and a machine is not flooded by the workers of a study."""
     pending = target.parent / "pending"
     pending.mkdir(parents=True, exist_ok=True)
-    for suffix, text in ((".flags", " ".join(flags)), (".c", source)):  # the source last
-        fd, tmp = tempfile.mkstemp(dir=pending, suffix=".part")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, pending / f"{target.stem}{suffix}")
+    tmp = Path(tempfile.mkdtemp(dir=pending, prefix=".part-"))  # hidden until complete
+    _write_job(parts, tmp)
+    try:
+        os.rename(tmp, pending / target.stem)
+    except OSError:  # queued already
+        shutil.rmtree(tmp, ignore_errors=True)
     marker = pending / ".worker"
     try:
         if time.time() - marker.stat().st_mtime > WORKER_STALE_S:  # left by a killed worker
@@ -321,19 +397,18 @@ def load_library(
         The graph is larger than ``max_instructions``, there is no compiler, compiling failed,
         or the library built here does not agree with the graphs.
     """
-    size = _size_within(functions, max_instructions)
+    _size_within(functions, max_instructions)
     if compiler() is None:
         raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    flags = ("-O1" if size <= O1_MAX_INSTRUCTIONS else "-O0", "-shared", "-fPIC")
-    target = cache_dir() / f"{name}-{probe_key(functions, flags)}.so"
+    target = cache_dir() / f"{name}-{probe_key(functions, _levels(functions))}.so"
     cached = target.exists()
     if not cached and not wait:
-        _queue(_generate(functions, name), target, flags)
+        _queue(_generate(functions, name), target)
         raise CodegenUnavailable("compiling in the background, compiled from the next run on")
     why = ""
     for attempt in range(2):
         if not target.exists():
-            _build(_generate(functions, name), name, target, flags)
+            _build(_generate(functions, name), name, target)
         try:
             loaded = _load(functions, target, fresh=attempt > 0)
         except RuntimeError as exc:  # not a library (a truncated or damaged file)
@@ -416,7 +491,7 @@ class CompiledMixin:
             opts = self._nlpsol_options(False)
             oracle = ca.nlpsol("oracle", self.plugin, self._nlp_problem(), opts)  # type: ignore[attr-defined]
             deps = [oracle.oracle()] + [oracle.get_function(n) for n in oracle.get_function()]
-            source = _generate(deps + funcs, "magchain_forward")
+            source = _generate(deps + funcs, "magchain_forward", "-O1")
             cached = _cached(source, "magchain_forward")
             self._so = _compile(source, "magchain_forward")
             try:
