@@ -77,6 +77,7 @@ __all__ = [
     "compiler",
     "graph_size",
     "load_library",
+    "newton_functions",
     "probe_key",
 ]
 
@@ -90,11 +91,13 @@ SYNC_MAX_INSTRUCTIONS = 20_000
 or two); larger ones by a compiler in the background, for the next process (module doc)."""
 WORKER_STALE_S = 3600.0
 """Age in s after which the background compiler's marker counts as left by a killed one."""
-OPTIMIZE_MAX_INSTRUCTIONS = 20_000
+OPTIMIZE_MAX_INSTRUCTIONS = 60_000
 """A function of up to this size is compiled at ``-Og`` by the default method, a larger one at
-``-O0``: for the validation chain's KKT function ``-Og`` took 1.7 s against 1.1 s at ``-O0`` and
-2.7 s at ``-O1``, and its code ran about twice as fast as at ``-O0``, as fast as at ``-O1``
-(gcc 12; gcc's time grows fast with the size of CasADi's single-block functions)."""
+``-O0`` (gcc 12, one core): the validation chain's KKT function (11 862 instructions) took 1.7 s
+at ``-Og`` against 1.1 s at ``-O0`` and 2.7 s at ``-O1`` and ran about twice as fast as at
+``-O0``, as fast as at ``-O1``; the planners' second derivatives of that chain (50 056
+instructions) 7.8 s against 2.9 s, and ran in 27 instead of 129 µs. gcc's time grows fast with
+the size of CasADi's single-block functions."""
 MAX_JOBS = 4
 """Most compiler processes one build runs at once (never more than the machine's cores)."""
 COMPILE_TIMEOUT_S = 600.0
@@ -563,13 +566,33 @@ class AutoNewton(NewtonSolver):
         self.result_extra = {"codegen": self.codegen}
 
     def _compiled_or_why(self) -> str:
-        shared = model_functions(self.model)
-        funcs = [shared[n] for n in NEWTON_FUNCTIONS]
-        loaded, why, self.library_cached = compiled_by_policy(funcs, "magchain_newton")
-        if loaded is None:
-            compiled_kernels = getattr(shared, "kernels", "") == "compiled"
-            return f"interpreted: {why}" + ("; its kernels compiled" if compiled_kernels else "")
-        for n, compiled in zip(NEWTON_FUNCTIONS, loaded, strict=True):
-            setattr(self, f"_{n}", compiled)
-            setattr(self, f"_{n}_call", DenseCall(compiled))
+        funcs, why = newton_functions(self.model)
+        self.library_cached = funcs.cached
+        if why:
+            return f"interpreted: {why}"
+        for n in NEWTON_FUNCTIONS:
+            setattr(self, f"_{n}", funcs[n])
+            setattr(self, f"_{n}_call", DenseCall(funcs[n]))
         return "compiled"
+
+
+class _Loaded(dict):
+    """Functions by name, and whether their library came from the disk cache."""
+
+    cached = False
+
+
+def newton_functions(model: Any) -> tuple[dict[str, ca.Function], str]:
+    """The default method's functions of ``model`` (:data:`NEWTON_FUNCTIONS`), compiled as the
+    policy says, else the graphs: (name → Function, with ``.cached`` whether the library came
+    from the disk cache; why they are not compiled, empty when they are, ending in "; its
+    kernels compiled" where the graphs call compiled kernels). One library, however many
+    users (the forward solver, the planners' sensitivities) ask for it."""
+    shared = model_functions(model)
+    funcs = [shared[n] for n in NEWTON_FUNCTIONS]
+    loaded, why, cached = compiled_by_policy(funcs, "magchain_newton")
+    out = _Loaded(zip(NEWTON_FUNCTIONS, loaded or funcs, strict=True))
+    out.cached = cached
+    if loaded is None and getattr(shared, "kernels", "") == "compiled":
+        why += "; its kernels compiled"
+    return out, why

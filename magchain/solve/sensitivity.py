@@ -37,7 +37,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..models.base import SymbolicModel
-from .codegen import compiled_by_policy
+from .codegen import compiled_by_policy, newton_functions
 from .fastcall import DenseCall
 from .stability import StabilityVerdict, reduced_hessian_test
 
@@ -121,10 +121,11 @@ class KKTSensitivity:
         grad_l = ca.gradient(model.objective + ca.dot(lam, g), x)
         pos = ca.reshape(model.positions.T, -1, 1)  # sphere-major: (x1, y1, z1, x2, ...)
         self._n = int(model.positions.shape[0])
+        # H, J and g are the forward solver's KKT function (compiled with it, its Hessian
+        # assembled from the model's kernels); the rest is small
+        kkt, why = newton_functions(model)
+        self._kkt = DenseCall(kkt["kkt"])
         outs = [
-            ca.jacobian(grad_l, x),
-            ca.jacobian(g, x),
-            g,
             ca.jacobian(grad_l, p),
             ca.jacobian(g, p),
             model.tip,
@@ -153,10 +154,10 @@ class KKTSensitivity:
         )
         # compiled as the forward solver's functions are (magchain.solve.codegen): the planners
         # evaluate both at every Gauss-Newton iteration
-        compiled, why, _ = compiled_by_policy([first, second_fn], "magchain_sensitivity")
+        compiled, why_not, _ = compiled_by_policy([first, second_fn], "magchain_sensitivity")
         first, second_fn = compiled or (first, second_fn)
-        self.codegen = "compiled" if compiled else f"interpreted: {why}"
-        """Which path the two functions run, as the forward solver's ``codegen``."""
+        self.codegen = "compiled" if compiled and not why else f"interpreted: {why or why_not}"
+        """Which path the functions run, as the forward solver's ``codegen``."""
         self._fn = DenseCall(first)
         self._fn2 = DenseCall(second_fn)
 
@@ -185,8 +186,8 @@ class KKTSensitivity:
         x = np.asarray(x, dtype=float).ravel()
         p = np.asarray(p, dtype=float).ravel()
         lam_g = np.asarray(lam_g, dtype=float).ravel()
-        out = self._fn(x, p, lam_g)
-        hess, jac, g, lxp, gp, tip, tip_x, tip_p, pos, pos_x, pos_p = out
+        hess, jac, g, _ = self._kkt(x, p, 1.0, lam_g)
+        lxp, gp, tip, tip_x, tip_p, pos, pos_x, pos_p = self._fn(x, p, lam_g)
         hess = 0.5 * (hess + hess.T)
         verdict = reduced_hessian_test(
             hess, jac, g, model.lbg, lam_g, model.n_eq, symmetry=symmetry
