@@ -98,6 +98,9 @@ at ``-Og`` against 1.1 s at ``-O0`` and 2.7 s at ``-O1`` and ran about twice as 
 ``-O0``, as fast as at ``-O1``; the planners' second derivatives of that chain (50 056
 instructions) 7.8 s against 2.9 s, and ran in 27 instead of 129 µs. gcc's time grows fast with
 the size of CasADi's single-block functions."""
+OPT_LEVEL = "-Og"
+"""gcc's optimization level for the functions up to :data:`OPTIMIZE_MAX_INSTRUCTIONS`
+(``scripts/bench_opt_levels.py`` compares the levels)."""
 MAX_JOBS = 4
 """Most compiler processes one build runs at once (never more than the machine's cores)."""
 COMPILE_TIMEOUT_S = 600.0
@@ -134,7 +137,7 @@ class _Part:
 def _opt(function: ca.Function) -> str:
     """The default method's optimization level for ``function``
     (:data:`OPTIMIZE_MAX_INSTRUCTIONS`)."""
-    return "-Og" if graph_size(function) <= OPTIMIZE_MAX_INSTRUCTIONS else "-O0"
+    return OPT_LEVEL if graph_size(function) <= OPTIMIZE_MAX_INSTRUCTIONS else "-O0"
 
 
 def _levels(functions: list[ca.Function], opt: str | None = None) -> tuple[str, ...]:
