@@ -78,6 +78,7 @@ def test_compiled_on_a_miss_cached_on_a_hit_and_equal_to_interpreted(model, cach
     second = make_method("newton", model)
     assert second.codegen == "compiled" and second.library_cached
     assert list(cache.glob("magchain_newton-*.so")) == libs  # the same key, no rebuild
+    assert second._kkt is first._kkt  # loaded once per process: one library, one function
     for solver in (first, second):
         for got, want in zip(_path_of_two_steps(solver), interpreted, strict=True):
             assert got.success and got.stable == want.stable and got.status == want.status

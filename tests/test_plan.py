@@ -97,6 +97,26 @@ def _check_answer(planner, result, start_pose):
 
 
 # -- sensitivities ------------------------------------------------------------------------------
+def test_a_state_takes_the_kkt_values_the_solver_kept_and_they_are_the_sensitivities_own(
+    planner, start
+):
+    # the planner's state reuses the KKT values of the stability test that accepted the shape
+    # (same function, same point); evaluated afresh, every derivative is the same, bit for bit
+    eq, p = start.eq, start.p
+    solver, sens = planner.solver, planner._sens
+    assert solver.kkt_function is sens.kkt_function
+    solver.kkt_at(eq.x, p, eq.lam_g)
+    kept = solver.kept_kkt(eq.x, p, eq.lam_g)
+    assert kept is not None
+    assert solver.kept_kkt(eq.x + 1e-9, p, eq.lam_g) is None  # another point: nothing kept
+    sym = solver.symmetry_generator(eq.x, p)
+    reused = sens.evaluate(eq.x, p, eq.lam_g, sym, kept)
+    fresh = sens.evaluate(eq.x, p, eq.lam_g, sym)
+    for name in ("tip", "dtip_dp", "dpositions_dp", "dx_dp", "dlam_dp"):
+        np.testing.assert_array_equal(getattr(reused, name), getattr(fresh, name))
+    assert reused.verdict.min_eigenvalue == fresh.verdict.min_eigenvalue
+
+
 def test_tip_derivatives_match_finite_differences(planner, start):
     """d(tip)/d(magnet centre, moment) by the implicit function theorem against central
     differences of warm-started forward solves, at the start and at a strongly bent shape."""

@@ -379,6 +379,17 @@ def _queue(parts: list[_Part], target: Path) -> None:
     )
 
 
+_LOADED: dict[tuple[str, tuple[str, ...]], tuple[tuple[int, int, int], list[ca.Function]]] = {}
+"""Libraries this process loaded and checked, with the file's identity then: a second user of
+one library (the planners' sensitivities of the forward solver's KKT function) gets the same
+Function objects, unless the file has been replaced since."""
+
+
+def _identity(path: Path) -> tuple[int, int, int]:
+    st = path.stat()
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
 def load_library(
     functions: list[ca.Function],
     name: str,
@@ -411,16 +422,24 @@ def load_library(
     if not cached and not wait:
         _queue(_generate(functions, name), target)
         raise CodegenUnavailable("compiling in the background, compiled from the next run on")
+    names = tuple(f.name() for f in functions)
+    seen = _LOADED.get((str(target), names))
+    if cached and seen and seen[0] == _identity(target):
+        return seen[1], True
+    # a file this process mapped before under this name has been replaced: the loader would
+    # hand back the old mapping, so the new file is loaded through a new name
+    stale = seen is not None
     why = ""
     for attempt in range(2):
         if not target.exists():
             _build(_generate(functions, name), name, target)
         try:
-            loaded = _load(functions, target, fresh=attempt > 0)
+            loaded = _load(functions, target, fresh=attempt > 0 or stale)
         except RuntimeError as exc:  # not a library (a truncated or damaged file)
             why = f"does not load ({str(exc).strip().splitlines()[-1][:120]})"
         else:
             if _agrees(loaded, functions):
+                _LOADED[(str(target), names)] = (_identity(target), loaded)
                 return loaded, cached and attempt == 0
             why = "disagrees with the graphs"
         target.unlink(missing_ok=True)  # rebuilt once

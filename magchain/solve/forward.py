@@ -417,6 +417,11 @@ class ForwardSolver:
         """The method's registry name."""
         return self.method
 
+    @property
+    def kkt_function(self) -> ca.Function:
+        """The KKT function :meth:`kkt` and :meth:`kkt_at` evaluate."""
+        return self._kkt
+
     # -- building ----------------------------------------------------------------------------
     def _build_functions(self) -> None:
         funcs = model_functions(self.model)
@@ -510,13 +515,24 @@ class ForwardSolver:
     ) -> tuple[NDArray[np.float64], ...]:
         """Hessian of the Lagrangian, constraint Jacobian and g at (``x``, ``p``, ``lam_g``),
         kept until the next call: evaluated again only at another point."""
+        kept = self.kept_kkt(x, p, lam_g)
+        if kept is not None:
+            return kept
+        at = (x, p, lam_g)
+        hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
+        self._last_kkt = (*(np.array(v, dtype=float) for v in at), hess, jac, g)
+        return hess, jac, g
+
+    def kept_kkt(
+        self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], ...] | None:
+        """What :meth:`kkt_at` keeps, when it was last called at (``x``, ``p``, ``lam_g``)
+        (the stability test of the last solve), else None; evaluates nothing."""
         c = self._last_kkt
         at = (x, p, lam_g)
         if c is not None and all(np.array_equal(u, v) for u, v in zip(c[:3], at, strict=True)):
             return c[3:]
-        hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
-        self._last_kkt = (*(np.array(v, dtype=float) for v in at), hess, jac, g)
-        return hess, jac, g
+        return None
 
     def predict(
         self,

@@ -124,7 +124,10 @@ class KKTSensitivity:
         # H, J and g are the forward solver's KKT function (compiled with it, its Hessian
         # assembled from the model's kernels); the rest is small
         kkt, why = newton_functions(model)
-        self._kkt = DenseCall(kkt["kkt"])
+        self.kkt_function = kkt["kkt"]
+        """The KKT function evaluated (a forward solver with this very function may hand over
+        its values, :meth:`evaluate`)."""
+        self._kkt = DenseCall(self.kkt_function)
         outs = [
             ca.jacobian(grad_l, p),
             ca.jacobian(g, p),
@@ -167,6 +170,7 @@ class KKTSensitivity:
         p: NDArray[np.float64],
         lam_g: NDArray[np.float64],
         symmetry: NDArray[np.float64] | None = None,
+        kkt: tuple[NDArray[np.float64], ...] | None = None,
     ) -> EquilibriumSensitivity:
         """Derivatives and stability verdict at the KKT point (``x``, ``lam_g``) for ``p``.
 
@@ -181,12 +185,16 @@ class KKTSensitivity:
         symmetry : ndarray, shape (nx,) or None
             Generator of a continuous symmetry of the loads (see
             :meth:`magchain.solve.forward.ForwardSolver.symmetry_generator`), for the verdict.
+        kkt : tuple or None
+            (H, J, g) at this point from :attr:`kkt_function` (what a forward solver kept of
+            its stability test, :meth:`~magchain.solve.forward.ForwardSolver.kept_kkt`), or
+            None to evaluate them here.
         """
         model = self.model
         x = np.asarray(x, dtype=float).ravel()
         p = np.asarray(p, dtype=float).ravel()
         lam_g = np.asarray(lam_g, dtype=float).ravel()
-        hess, jac, g, _ = self._kkt(x, p, 1.0, lam_g)
+        hess, jac, g = kkt if kkt is not None else self._kkt(x, p, 1.0, lam_g)[:3]
         lxp, gp, tip, tip_x, tip_p, pos, pos_x, pos_p = self._fn(x, p, lam_g)
         hess = 0.5 * (hess + hess.T)
         verdict = reduced_hessian_test(
