@@ -3,7 +3,8 @@
     python scripts/bench_commands.py [--repeats 5] [--long] [--out bench/commands.md]
 
 Each command runs ``--repeats`` times (the long ones once) with the compile cache as a user's
-second run finds it (warm: every command is run once, untimed, before the timed runs), and the
+second run finds it (warm: every command is run once, untimed, and the background compiler it
+queued is waited for, before the timed runs), and the
 table gives the fastest and the median wall time with the 1-minute load average before each
 run. The chain scenes of the long-chain goal (0.9 mm N52 spheres in a 0.05 mm Ecoflex skin,
 all pairs, a uniform 10 mT field turned from 0 to 90 deg in ten 10 deg steps) are written to a
@@ -92,6 +93,18 @@ def run(args: list[str]) -> tuple[float, int, float]:
     return time.perf_counter() - t0, done.returncode, load
 
 
+def settle(timeout_s: float = 900.0) -> None:
+    """Wait until the background compiler (``magchain.solve.codegen``) has emptied its queue: a
+    user's second run finds the libraries the first one queued, and no compiler running."""
+    sys.path.insert(0, str(ROOT))
+    from magchain.solve.codegen import cache_dir
+
+    marker = cache_dir() / "pending" / ".worker"
+    t0 = time.perf_counter()
+    while marker.exists() and time.perf_counter() - t0 < timeout_s:
+        time.sleep(0.5)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -109,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for label, cmd, repeats in commands(Path(tmp), args.long):
             run(cmd)  # the cache as a user's second run finds it
+            settle()
             runs = [run(cmd) for _ in range(repeats or args.repeats)]
             walls = [r[0] for r in runs]
             exits = ", ".join(sorted({str(r[1]) for r in runs}))
