@@ -97,6 +97,17 @@ def _check_answer(planner, result, start_pose):
 
 
 # -- sensitivities ------------------------------------------------------------------------------
+def test_the_states_of_a_plan_evaluate_no_kkt_function_of_their_own(planner, start, monkeypatch):
+    # every state on the way takes the values the path solver's stability test kept
+    calls = []
+    own = planner._sens._kkt
+    monkeypatch.setattr(planner._sens, "_kkt", lambda *a: calls.append(1) or own(*a))
+    st, _, _ = planner.walk(start, Pose(np.array([0.22, 0.03, -0.15]), np.array([1.0, 0.0, 0.0])))
+    result = planner.plan(st.eq.tip, start)
+    assert result.reached and np.linalg.norm(result.tip - st.eq.tip) < 1e-4
+    assert calls == []
+
+
 def test_a_state_takes_the_kkt_values_the_solver_kept_and_they_are_the_sensitivities_own(
     planner, start
 ):

@@ -68,10 +68,13 @@ class PlannerBase:
     def state(self, pose: Pose, eq: Equilibrium) -> PlanState:
         """``eq`` (a converged equilibrium at ``pose``) with its derivatives and verdict."""
         p = self.params(pose)
-        # the KKT values of the stability test that accepted eq, where the solver kept them
-        # and they come from the sensitivities' own function
-        shared = getattr(self.solver, "kkt_function", None) is self._sens.kkt_function
-        kkt = self.solver.kept_kkt(eq.x, p, eq.lam_g) if shared else None
+        # the KKT values of the stability test that accepted eq, where the solver that solved
+        # it (the path steps' or the cold one) kept them and they come from the sensitivities'
+        # own function
+        kkt = None
+        for solver in (self._warm, self.solver):
+            if kkt is None and getattr(solver, "kkt_function", None) is self._sens.kkt_function:
+                kkt = solver.kept_kkt(eq.x, p, eq.lam_g)
         sym = self.solver.symmetry_generator(eq.x, p)
         sens = self._sens.evaluate(eq.x, p, eq.lam_g, sym, kkt)
         eq = replace(eq, stable=sens.verdict.stable, min_eigenvalue=sens.verdict.min_eigenvalue)
