@@ -134,6 +134,8 @@ def test_without_a_compiler_the_interpreted_path_runs(model, cache, interpreted,
 @needs_cc
 def test_larger_graphs_compile_in_the_background_for_the_next_run(model, cache, monkeypatch):
     monkeypatch.setattr(codegen, "SYNC_MAX_INSTRUCTIONS", 10)
+    (cache / "pending").mkdir()
+    (cache / "pending" / "old-format.c").write_text("left by an earlier version")
     first = make_method("newton", model)
     assert (
         first.codegen == "interpreted: compiling in the background, compiled from the next run on"

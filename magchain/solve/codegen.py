@@ -327,6 +327,7 @@ _WORKER = r"""
 dir=$1; cc=$2
 cd "$dir/pending" || exit 0
 trap 'rm -f .worker' EXIT
+rm -f ./*.c ./*.flags ./*.so.tmp  # jobs queued as single files by an earlier version
 while :; do
   found=
   for job in */; do
