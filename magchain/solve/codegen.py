@@ -605,7 +605,7 @@ class _Loaded(dict):
     cached = False
 
 
-def newton_functions(model: Any) -> tuple[dict[str, ca.Function], str]:
+def newton_functions(model: Any) -> tuple[_Loaded, str]:
     """The default method's functions of ``model`` (:data:`NEWTON_FUNCTIONS`), compiled as the
     policy says, else the graphs: (name → Function, with ``.cached`` whether the library came
     from the disk cache; why they are not compiled, empty when they are, ending in "; its
