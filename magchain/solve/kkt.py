@@ -29,9 +29,10 @@ from scipy.linalg import lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .stability import (
-    CERTIFY_MARGIN,
-    STABLE_EIGENVALUE,
+    CERTIFY_PENALTIES,
+    certificate_shift,
     certify_stable,
+    hessian_scale,
     null_space,
     sparse_hessian,
 )
@@ -338,15 +339,17 @@ class _CertificatePlan:
         row_min = float(row_sq.min()) if self.rows else 1.0
         if not row_min > 0.0:
             return False
-        scale = max(float(np.abs(np.diagonal(hess)).max()), 1.0)
+        scale = hessian_scale(hess)
         size = (self.width + 1) * self.nx
         h = 0.5 * (np.take(hess, self.h_flat) + np.take(hess, self.h_flat_t))
         h_band = np.bincount(self.h_dest, h, minlength=size)
         p_band = np.bincount(self.p_dest, a[self.e1] * a[self.e2], minlength=size)
-        for rho in (10.0 * scale / row_min, 1000.0 * scale / row_min):
-            ab = (h_band + rho * p_band).reshape((self.width + 1, self.nx), order="F")
+        for c in CERTIFY_PENALTIES:
+            ab = (h_band + (c * scale / row_min) * p_band).reshape(
+                (self.width + 1, self.nx), order="F"
+            )
             diag = ab[self.width]
-            diag -= max(10.0 * STABLE_EIGENVALUE, CERTIFY_MARGIN * float(np.max(diag)))
+            diag -= certificate_shift(float(np.max(diag)))
             if lapack.dpbtrf(ab, lower=0, overwrite_ab=1)[1] == 0:
                 return True
         return False

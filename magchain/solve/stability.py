@@ -40,11 +40,14 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 __all__ = [
     "CERTIFY_MIN_NX",
+    "CERTIFY_PENALTIES",
     "SPARSE_MAX_DENSITY",
     "SPARSE_MIN_NX",
     "StabilityVerdict",
     "active_set",
+    "certificate_shift",
     "certify_stable",
+    "hessian_scale",
     "null_space",
     "penalty_scales",
     "reduced_hessian",
@@ -166,14 +169,30 @@ def sparse_hessian(hess: NDArray[np.float64]) -> bool:
     return nx >= SPARSE_MIN_NX and np.count_nonzero(hess) <= SPARSE_MAX_DENSITY * nx * nx
 
 
+def hessian_scale(hess: NDArray[np.float64]) -> float:
+    """The Hessian's scale: its largest diagonal entry in magnitude, at least 1."""
+    return max(float(np.abs(np.diagonal(hess)).max()), 1.0)
+
+
 def penalty_scales(hess: NDArray[np.float64], a: NDArray[np.float64]) -> tuple[float, float] | None:
     """What ρ in H + ρAᵀA is measured in (``hess`` (nx, nx), rows ``a`` (na, nx)): the
-    Hessian's scale (its largest diagonal entry in magnitude, at least 1) and the smallest
-    squared row norm of ``a`` (1 without rows); ρ = c · scale / row² dominates H across the rows
-    from c of about 10. None when a row is zero."""
+    Hessian's scale (:func:`hessian_scale`) and the smallest squared row norm of ``a`` (1
+    without rows); ρ = c · scale / row² dominates H across the rows from c of about 10. None
+    when a row is zero."""
     row_sq = float(np.einsum("ij,ij->i", a, a).min()) if a.shape[0] else 1.0
-    scale = max(float(np.abs(np.diagonal(hess)).max()), 1.0)
+    scale = hessian_scale(hess)
     return (scale, row_sq) if row_sq > 0.0 else None
+
+
+CERTIFY_PENALTIES = (10.0, 1000.0)
+"""The certificate's penalties ρ = c · scale / row² (:func:`penalty_scales`), for these c in
+turn."""
+
+
+def certificate_shift(diag_max: float) -> float:
+    """τ, subtracted from the diagonal of H + ρAᵀA (largest diagonal entry ``diag_max``) before
+    its Cholesky factorization: the certificate proves the smallest eigenvalue above it."""
+    return max(10.0 * STABLE_EIGENVALUE, CERTIFY_MARGIN * diag_max)
 
 
 def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
@@ -197,9 +216,9 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     else:
         h = 0.5 * (hess + hess.T)
         ata = ata.toarray()
-    for rho in (10.0 * scale / row_sq, 1000.0 * scale / row_sq):
-        m = h + rho * ata
-        tau = max(10.0 * STABLE_EIGENVALUE, CERTIFY_MARGIN * float(np.max(m.diagonal())))
+    for c in CERTIFY_PENALTIES:
+        m = h + (c * scale / row_sq) * ata
+        tau = certificate_shift(float(np.max(m.diagonal())))
         if sparse:
             ok = _positive_definite((m - tau * eye).tocsr())
         else:
