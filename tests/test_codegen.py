@@ -234,5 +234,5 @@ def test_one_object_per_function_at_its_level_and_a_failing_part_reported(tmp_pa
     broken = [parts[0], codegen._Part(parts[1].stem, "this is not C", "-O0", 1)]
     target = tmp_path / "broken.so"
     with pytest.raises(codegen.CodegenUnavailable, match="compiler failed"):
-        codegen._build(broken, "t", target)
+        codegen._build(broken, target)
     assert not target.exists()

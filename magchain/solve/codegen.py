@@ -34,8 +34,8 @@ random point, CasADi's version, the compiler and the functions' optimization lev
 start with a warm cache neither generates nor hashes C code (generating it takes longer than the
 cached start may). Any change of the model changes the values, hence the key. A library that does
 not load, or whose functions disagree with the graphs at the probe point (a truncated or foreign
-file), is deleted and rebuilt.
-The explicit ``*-codegen`` methods name theirs by a hash of the generated source.
+file), is deleted and rebuilt. The explicit ``*-codegen`` methods name theirs by a hash of the
+generated source.
 """
 
 from __future__ import annotations
@@ -92,12 +92,10 @@ or two); larger ones by a compiler in the background, for the next process (modu
 WORKER_STALE_S = 3600.0
 """Age in s after which the background compiler's marker counts as left by a killed one."""
 OPTIMIZE_MAX_INSTRUCTIONS = 60_000
-"""A function of up to this size is compiled at ``-Og`` by the default method, a larger one at
-``-O0`` (gcc 12, one core): the validation chain's KKT function (11 862 instructions) took 1.7 s
-at ``-Og`` against 1.1 s at ``-O0`` and 2.7 s at ``-O1`` and ran about twice as fast as at
-``-O0``, as fast as at ``-O1``; the planners' second derivatives of that chain (50 056
-instructions) 7.8 s against 2.9 s, and ran in 27 instead of 129 µs. gcc's time grows fast with
-the size of CasADi's single-block functions."""
+"""A function of up to this size is compiled at :data:`OPT_LEVEL` by the default method, a
+larger one at ``-O0``: gcc's time at any optimizing level grows fast with the size of CasADi's
+single-block functions (``bench/opt_levels.md`` has the validation chain's compile and solve
+times at each level)."""
 OPT_LEVEL = "-Og"
 """gcc's optimization level for the functions up to :data:`OPTIMIZE_MAX_INSTRUCTIONS`
 (``scripts/bench_opt_levels.py`` compares the levels)."""
@@ -140,10 +138,10 @@ def _opt(function: ca.Function) -> str:
     return OPT_LEVEL if graph_size(function) <= OPTIMIZE_MAX_INSTRUCTIONS else "-O0"
 
 
-def _levels(functions: list[ca.Function], opt: str | None = None) -> tuple[str, ...]:
-    """Each function's optimization level, ``opt`` for all or by its size: part of a library's
-    key, known without generating code."""
-    return tuple(f"{f.name()}{opt or _opt(f)}" for f in functions)
+def _levels(functions: list[ca.Function]) -> tuple[str, ...]:
+    """Each function's optimization level (:func:`_opt`): part of a library's key, known
+    without generating code."""
+    return tuple(f"{f.name()}{_opt(f)}" for f in functions)
 
 
 def _generate(functions: list[ca.Function], name: str, opt: str | None = None) -> list[_Part]:
@@ -205,11 +203,7 @@ def _target(parts: list[_Part], name: str) -> Path:
     return cache_dir() / f"{name}-{_source_key(parts)}.so"
 
 
-def _cached(parts: list[_Part], name: str) -> bool:
-    return _target(parts, name).exists()
-
-
-def _build(parts: list[_Part], name: str, target: Path) -> None:
+def _build(parts: list[_Part], target: Path) -> None:
     """Compile ``parts`` into ``target`` (:func:`_recipe`): in a temporary directory beside it,
     then an atomic rename, so that concurrent builders of one library agree and a reader never
     sees half."""
@@ -236,11 +230,14 @@ def _build(parts: list[_Part], name: str, target: Path) -> None:
         os.replace(out, target)
 
 
-def _compile(parts: list[_Part], name: str) -> Path:
+def _compile(parts: list[_Part], name: str) -> tuple[Path, bool]:
+    """The library of ``parts`` named by their source (:func:`_target`), built unless it is in
+    the cache, and whether it was."""
     target = _target(parts, name)
-    if not target.exists():
-        _build(parts, name, target)
-    return target
+    cached = target.exists()
+    if not cached:
+        _build(parts, target)
+    return target, cached
 
 
 def _size_within(functions: list[ca.Function], limit: int) -> int:
@@ -261,7 +258,7 @@ def compile_functions(functions: list[ca.Function], name: str) -> Path:
         The graph is too large, there is no compiler, or compiling failed.
     """
     _size_within(functions, MAX_INSTRUCTIONS)
-    return _compile(_generate(functions, name, "-O1"), name)
+    return _compile(_generate(functions, name, "-O1"), name)[0]
 
 
 def _probe_inputs(functions: list[ca.Function]) -> list[list[ca.DM]]:
@@ -433,7 +430,7 @@ def load_library(
     why = ""
     for attempt in range(2):
         if not target.exists():
-            _build(_generate(functions, name), name, target)
+            _build(_generate(functions, name), target)
         try:
             loaded = _load(functions, target, fresh=attempt > 0 or stale)
         except RuntimeError as exc:  # not a library (a truncated or damaged file)
@@ -518,14 +515,12 @@ class CompiledMixin:
             oracle = ca.nlpsol("oracle", self.plugin, self._nlp_problem(), opts)  # type: ignore[attr-defined]
             deps = [oracle.oracle()] + [oracle.get_function(n) for n in oracle.get_function()]
             source = _generate(deps + funcs, "magchain_forward", "-O1")
-            cached = _cached(source, "magchain_forward")
-            self._so = _compile(source, "magchain_forward")
+            self._so, cached = _compile(source, "magchain_forward")
             try:
                 loaded = [ca.external(f.name(), str(self._so)) for f in funcs]
             except RuntimeError:  # a damaged cache file: rebuilt once
                 self._so.unlink(missing_ok=True)
-                cached = False
-                self._so = _compile(source, "magchain_forward")
+                self._so, cached = _compile(source, "magchain_forward")
                 loaded = [ca.external(f.name(), str(self._so)) for f in funcs]
         except CodegenUnavailable as exc:
             self._unavailable(str(exc))
@@ -589,8 +584,7 @@ class AutoNewton(NewtonSolver):
         self.result_extra = {"codegen": self.codegen}
 
     def _compiled_or_why(self) -> str:
-        funcs, why = newton_functions(self.model)
-        self.library_cached = funcs.cached
+        funcs, why, self.library_cached = newton_functions(self.model)
         if why:
             return f"interpreted: {why}"
         for n in NEWTON_FUNCTIONS:
@@ -599,23 +593,15 @@ class AutoNewton(NewtonSolver):
         return "compiled"
 
 
-class _Loaded(dict):
-    """Functions by name, and whether their library came from the disk cache."""
-
-    cached = False
-
-
-def newton_functions(model: Any) -> tuple[_Loaded, str]:
+def newton_functions(model: Any) -> tuple[dict[str, ca.Function], str, bool]:
     """The default method's functions of ``model`` (:data:`NEWTON_FUNCTIONS`), compiled as the
-    policy says, else the graphs: (name → Function, with ``.cached`` whether the library came
-    from the disk cache; why they are not compiled, empty when they are, ending in "; its
-    kernels compiled" where the graphs call compiled kernels). One library, however many
-    users (the forward solver, the planners' sensitivities) ask for it."""
+    policy says, else the graphs: (name → Function; why they are not compiled, empty when they
+    are, ending in "; its kernels compiled" where the graphs call compiled kernels; whether the
+    library came from the disk cache). One library, however many users (the forward solver,
+    the planners' sensitivities) ask for it."""
     shared = model_functions(model)
     funcs = [shared[n] for n in NEWTON_FUNCTIONS]
     loaded, why, cached = compiled_by_policy(funcs, "magchain_newton")
-    out = _Loaded(zip(NEWTON_FUNCTIONS, loaded or funcs, strict=True))
-    out.cached = cached
     if loaded is None and getattr(shared, "kernels", "") == "compiled":
         why += "; its kernels compiled"
-    return out, why
+    return dict(zip(NEWTON_FUNCTIONS, loaded or funcs, strict=True)), why, cached

@@ -123,7 +123,7 @@ class KKTSensitivity:
         self._n = int(model.positions.shape[0])
         # H, J and g are the forward solver's KKT function (compiled with it, its Hessian
         # assembled from the model's kernels); the rest is small
-        kkt, why = newton_functions(model)
+        kkt, why, _ = newton_functions(model)
         self.kkt_function = kkt["kkt"]
         """The KKT function evaluated (a forward solver with this very function may hand over
         its values, :meth:`evaluate`)."""
