@@ -93,13 +93,10 @@ def run(args: list[str]) -> tuple[float, int, float]:
     return time.perf_counter() - t0, done.returncode, load
 
 
-def settle(timeout_s: float = 900.0) -> None:
-    """Wait until the background compiler (``magchain.solve.codegen``) has emptied its queue: a
-    user's second run finds the libraries the first one queued, and no compiler running."""
-    sys.path.insert(0, str(ROOT))
-    from magchain.solve.codegen import cache_dir
-
-    marker = cache_dir() / "pending" / ".worker"
+def settle(marker: Path, timeout_s: float = 900.0) -> None:
+    """Wait until the background compiler (``magchain.solve.codegen``, running while its
+    ``marker`` exists) has emptied its queue: a user's second run finds the libraries the first
+    one queued, and no compiler running."""
     t0 = time.perf_counter()
     while marker.exists() and time.perf_counter() - t0 < timeout_s:
         time.sleep(0.5)
@@ -113,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     from magchain.outputs import write_text
+    from magchain.solve.codegen import cache_dir
+
+    marker = cache_dir() / "pending" / ".worker"
 
     t_run = time.perf_counter()
     lines = [
@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for label, cmd, repeats in commands(Path(tmp), args.long):
             run(cmd)  # the cache as a user's second run finds it
-            settle()
+            settle(marker)
             runs = [run(cmd) for _ in range(repeats or args.repeats)]
             walls = [r[0] for r in runs]
             exits = ", ".join(sorted({str(r[1]) for r in runs}))

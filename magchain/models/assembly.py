@@ -162,7 +162,7 @@ def lagrangian_hessian_function(
     hessians = _kernel_hessians(fams)
     compiled = False
     if compiler is not None:
-        keys = [k for k, (_, rows, _) in hessians.items() if rows.shape[0]]
+        keys = [key for key, (_, rows, _) in hessians.items() if rows.shape[0]]
         done = compiler[0]([hessians[k][0] for k in keys], compiler[1]) if keys else None
         if done is not None:
             compiled = True

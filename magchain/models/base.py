@@ -98,18 +98,17 @@ class SymbolicModel:
         Design- and rung-specific extras (see each builder).
     lagrangian_hessian : callable or None
         ``lagrangian_hessian(σ, λ, factors, symbols, compiler) -> H``, the Hessian (nx, nx) in
-        ``x`` of
-        σ·objective + λᵀg₀ for σ (scalar) and λ (shape (``hessian_rows``,)), g₀ the first
-        ``hessian_rows`` rows of ``g``, assembled from the model's local terms
+        ``x`` of σ·objective + λᵀg₀ for σ (scalar) and λ (shape (``hessian_rows``,)), g₀ the
+        first ``hessian_rows`` rows of ``g``, assembled from the model's local terms
         (:mod:`magchain.models.assembly`): O(terms) to build where differentiating the summed
         expression costs O(terms · nx). ``factors`` (None or a mapping from term names to SX
         scalars) multiplies the terms named; with ``symbols`` None, H is an SX expression,
         otherwise (Function, compiled) with a Function of those symbols whose graph calls the
         kernels (:func:`~magchain.models.assembly.lagrangian_hessian_function`; ``compiler``
-        None or (compile, size) as there). None: differentiate
-        the expression. Use :meth:`hessian` or :meth:`hessian_function`, which add the rows an
-        augmentation appended to ``g``. A model derived with other ``terms`` must set it to
-        None, or, when its terms are the model's scaled, say so in ``hessian_factors``.
+        None or (compile, size) as there). None: differentiate the expression. Use
+        :meth:`hessian` or :meth:`hessian_function`, which add the rows an augmentation appended
+        to ``g``. A model derived with other ``terms`` must set it to None, or, when its terms
+        are the model's scaled, say so in ``hessian_factors``.
     hessian_rows : int
         The rows of ``g`` that ``lagrangian_hessian`` covers.
     hessian_factors : mapping or None
