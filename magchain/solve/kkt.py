@@ -156,6 +156,10 @@ class KKTPattern:
         self._jr, self._jc = (np.asarray(v, dtype=np.intp) for v in jac_pattern)
         self._plans: dict[tuple[str, bytes], Any] = {}
         self._lock = threading.Lock()
+        # no active set makes a KKT matrix (nx + its rows) or the certificate's (nx) large
+        # enough for the band: dense at once, without looking up a layout per call
+        self._dense_kkt = self.nx + self.ng < BAND_MIN_SIZE
+        self._dense_certificate = self.nx < BAND_MIN_SIZE
 
     def _cached(self, kind: str, idx: NDArray[np.intp], make: Callable[[NDArray[np.intp]], Any]):
         idx = np.asarray(idx, dtype=np.intp)
@@ -262,6 +266,8 @@ class KKTPattern:
         ``jac`` by a band Cholesky factorization in the ordering of its structure: True proves
         the point a strict minimum, False proves nothing; None when the band is not narrow
         (use the dense certificate)."""
+        if self._dense_certificate:
+            return None
         plan = self._cached("certificate", idx, self._certificate_layout)
         if plan is None:
             return None
@@ -273,7 +279,7 @@ class KKTPattern:
         """A solver of the KKT system of ``hess`` (nx, nx) and the rows ``idx`` of ``jac``
         (ng, nx), or None when it is numerically singular (band LU where narrow, else
         :func:`kkt_factor`)."""
-        plan = self.plan(idx)
+        plan = None if self._dense_kkt else self.plan(idx)
         if plan is None:
             return kkt_factor(hess, jac[idx])
         return plan.factor(hess, jac)
