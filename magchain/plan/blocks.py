@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from ..cache import BuildCache
 from ..solve.continuation import slerp
+from ..solve.fastcall import NamedCall
 from ..solve.forward import ForwardSolver
 from ..solve.sensitivity import KKTSensitivity
 from .problem import Pose
@@ -25,7 +26,7 @@ __all__ = [
 ]
 
 _SENSITIVITIES: BuildCache[KKTSensitivity] = BuildCache()
-_QPS: BuildCache[Any] = BuildCache()
+_QPS: BuildCache[NamedCall] = BuildCache()
 _STEP_SOLVERS: BuildCache[ForwardSolver] = BuildCache()
 
 
@@ -49,18 +50,22 @@ def step_solver_for(solver: ForwardSolver) -> ForwardSolver:
     return _STEP_SOLVERS.of(solver, build)
 
 
-def qp_for(n: int) -> Any:
-    """A dense 5-variable QP solver with n + 3(n − 1) constraint rows (daqp)."""
+def qp_for(n: int) -> NamedCall:
+    """A dense 5-variable QP solver with n + 3(n − 1) constraint rows (daqp), called by
+    keyword (:class:`~magchain.solve.fastcall.NamedCall`: the inputs straight into its
+    buffers; its ``stats()`` those of the last call)."""
     rows = n + 3 * (n - 1)
-    return _QPS.get(
-        n,
-        lambda: ca.conic(
+
+    def build() -> NamedCall:
+        qp = ca.conic(
             "pose_step",
             "daqp",
             {"h": ca.Sparsity.dense(5, 5), "a": ca.Sparsity.dense(rows, 5)},
             {"error_on_fail": False},
-        ),
-    )
+        )
+        return NamedCall(qp)
+
+    return _QPS.get(n, build)
 
 
 def tangent_basis(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -8,7 +8,11 @@ evaluation on each call.
 A sparse output (a Hessian or Jacobian of a rod or a long chain, mostly zeros) is evaluated as its
 nonzeros and scattered into a dense array here: densifying it in the graph costs one instruction
 per zero entry, which made such graphs several times larger (too large to compile) and slower
-to interpret.
+to interpret. The scatter goes through precomputed flat indices (a fifth of the cost of
+indexing by row and column: 5.8 against 27 µs for the validation chain's 54 × 54 Hessian).
+
+:class:`NamedCall` does the same for a Function called with keyword arguments, such as a QP
+solver (``ca.conic``): 23 against 275 µs per call of the planners' 5-variable QP.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DenseCall"]
+__all__ = ["DenseCall", "NamedCall"]
 
 
 class DenseCall:
@@ -41,17 +45,17 @@ class DenseCall:
         self.function = function
         self._n_in = [int(function.numel_in(i)) for i in range(function.n_in())]
         self._shapes: list[tuple[int, int]] = []
-        self._scatter: list[tuple[NDArray[np.intp], NDArray[np.intp]] | None] = []
+        self._scatter: list[NDArray[np.intp] | None] = []
         for i in range(function.n_out()):
             sp = function.sparsity_out(i)
-            self._shapes.append(tuple(function.size_out(i)))
+            r, c = function.size_out(i)
+            self._shapes.append((r, c))
             if sp.is_dense():
                 self._scatter.append(None)
-            else:
+            else:  # where each nonzero goes in the row-major dense array
                 rows, cols = sp.get_triplet()
-                self._scatter.append(
-                    (np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp))
-                )
+                flat = np.asarray(rows, dtype=np.intp) * c + np.asarray(cols, dtype=np.intp)
+                self._scatter.append(flat)
         self._local = threading.local()
 
     def _bind(self) -> tuple:
@@ -68,8 +72,8 @@ class DenseCall:
                 arr = np.zeros((c, r))  # CasADi stores column-major
                 outs.append((arr, c > 1, None))
             else:
-                arr = np.zeros(where[0].shape[0])  # the nonzeros, column-major order
-                outs.append((arr, c > 1, (r, c, *where)))
+                arr = np.zeros(where.shape[0])  # the nonzeros, column-major order
+                outs.append((arr, c > 1, (r, c, where)))
             buf.set_res(i, memoryview(arr))
         bound = (buf, trigger, args, outs)
         self._local.bound = bound
@@ -82,7 +86,8 @@ class DenseCall:
         if len(args) != len(bufs):
             raise TypeError(f"{self.function.name()} takes {len(bufs)} arguments")
         for buf, a in zip(bufs, args, strict=True):
-            a = np.asarray(a, dtype=float).ravel()
+            if type(a) is not np.ndarray or a.ndim != 1:
+                a = np.asarray(a, dtype=float).ravel()
             if a.shape[0] != buf.shape[0]:
                 raise ValueError(
                     f"{self.function.name()}: argument of size {a.shape[0]}, not {buf.shape[0]}"
@@ -95,11 +100,80 @@ class DenseCall:
 def _dense(
     arr: NDArray[np.float64],
     mat: bool,
-    where: tuple[int, int, NDArray[np.intp], NDArray[np.intp]] | None,
+    where: tuple[int, int, NDArray[np.intp]] | None,
 ) -> NDArray[np.float64]:
     if where is None:
         return arr.T.copy() if mat else arr.ravel().copy()
-    r, c, rows, cols = where
-    out = np.zeros((r, c))
-    out[rows, cols] = arr
-    return out if mat else out.ravel()
+    r, c, flat = where
+    out = np.zeros(r * c)
+    out[flat] = arr
+    return out.reshape(r, c) if mat else out
+
+
+class NamedCall:
+    """Evaluate a Function called by keyword, such as a QP solver, into NumPy arrays.
+
+    ``call(h=..., g=..., a=...)`` sets the named inputs (a matrix in any shape NumPy
+    reshapes to the input's, stored column-major as CasADi does), leaves the others at the
+    Function's defaults, and returns every output by name, flat (column-major).
+    :meth:`stats` is the statistics of the last call in this thread (a Function evaluated
+    through its buffers does not update its own ``stats()``).
+
+    Parameters
+    ----------
+    function : casadi.Function
+        Dense inputs and outputs.
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._names = {name: i for i, name in enumerate(function.name_in())}
+        self._local = threading.local()
+
+    def _bind(self) -> tuple:
+        f = self.function
+        buf, trigger = f.buffer()
+        args = []
+        for i in range(f.n_in()):
+            a = np.full(int(f.numel_in(i)), float(f.default_in(i)))
+            buf.set_arg(i, memoryview(a))
+            args.append(a)
+        outs = {}
+        for i, name in enumerate(f.name_out()):
+            arr = np.zeros(int(f.numel_out(i)))
+            buf.set_res(i, memoryview(arr))
+            outs[name] = arr
+        bound = (buf, trigger, args, outs, set())
+        self._local.bound = bound
+        return bound
+
+    def __call__(self, **inputs: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """Evaluate with ``inputs`` by name (the others at their defaults); copies of the
+        outputs by name."""
+        f = self.function
+        values = {}
+        for name, value in inputs.items():  # all checked before any is written
+            i = self._names.get(name)
+            if i is None:
+                raise TypeError(f"{f.name()} has no input {name!r}")
+            a = np.asarray(value, dtype=float).ravel(order="F")
+            if a.shape[0] != f.numel_in(i):
+                raise ValueError(f"{f.name()}: {name} of size {a.shape[0]}, not {f.numel_in(i)}")
+            values[i] = a
+        bound = getattr(self._local, "bound", None) or self._bind()
+        _, trigger, bufs, outs, given = bound
+        for i, a in values.items():
+            bufs[i][:] = a
+        for i in given - values.keys():  # given last time, not now: back to the default
+            bufs[i][:] = float(f.default_in(i))
+        given.clear()
+        given.update(values)
+        trigger()
+        self._local.ran = True
+        return {name: arr.copy() for name, arr in outs.items()}
+
+    def stats(self) -> dict:
+        """The solver statistics of this thread's last call (``{}`` before any)."""
+        if not getattr(self._local, "ran", False):
+            return {}
+        return dict(self._local.bound[0].stats())
