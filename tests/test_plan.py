@@ -22,6 +22,7 @@ from magchain.scene import PlanSettings
 from magchain.scene_io import load_scene, parse_scene
 from magchain.scenes.solvers import solver_for
 from magchain.solve import codegen
+from magchain.solve import sensitivity as sensitivity_module
 from magchain.solve.sensitivity import KKTSensitivity
 
 SCENE = Path(__file__).resolve().parents[1] / "problems" / "plan_validation.toml"
@@ -126,6 +127,42 @@ def test_a_state_takes_the_kkt_values_the_solver_kept_and_they_are_the_sensitivi
     for name in ("tip", "dtip_dp", "dpositions_dp", "dx_dp", "dlam_dp"):
         np.testing.assert_array_equal(getattr(reused, name), getattr(fresh, name))
     assert reused.verdict.min_eigenvalue == fresh.verdict.min_eigenvalue
+
+
+def test_a_state_takes_the_verdict_of_the_solve_that_found_it_bit_for_bit(
+    planner, start, monkeypatch
+):
+    # a plan's states test no reduced Hessian of their own: each takes the test the path
+    # solver ran on the very same KKT values, rows and symmetry
+    tested = []
+    own = sensitivity_module.reduced_hessian_test
+    monkeypatch.setattr(
+        sensitivity_module,
+        "reduced_hessian_test",
+        lambda *a, **k: tested.append(1) or own(*a, **k),
+    )
+    st, _, _ = planner.walk(start, Pose(np.array([0.22, 0.03, -0.15]), np.array([1.0, 0.0, 0.0])))
+    assert planner.plan(st.eq.tip, start).reached
+    assert tested == []
+    # and what it took is what the test gives: solve again, compare with a fresh test
+    eq = planner.solver.solve(st.p, st.eq.x, st.eq.lam_g)
+    sym = planner.solver.symmetry_generator(eq.x, st.p)
+    kept = planner.solver.kept_verdict(eq.x, st.p, eq.lam_g, sym)
+    assert kept is not None
+    hess, jac, g = planner.solver.kept_kkt(eq.x, st.p, eq.lam_g)
+    model = planner.model
+    fresh = own(0.5 * (hess + hess.T), jac, g, model.lbg, eq.lam_g, model.n_eq, symmetry=sym)
+    assert kept.min_eigenvalue == fresh.min_eigenvalue and kept.stable == fresh.stable
+    np.testing.assert_array_equal(kept.direction, fresh.direction)
+    np.testing.assert_array_equal(kept.active, fresh.active)
+    # nothing is handed on for another point, another symmetry, or after a certificate
+    assert planner.solver.kept_verdict(eq.x + 1e-9, st.p, eq.lam_g, sym) is None
+    other = np.ones(model.nx) if sym is None else None
+    assert planner.solver.kept_verdict(eq.x, st.p, eq.lam_g, other) is None
+    *rest, verdict = planner.solver._kept_verdict
+    certificate = replace(verdict, min_eigenvalue=float("nan"))  # what certify_stable gives
+    planner.solver._kept_verdict = (*rest, certificate)
+    assert planner.solver.kept_verdict(eq.x, st.p, eq.lam_g, sym) is None
 
 
 def test_tip_derivatives_match_finite_differences(planner, start):

@@ -68,15 +68,17 @@ class PlannerBase:
     def state(self, pose: Pose, eq: Equilibrium) -> PlanState:
         """``eq`` (a converged equilibrium at ``pose``) with its derivatives and verdict."""
         p = self.params(pose)
-        # the KKT values of the stability test that accepted eq, where the solver that solved
-        # it (the path steps' or the cold one) kept them and they come from the sensitivities'
-        # own function
-        kkt = None
+        # the KKT values of the stability test that accepted eq, and that test, where the
+        # solver that solved it (the path steps' or the cold one) kept them and they come from
+        # the sensitivities' own function
+        sym = self.solver.symmetry_generator(eq.x, p)
+        kkt = verdict = None
         for solver in (self._warm, self.solver):
             if kkt is None and getattr(solver, "kkt_function", None) is self._sens.kkt_function:
                 kkt = solver.kept_kkt(eq.x, p, eq.lam_g)
-        sym = self.solver.symmetry_generator(eq.x, p)
-        sens = self._sens.evaluate(eq.x, p, eq.lam_g, sym, kkt)
+                if kkt is not None:
+                    verdict = solver.kept_verdict(eq.x, p, eq.lam_g, sym)
+        sens = self._sens.evaluate(eq.x, p, eq.lam_g, sym, kkt, verdict)
         eq = replace(eq, stable=sens.verdict.stable, min_eigenvalue=sens.verdict.min_eigenvalue)
         return PlanState(pose, p, eq, sens)
 

@@ -434,6 +434,10 @@ class ForwardSolver:
         self._last_kkt: tuple[NDArray[np.float64], ...] | None = None
         """(x, p, λ, hess, jac, g) of the last :meth:`kkt_at`: a stability test of the same point
         reuses it, and a continuation step takes it as its first Newton matrix."""
+        self._kept_verdict: tuple[Any, ...] | None = None
+        """(hess, rows, symmetry, active, verdict) of the last :meth:`verdict`: a planner's
+        state at the same point takes the verdict instead of testing again
+        (:meth:`kept_verdict`)."""
         self._chord: tuple[NDArray[np.float64], ...] | None = None
         """(x, hess, jac, g, rows, factorization) of the last :meth:`predict`: the predicted
         point, the KKT matrix it was predicted with, the linearized g there, the active rows and
@@ -609,7 +613,7 @@ class ForwardSolver:
         ``certify`` as there), its certificate a band Cholesky factorization where the model's
         structure makes the matrix a narrow band
         (:meth:`~magchain.solve.kkt.KKTPattern.certify`)."""
-        return reduced_hessian(
+        verdict = reduced_hessian(
             hess,
             jac[idx],
             symmetry,
@@ -617,6 +621,36 @@ class ForwardSolver:
             certify,
             band=lambda: self._kkt_pattern.certify(hess, jac, idx),
         )
+        self._kept_verdict = (hess, idx, symmetry, active, verdict)
+        return verdict
+
+    def kept_verdict(
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam_g: NDArray[np.float64],
+        symmetry: NDArray[np.float64] | None,
+    ) -> StabilityVerdict | None:
+        """The full second-order test (not a certificate) :meth:`verdict` last made, when it
+        tested what :meth:`kept_kkt` keeps for (``x``, ``p``, ``lam_g``) on that point's active
+        set with ``symmetry``: bit for bit what
+        :func:`~magchain.solve.stability.reduced_hessian_test` of those values returns; else
+        None. Evaluates nothing."""
+        kept, v = self.kept_kkt(x, p, lam_g), self._kept_verdict
+        if kept is None or v is None:
+            return None
+        hess, idx, sym, active, verdict = v
+        if hess is not kept[0] or np.isnan(verdict.min_eigenvalue):
+            return None
+        if (sym is None) != (symmetry is None) or (
+            sym is not None and not np.array_equal(sym, symmetry)
+        ):
+            return None
+        lam = np.asarray(lam_g, dtype=float).ravel()
+        now = active_set(kept[2], self.model.lbg, lam, self.model.n_eq)
+        if not np.array_equal(active, now) or not np.array_equal(idx, np.flatnonzero(now)):
+            return None
+        return verdict
 
     def symmetry_generator(
         self, x: NDArray[np.float64], p: NDArray[np.float64]

@@ -171,6 +171,7 @@ class KKTSensitivity:
         lam_g: NDArray[np.float64],
         symmetry: NDArray[np.float64] | None = None,
         kkt: tuple[NDArray[np.float64], ...] | None = None,
+        verdict: StabilityVerdict | None = None,
     ) -> EquilibriumSensitivity:
         """Derivatives and stability verdict at the KKT point (``x``, ``lam_g``) for ``p``.
 
@@ -189,6 +190,9 @@ class KKTSensitivity:
             (H, J, g) at this point from :attr:`kkt_function` (what a forward solver kept of
             its stability test, :meth:`~magchain.solve.forward.ForwardSolver.kept_kkt`), or
             None to evaluate them here.
+        verdict : StabilityVerdict or None
+            The reduced-Hessian test of these values with ``symmetry``, where the caller has it
+            (:meth:`~magchain.solve.forward.ForwardSolver.kept_verdict`), or None to test here.
         """
         model = self.model
         x = np.asarray(x, dtype=float).ravel()
@@ -197,9 +201,10 @@ class KKTSensitivity:
         hess, jac, g = kkt if kkt is not None else self._kkt(x, p, 1.0, lam_g)[:3]
         lxp, gp, tip, tip_x, tip_p, pos, pos_x, pos_p = self._fn(x, p, lam_g)
         hess = 0.5 * (hess + hess.T)
-        verdict = reduced_hessian_test(
-            hess, jac, g, model.lbg, lam_g, model.n_eq, symmetry=symmetry
-        )
+        if verdict is None:
+            verdict = reduced_hessian_test(
+                hess, jac, g, model.lbg, lam_g, model.n_eq, symmetry=symmetry
+            )
         active = verdict.active
         ja = jac[active]
         nx, na = hess.shape[0], ja.shape[0]
