@@ -9,7 +9,10 @@ machine the benchmarks ran on (a continuation step of the 20-sphere chain: 4 ms 
 :func:`single_threaded` limits every BLAS library loaded in the process to one thread while a
 solve runs and restores the previous limits when the last concurrent solve ends (a reference
 count, so that solves in several threads do not undo each other's limit). It uses
-``threadpoolctl`` when it is installed and does nothing otherwise.
+``threadpoolctl`` when it is installed and does nothing otherwise: the libraries it found at the
+first solve are set directly (``set_num_threads``), not through ``threadpool_limits``, which
+queries every library again on each entry (31 against 15 µs per entry, twice per continuation
+step).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ except ImportError:  # pragma: no cover - depends on the environment
     ThreadpoolController = None
 
 _lock = threading.Lock()
-_state: dict[str, Any] = {"depth": 0, "limiter": None, "controller": None}
+_state: dict[str, Any] = {"depth": 0, "restore": [], "blas": None}
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -41,18 +44,23 @@ def single_threaded_blas() -> Iterator[None]:
         return
     with _lock:
         if _state["depth"] == 0:
-            if _state["controller"] is None:
-                _state["controller"] = ThreadpoolController()
-            _state["limiter"] = _state["controller"].limit(limits=1, user_api="blas")
+            if _state["blas"] is None:
+                found = ThreadpoolController().lib_controllers
+                _state["blas"] = [lib for lib in found if lib.user_api == "blas"]
+            restore = [(lib, lib.get_num_threads()) for lib in _state["blas"]]
+            _state["restore"] = [(lib, n) for lib, n in restore if n != 1]
+            for lib, _ in _state["restore"]:
+                lib.set_num_threads(1)
         _state["depth"] += 1
     try:
         yield
     finally:
         with _lock:
             _state["depth"] -= 1
-            if _state["depth"] == 0 and _state["limiter"] is not None:
-                _state["limiter"].restore_original_limits()
-                _state["limiter"] = None
+            if _state["depth"] == 0:
+                for lib, n in _state["restore"]:
+                    lib.set_num_threads(n)
+                _state["restore"] = []
 
 
 def single_threaded(func: F) -> F:
