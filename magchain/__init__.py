@@ -46,11 +46,11 @@ _EXPORTS: dict[str, str] = {
     # computations and their results
     "solve": "api",
     "SolveResult": "api",
-    "plan": "api",
-    "PlanResult": "api",
+    "plan": "api_plan",
+    "PlanResult": "api_plan",
     "TargetPlan": "plan.problem",
-    "workspace": "api",
-    "WorkspaceResult": "api",
+    "workspace": "api_workspace",
+    "WorkspaceResult": "api_workspace",
     "WorkspaceSettings": "workspace",
     "WorkspaceStudy": "workspace",
     "load_workspace": "workspace",
@@ -102,8 +102,10 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # for type checkers and documentation tools; at run time: __getattr__
-    from .api import PlanResult, SolveResult, WorkspaceResult, plan, solve, workspace
+    from .api import SolveResult, solve
     from .api_navigation import NavigationResult, navigate
+    from .api_plan import PlanResult, plan
+    from .api_workspace import WorkspaceResult, workspace
     from .errors import InputError, MagchainError
     from .fitting.estimate import fit
     from .fitting.result import FitResult

@@ -1,5 +1,7 @@
-"""The public functions of magchain and their results: solve a scene, plan the magnet, compute
-a workspace.
+"""The public functions of magchain and their results: solve a scene here; plan the magnet
+(:mod:`magchain.api_plan`) and compute a workspace (:mod:`magchain.api_workspace`) in modules
+of their own, so that solving imports neither the planners nor the workspace study (``plan``,
+``PlanResult``, ``workspace`` and ``WorkspaceResult`` are still found here, on first use).
 
 Every result keeps its numbers as numpy arrays in SI units and offers ``to_dict()`` (the JSON
 object of the matching command), ``to_json()`` (its text, the same bytes the command writes
@@ -9,8 +11,7 @@ Import these names from :mod:`magchain` (``import magchain as mc; mc.solve(scene
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Sequence
+import importlib
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -20,24 +21,29 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .outputs import json_text
 from .scene import Scene
-from .scenes.plan import ScenePlan, plan_scene, scene_plan_json
 from .scenes.solve import SceneResult, scene_json, solve_scene
-from .workspace import (
-    StudyResult,
-    WorkspaceStudy,
-    design_study,
-    run_workspace,
-    study_from_scene,
-    summary_table,
-    workspace_json,
-    workspace_tasks,
-)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["PlanResult", "SolveResult", "WorkspaceResult", "plan", "solve", "workspace"]
+__all__ = ["SolveResult", "solve"]
+
+_ELSEWHERE = {
+    "plan": "api_plan",
+    "PlanResult": "api_plan",
+    "workspace": "api_workspace",
+    "WorkspaceResult": "api_workspace",
+}
+"""Public names of this module defined in another, imported on first use (PEP 562)."""
+
+
+def __getattr__(name: str) -> object:
+    module = _ELSEWHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{module}", __package__), name)
+
 
 VIEWS = ("side", "top")
 """Views ``plot(ax=...)`` draws into one Axes: ``"side"`` (x-z) or ``"top"`` (x-y), in mm."""
@@ -150,263 +156,3 @@ def solve(scene: Scene, *, fidelity: str | None = None) -> SolveResult:
             raise err.within("model") from None
     result = solve_scene(scene)
     return SolveResult(result.scene, result.steps, result.model)
-
-
-@dataclass(frozen=True)
-class PlanResult(_ModelWarnings, ScenePlan):
-    """The magnet planned for a scene (:func:`plan`): one target, or a trajectory of targets.
-
-    Attributes
-    ----------
-    scene : Scene
-    plans : tuple of TargetPlan
-        One per target, in order, whichever planner ran (dipole model, or realized on the
-        exact field): ``status``, ``target`` and ``tip`` (3,) m, ``tip_error`` m, ``pose``
-        (the magnet's ``position`` m and unit ``direction``), ``path`` (the poses from the
-        start), ``equilibrium`` (the shape reached), ``stable``, ``message``, ...
-    start : Equilibrium
-        The chain at the scene's magnet pose, before planning.
-    model : dict
-        The field the shapes were realized on and the dipole model's error there, as in the JSON.
-    trajectory : bool
-        Planned with ``targets`` (the JSON lists every plan) rather than one ``target``.
-    """
-
-    @property
-    def tips(self) -> NDArray[np.float64]:
-        """The tip reached for each target in m, shape (targets, 3)."""
-        return np.array([p.tip for p in self.plans])
-
-    @property
-    def magnet_positions(self) -> NDArray[np.float64]:
-        """The planned magnet centre for each target in m, shape (targets, 3)."""
-        return np.array([p.pose.position for p in self.plans])
-
-    @property
-    def magnet_directions(self) -> NDArray[np.float64]:
-        """The planned unit dipole direction of the magnet for each target, shape (targets, 3)."""
-        return np.array([p.pose.direction for p in self.plans])
-
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON object of ``magchain plan`` (``--targets`` for a trajectory)."""
-        return scene_plan_json(self)
-
-    def plot(self, ax: Axes | None = None, *, view: str = "side") -> Figure:
-        """Draw the magnet, its path, the chain and the targets to scale in mm.
-
-        Parameters
-        ----------
-        ax : matplotlib Axes or None
-            None: a new figure with the overview (the magnet and its path, side view) and the
-            chain close up (side and top views), as ``magchain plan --plot`` draws it. Else
-            the overview in ``view`` is drawn into ``ax``.
-        view : str
-            ``"side"`` or ``"top"`` (only with ``ax``).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        from .plots.plan import draw_overview, plan_figure
-
-        if ax is None:
-            return plan_figure(self.scene, self.plans, self.start)
-        draw_overview(ax, self.scene, self.plans, self.start, _view(view))
-        return ax.figure
-
-
-def plan(
-    scene: Scene,
-    target: Sequence[float] | NDArray[np.float64] | None = None,
-    *,
-    targets: Sequence[Sequence[float]] | NDArray[np.float64] | None = None,
-    method: str | None = None,
-) -> PlanResult:
-    """Plan the magnet pose that brings the tip to a target, and move the magnet there.
-
-    The scene's ``[magnet]`` (its first step's magnet) is the magnet to move and its starting
-    pose; ``scene.plan`` limits the poses (``min_distance``, a box, the tolerance) and
-    ``scene.model.fidelity`` picks the field: ``"full"`` plans and realizes on the point-dipole
-    model, ``"exact"`` and ``"auto"`` realize each plan on the exact field of the cylinder
-    magnet and correct the aim until it is reached there.
-
-    Parameters
-    ----------
-    scene : Scene
-        A ball chain with a magnet.
-    target : array-like, shape (3,), or None
-        Tip target in m (world frame); None: ``scene.plan.target``.
-    targets : array-like, shape (k, 3), or None
-        A trajectory instead: the targets in m, each planned from the previous pose and shape.
-    method : str or None
-        ``"outer"`` or ``"kkt"``; None: ``scene.plan.method`` or ``"outer"``.
-
-    Returns
-    -------
-    PlanResult
-        A target out of reach is data (``status`` ``"unreachable"``), not an exception.
-
-    Raises
-    ------
-    InputError
-        Bad targets, a scene without a magnet or target, or a fidelity planning does not
-        support; the key names what is wrong.
-    """
-    result = plan_scene(scene, target, targets, method)
-    return PlanResult(result.scene, result.plans, result.start, result.model, result.trajectory)
-
-
-@dataclass(frozen=True)
-class WorkspaceResult(_JsonResult, StudyResult):
-    """The paper's workspace of one or more designs (:func:`workspace`).
-
-    Attributes
-    ----------
-    study : WorkspaceStudy
-        The designs and the sampling (field strength, lengths, angle steps).
-    designs : tuple of DesignWorkspace
-        One per design, in the study's order: ``area`` m², ``volume`` m³ (of revolution about
-        the robot axis), ``polygon`` (m, 2) m (the closed boundary A → B → C) and its parts
-        ``a``, ``b``, ``c``, ``min_turning_radius`` m, ``converged``, ``stable``, ``sweeps``...
-    time_s : float
-        Wall time in s.
-    executor : str
-        Where the sweeps ran (``"serial"``, ``"2 local processes"``, a dask scheduler).
-    """
-
-    @property
-    def areas(self) -> dict[str, float]:
-        """Each design's workspace area in m², by design name."""
-        return {d.key: d.area for d in self.designs}
-
-    def summary(self) -> str:
-        """A plain-text table of the headline numbers (what ``magchain workspace`` prints)."""
-        return summary_table(self.to_dict())
-
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON object of ``magchain workspace``."""
-        return workspace_json(self)
-
-    def plot(self, ax: Axes | None = None) -> Figure:
-        """Draw each design's workspace with sampled shapes against the revolute-joint bound.
-
-        Parameters
-        ----------
-        ax : matplotlib Axes or None
-            None: a new figure with the comparison, a close-up of the turn at the base and a
-            table of the numbers, as ``magchain workspace --plot`` draws it. Else the
-            comparison is drawn into ``ax``.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        from .plots.workspace import draw_comparison, workspace_figure
-
-        if ax is None:
-            return workspace_figure(self)
-        draw_comparison(ax, self)
-        return ax.figure
-
-
-def _executor_name(workers: int | None, scheduler: str | None) -> str:
-    if scheduler:
-        return f"dask scheduler {scheduler}"
-    if workers == 0:
-        return "serial"
-    return f"{workers or os.cpu_count() or 1} local processes"
-
-
-def workspace(
-    subject: Any,
-    *,
-    field_strength: float | None = None,
-    lengths: Sequence[float] | None = None,
-    angle_step_deg: float | None = None,
-    c_angle_step_deg: float | None = None,
-    fidelity: str | None = None,
-    workers: int | None = 0,
-    scheduler: str | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> WorkspaceResult:
-    """The paper's workspace: boundaries A, B, C, area, volume of revolution, turning radii.
-
-    The robot is clamped at the origin along +x; a uniform field turns in the x-y plane from
-    +x to −x; boundary B is the full-length tip as it turns, C the tip at 180° as the length
-    shrinks.
-
-    Parameters
-    ----------
-    subject : robot design, sequence of designs, Scene or WorkspaceStudy
-        Designs built in code (then ``field_strength`` is required), an ordinary scene with one
-        robot and a uniform field, or a study (:func:`magchain.load_workspace` reads one from a
-        workspace file).
-    field_strength : float or None
-        |B| in T (overrides the scene's or study's).
-    lengths : sequence of float or None
-        Robot lengths in m, increasing; None: the study's, else the (first) design's length in
-        20 steps (a ball chain sphere by sphere).
-    angle_step_deg, c_angle_step_deg : float or None
-        Field angle steps in degrees at full length (B) and at the shorter lengths (C).
-    fidelity : str or None
-        The model rung of the designs or the scene's robot; None: the scene's (designs:
-        ``"full"``). A study's designs keep their own.
-    workers : int or None
-        Local worker processes; 0 (default): in this process; None: one per CPU (a script
-        using processes needs the ``if __name__ == "__main__":`` guard).
-    scheduler : str or None
-        A ``dask.distributed`` scheduler address instead of local workers.
-    progress : callable or None
-        Called as ``progress(done, total)`` after each sweep (one design at one length).
-
-    Returns
-    -------
-    WorkspaceResult
-        A solve that did not converge is data (``converged`` False on its design).
-    """
-    from .executor import make_executor
-
-    if isinstance(subject, WorkspaceStudy):
-        if fidelity is not None:
-            raise InputError("fidelity", "a study's designs have their own model rungs")
-        study = subject
-    elif isinstance(subject, Scene):
-        scene = subject
-        if fidelity is not None:
-            scene = replace(scene, model=replace(scene.model, fidelity=fidelity))
-        study = study_from_scene(scene)
-    else:
-        designs = [subject] if hasattr(subject, "design") else list(subject)
-        if field_strength is None:
-            raise InputError("field_strength", "missing: the workspace of designs needs |B| in T")
-        study = design_study(designs, field_strength, lengths, fidelity or "full")
-    changes = {
-        k: v
-        for k, v in (
-            ("field_strength", field_strength),
-            ("lengths", None if lengths is None else tuple(lengths)),
-            ("angle_step_deg", angle_step_deg),
-            ("c_angle_step_deg", c_angle_step_deg),
-        )
-        if v is not None
-    }
-    if changes:
-        study = replace(study, settings=replace(study.settings, **changes))
-    total = len(workspace_tasks(study))
-    done = 0
-
-    def finished(_sweep: Any) -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(done, total)
-
-    with make_executor(workers, scheduler) as executor:
-        result = run_workspace(study, executor, on_done=finished)
-    return WorkspaceResult(
-        result.study,
-        result.designs,
-        result.time_s,
-        _executor_name(workers, scheduler),
-        result.extra,
-    )

@@ -62,6 +62,14 @@ def test_import_is_cheap_and_every_public_name_resolves():
     assert Planner and SolverOptions and WorkspaceStudy
     for name in ("solve",):
         assert callable(getattr(mc, name)) and getattr(mc, name).__module__ == "magchain.api"
+    assert mc.plan.__module__ == "magchain.api_plan"
+    assert mc.workspace.__module__ == "magchain.api_workspace"
+    # and magchain.api still hands them out
+    from magchain import api
+
+    assert api.plan is mc.plan and api.WorkspaceResult is mc.WorkspaceResult
+    with pytest.raises(AttributeError):
+        _ = api.navigate
 
 
 # -- scenes in code: the same objects and the same errors as scene files ----------------------

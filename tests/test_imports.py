@@ -13,10 +13,12 @@ from magchain.physics.dipole import MU_0
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("matplotlib", "magpylib", "scipy.optimize", "scipy.constants")
+OTHER_COMMANDS = ("magchain.plan.planner", "magchain.scenes.plan", "magchain.workspace")
+"""Modules of the planning and workspace commands, which a solve does not use."""
 
 
-def _loaded_after(code: str) -> list[str]:
-    probe = f"import sys\n{code}\nprint(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
+def _loaded_after(code: str, watched: tuple[str, ...] = HEAVY) -> list[str]:
+    probe = f"import sys\n{code}\nprint(' '.join(m for m in {watched!r} if m in sys.modules))"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, env=env, check=True
@@ -35,6 +37,18 @@ def test_solving_a_scene_without_magnet_loads_neither(tmp_path):
     code = f"from magchain.cli import main\nassert main({args!r}) == 0"
     assert _loaded_after(code) == []
     assert out.exists()
+
+
+def test_solving_loads_neither_the_planners_nor_the_workspace_study(tmp_path):
+    scene = ROOT / "problems" / "particle_rod.toml"
+    args = ["solve", str(scene), "--out", str(tmp_path / "out.json")]
+    code = f"from magchain.cli import main\nassert main({args!r}) == 0"
+    assert _loaded_after(code, OTHER_COMMANDS) == []
+    script = "import magchain as mc\nmc.solve(mc.load_scene(" + repr(str(scene)) + "))"
+    assert _loaded_after(script, OTHER_COMMANDS) == []
+    # and planning does load the planner (the probe sees what it watches)
+    planning = _loaded_after("import magchain as mc\nmc.plan", OTHER_COMMANDS)
+    assert "magchain.plan.planner" in planning
 
 
 def test_mu0_is_scipy_codata_value():

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Plan (:func:`magchain.plan`), write JSON (and the figure); 0 if every target was
     reached, else 1."""
-    from .. import api
+    from .. import api_plan as api
 
     if args.target is not None and args.targets is not None:
         raise InputError("--targets", "give --target or --targets, not both")

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     converged to a stable shape."""
     from tqdm import tqdm
 
-    from .. import api
+    from .. import api_workspace as api
     from ..workspace import WorkspaceSettings, load_workspace, workspace_tasks
 
     check_outputs([("--out", args.out, "json"), ("--plot", args.plot, "figure")], [args.scene])
