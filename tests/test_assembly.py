@@ -8,8 +8,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from magchain.models.assembly import Family, family_values, lagrangian_hessian
-from magchain.models.ball_chain import build_ball_chain
+from magchain.models.assembly import (
+    Family,
+    constraint_jacobian,
+    family_values,
+    lagrangian_hessian,
+)
+from magchain.models.ball_chain import KERNEL_JACOBIAN_MIN_ROWS, build_ball_chain
 from magchain.models.base import N_PARAMS
 from magchain.physics.dipole import KM, dipole_coupling, dipole_pair_energy
 from magchain.robots import BallChain
@@ -58,6 +63,61 @@ def test_rows_appended_to_g_are_differentiated_too():
     p = np.r_[np.zeros(3), 1.0, 0.0, 0.0, rng.normal(size=12) * 1e-2]
     diff = f(m.initial(p) + 0.2 * rng.normal(size=m.nx), p, 1.0, rng.normal(size=lam.numel()))
     assert float(ca.mmax(ca.fabs(diff))) < 1e-9
+
+
+LONG = replace(ROBOT, spheres=30)  # 340 to 493 rows: above KERNEL_JACOBIAN_MIN_ROWS
+
+
+@pytest.mark.parametrize("rung", ["full", "exact", "uniform-nogravity", "k12", "planar"])
+def test_the_kernel_jacobian_is_the_differentiated_one_bit_for_bit(rung):
+    m = build_ball_chain(LONG, rung=rung)
+    assert m.g.numel() >= KERNEL_JACOBIAN_MIN_ROWS
+    kernel = m.kernel_jacobian()
+    assert (kernel is None) == rung.startswith("planar")  # a plane's blocks are not variables
+    got, want = m.jacobian(), ca.jacobian(m.g, m.x)
+    assert got.sparsity() == want.sparsity()
+    f = ca.Function("j", [m.x, m.p], [got, want])
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        a, b = f(rng.normal(size=m.nx), rng.normal(size=m.p.numel()))
+        np.testing.assert_array_equal(np.asarray(a.nonzeros()), np.asarray(b.nonzeros()))
+
+
+def test_the_kernel_jacobian_keeps_appended_rows_and_short_chains_differentiate():
+    m = build_ball_chain(LONG)
+    extra = ca.vertcat(ca.sin(m.x[0]) * m.x[7], m.x[3] ** 3)  # e.g. a lumen's wall rows
+    walled = replace(m, g=ca.vertcat(m.g, extra), lbg=np.r_[m.lbg, 0, 0], ubg=np.r_[m.ubg, 1, 1])
+    got, want = walled.jacobian(), ca.jacobian(walled.g, walled.x)
+    assert got.sparsity() == want.sparsity()
+    f = ca.Function("j", [m.x, m.p], [got, want])
+    rng = np.random.default_rng(6)
+    a, b = f(rng.normal(size=m.nx), rng.normal(size=m.p.numel()))
+    np.testing.assert_array_equal(np.asarray(a.nonzeros()), np.asarray(b.nonzeros()))
+    short = build_ball_chain(ROBOT)
+    assert short.g.numel() < KERNEL_JACOBIAN_MIN_ROWS and short.kernel_jacobian() is None
+
+
+def test_constraint_jacobian_places_each_instance_gradient_in_its_row():
+    # two families sharing blocks, one of them touching the constant block: rows in order
+    za, zb = ca.SX.sym("za", 2), ca.SX.sym("zb", 2)
+    none, shared = ca.SX.sym("none", 0), ca.SX.sym("p", 1)
+    pair = ca.Function("pair", [za, zb, none, shared], [za[0] * zb[1] * shared])
+    one = ca.Function("one", [za, none, shared], [za[1] ** 2])
+    x = ca.SX.sym("x", 4)
+    blocks = ca.horzcat(ca.vertcat(1.0, 2.0), ca.reshape(x, 2, 2))  # block 0 is constant
+    fams = [Family(pair, np.array([[0, 1], [1, 2]])), Family(one, np.array([[2], [0]]))]
+    got = constraint_jacobian(fams, blocks, shared, x)
+    xv, pv = np.array([0.3, -1.1, 0.7, 2.5]), 1.9
+    dense = np.asarray(ca.Function("j", [x, shared], [ca.densify(got)])(xv, pv))
+    want = np.array(
+        [
+            [0.0, pv * 1.0, 0.0, 0.0],  # 1 * x1 * p: only x1 (x is column-major in blocks)
+            [pv * 2.5, 0.0, 0.0, pv * 0.3],  # x0 * x3 * p
+            [0.0, 0.0, 0.0, 2 * 2.5],  # x3 ** 2
+            [0.0, 0.0, 0.0, 0.0],  # the constant block: no variable
+        ]
+    )
+    np.testing.assert_allclose(dense, want, rtol=0, atol=1e-15)
 
 
 def test_family_values_is_the_kernel_at_each_instance():

@@ -11,7 +11,9 @@ blocks it touches by one sparse matrix product.
 Why: differentiating the expanded sum Σ over all pairs costs one sweep over the whole expression
 per variable, O(n) sweeps of an O(n²) graph, so the Hessian of an all-pairs chain is built in
 O(n³). Assembled from the kernels, it costs O(n²), the number of pair blocks; the evaluation graph
-is the same size either way.
+is the same size either way. The constraint Jacobian likewise (:func:`constraint_jacobian`): the
+no-interpenetration rows of all pairs leave no two columns of different spheres compatible, so
+the coloring of CasADi's Jacobian needs a sweep per variable.
 
 The blocks must be affine in the decision variables x (true of every model here: the scaled
 centres and dipoles are entries of x, or in-plane coordinates times fixed vectors), so that the
@@ -28,7 +30,13 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Family", "family_values", "lagrangian_hessian", "lagrangian_hessian_function"]
+__all__ = [
+    "Family",
+    "constraint_jacobian",
+    "family_values",
+    "lagrangian_hessian",
+    "lagrangian_hessian_function",
+]
 
 
 @dataclass(frozen=True)
@@ -173,6 +181,58 @@ def lagrangian_hessian_function(
     )
     n = int(x.numel())
     return ca.Function("lagrangian_hessian", args, [ca.MX(n, n) if out is None else out]), compiled
+
+
+def _kernel_gradient(kernel: ca.Function) -> ca.Function:
+    """The kernel's gradient in its stacked local blocks with its structural sparsity (the
+    entries it depends on), a Function of the kernel's inputs."""
+    k = kernel.n_in() - 2
+    local = [ca.SX.sym(f"z{c}", kernel.size_in(c)) for c in range(k)]
+    inst = ca.SX.sym("inst", kernel.size_in(k))
+    shared = ca.SX.sym("shared", kernel.size_in(k + 1))
+    grad = ca.jacobian(kernel(*local, inst, shared), ca.vertcat(*local)).T
+    return ca.Function(kernel.name() + "_grad", [*local, inst, shared], [grad])
+
+
+def constraint_jacobian(
+    fams: Sequence[Family], blocks: ca.SX, shared: ca.SX, x: ca.SX
+) -> ca.SX | None:
+    """∂g/∂x of g = vertcat of the families' values in order (``blocks`` and ``shared`` as in
+    :func:`family_values`), assembled row by row from each kernel's gradient: the entries and
+    the sparsity of ``ca.jacobian(g, x)``, the same operations on the same inputs, in O(rows)
+    instead of a sweep over all of g per variable (``bench/build.md``). None
+    when a block entry is not one variable or a constant (a planar embedding): then
+    differentiate g."""
+    select = _selection(ca.jacobian(ca.vec(blocks), x))
+    if select is None:
+        return None
+    bs = int(blocks.shape[0])
+    rows, cols, vals = [], [], []
+    grads: dict[int, ca.Function] = {}
+    row0 = 0
+    for fam in fams:
+        m = fam.size
+        if m == 0:
+            continue
+        if id(fam.kernel) not in grads:
+            grads[id(fam.kernel)] = _kernel_gradient(fam.kernel)
+        fun = grads[id(fam.kernel)]
+        local = np.asarray(fun.sparsity_out(0).row(), dtype=np.intp)  # its structural nonzeros
+        args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
+        nz = fun.map(m)(*args, fam._inst(), shared).nonzeros()  # instance by instance
+        var = select[fam.index[:, local // bs] * bs + local % bs].ravel()
+        keep = np.flatnonzero(var >= 0)  # a constant block entry (the base sphere) has none
+        rows.append(row0 + keep // max(local.size, 1))
+        cols.append(var[keep])
+        vals.extend(nz[int(i)] for i in keep)
+        row0 += m
+    n = int(x.numel())
+    if not vals:
+        return ca.SX(row0, n)
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((r, c))  # the nonzeros of a CasADi matrix go column by column
+    sparsity = ca.Sparsity.triplet(row0, n, r.tolist(), c.tolist())
+    return ca.SX(sparsity, ca.vertcat(*[vals[int(i)] for i in order]))
 
 
 def _kernel_hessians(

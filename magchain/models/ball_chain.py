@@ -63,7 +63,13 @@ from ..physics.cylinder import dipole_field_and_gradient
 from ..physics.dipole import KM, dipole_coupling, dipole_coupling_sym, dipole_field_sym
 from ..physics.gravity import gravity_energy_sym
 from ..robots import BallChain
-from .assembly import Family, family_values, lagrangian_hessian, lagrangian_hessian_function
+from .assembly import (
+    Family,
+    constraint_jacobian,
+    family_values,
+    lagrangian_hessian,
+    lagrangian_hessian_function,
+)
 from .base import N_PARAMS, PARAM_SLICES, SymbolicModel, split_params
 
 __all__ = [
@@ -79,6 +85,11 @@ __all__ = [
 
 FIELD_MODELS = ("dipole", "exact", "uniform", "gradient")
 """Models of the external magnet's field, from the paper's dipole to the exact cylinder."""
+
+KERNEL_JACOBIAN_MIN_ROWS = 300
+"""Constraint rows from which ∂g/∂x is assembled from the constraint kernels instead of
+differentiating g: the same entries either way, assembled faster from about 200 rows on
+(``bench/build.md``, from ``scripts/bench_build.py``)."""
 
 ExactField = Callable[
     [NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]
@@ -307,6 +318,13 @@ def build_ball_chain(
             return lagrangian_hessian(weighted, blocks, p, x)
         return lagrangian_hessian_function(weighted, blocks, p, x, symbols, compiler)
 
+    def jacobian() -> ca.SX | None:
+        """∂g/∂x from the constraint kernels (SymbolicModel doc), for the chains whose rows
+        make differentiating g slow (:data:`KERNEL_JACOBIAN_MIN_ROWS`)."""
+        if g.numel() < KERNEL_JACOBIAN_MIN_ROWS:
+            return None
+        return constraint_jacobian([fam[k] for k in order], blocks, p, x)
+
     positions = ca.horzcat(*[par["base_pos"] + d * q for q in pos]).T
     dipoles = ca.horzcat(*dip).T
     last = pos[-1] - pos[-2]
@@ -335,6 +353,7 @@ def build_ball_chain(
         )
     return SymbolicModel(
         lagrangian_hessian=hessian,
+        kernel_jacobian=jacobian,
         hessian_rows=int(g.numel()),
         name="ball_chain",
         rung=rung.name,

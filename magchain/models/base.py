@@ -109,8 +109,13 @@ class SymbolicModel:
         :meth:`hessian` or :meth:`hessian_function`, which add the rows an augmentation appended
         to ``g``. A model derived with other ``terms`` must set it to None, or, when its terms
         are the model's scaled, say so in ``hessian_factors``.
+    kernel_jacobian : callable or None
+        ``kernel_jacobian() -> J``, ∂g₀/∂x of the first ``hessian_rows`` rows of ``g``
+        assembled from the constraint kernels (:func:`~magchain.models.assembly.
+        constraint_jacobian`: the entries of differentiating g₀, bit for bit), or None (also
+        where it returns None): differentiate. Use :meth:`jacobian`.
     hessian_rows : int
-        The rows of ``g`` that ``lagrangian_hessian`` covers.
+        The rows of ``g`` that ``lagrangian_hessian`` (and ``kernel_jacobian``) covers.
     hessian_factors : mapping or None
         Term name -> SX factor the terms of ``lagrangian_hessian`` are multiplied by (a model
         whose terms are scaled by parameters, :func:`magchain.fitting.parameters.factored_model`).
@@ -133,6 +138,7 @@ class SymbolicModel:
     initial: Callable[[NDArray[np.float64]], NDArray[np.float64]]
     meta: dict[str, object] = field(default_factory=dict)
     lagrangian_hessian: Callable[..., Any] | None = None
+    kernel_jacobian: Callable[[], ca.SX | None] | None = None
     hessian_rows: int = 0
     hessian_factors: Mapping[str, ca.SX] | None = None
 
@@ -140,6 +146,17 @@ class SymbolicModel:
     def objective(self) -> ca.SX:
         """Total scaled energy, the one place the terms are summed."""
         return sum(self.terms.values(), ca.SX(0))
+
+    def jacobian(self) -> ca.SX:
+        """∂g/∂x (ng, nx), sparse: :attr:`kernel_jacobian` for the rows it covers where the
+        model has one, the rest differentiated."""
+        n = self.hessian_rows
+        top = None if self.kernel_jacobian is None else self.kernel_jacobian()
+        if top is None:
+            return ca.jacobian(self.g, self.x)
+        if self.g.numel() > n:
+            return ca.vertcat(top, ca.jacobian(self.g[n:], self.x))
+        return top
 
     def hessian(self, sigma: ca.SX, lam: ca.SX) -> ca.SX:
         """The Hessian (nx, nx) in ``x`` of σ·objective + λᵀg for symbols σ and λ (ng,):

@@ -307,7 +307,7 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
     grad = ca.gradient(lam_f * model.objective + ca.dot(lam, g), x)
     symbols = [x, p, lam_f, lam]
     # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
-    rest = [ca.jacobian(g, x), g, grad]
+    rest = [model.jacobian(), g, grad]
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
     c = g[: model.n_eq]
