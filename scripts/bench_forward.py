@@ -9,6 +9,10 @@ per method, log-log). Everything of one table comes from the same run, so its ra
 meaningful even on a busy machine; the absolute times are not (the script prints the load
 average it started with).
 
+The validation chain's methods take turns over ``--passes`` passes (default 3), and each of
+their rows keeps its fastest pass: the machine's speed may change by a factor of two from one
+minute to the next, and taking turns gives every method the same chances.
+
 The default method ``newton`` is run twice, interpreted (``MAGCHAIN_COMPILE=off``) and compiled
 (``newton (compiled)``, where :mod:`magchain.solve.codegen` compiles it): its first compile is
 timed in an empty cache directory, and the row's build is then the start with that cache warm.
@@ -125,8 +129,29 @@ def first_compile(model) -> tuple[float, str, int]:
     return secs, solver.codegen, size
 
 
+def _fastest(rows: list[SpeedRow]) -> SpeedRow:
+    """One case's passes as one row: the first pass's build (later passes find the compiled
+    library loaded in this process already), the fastest cold and warm times, the largest
+    error, converged and stable only if every pass was."""
+
+    def low(name: str) -> float:
+        vals = [getattr(r, name) for r in rows if math.isfinite(getattr(r, name))]
+        return min(vals) if vals else float("nan")
+
+    return replace(
+        rows[0],
+        build_s=rows[0].build_s,
+        cold_ms=low("cold_ms"),
+        warm_ms=low("warm_ms"),
+        error_m=max(r.error_m for r in rows),
+        success=all(r.success for r in rows),
+        stable=all(r.stable for r in rows),
+        fallbacks=max(r.fallbacks for r in rows),
+    )
+
+
 def run(
-    quick: bool, only: set[str] | None
+    quick: bool, only: set[str] | None, passes: int = 1
 ) -> tuple[list[SpeedRow], dict[tuple[str, int], float], dict[tuple[str, int], tuple]]:
     rows: list[SpeedRow] = []
     model_build: dict[tuple[str, int], float] = {}
@@ -144,23 +169,28 @@ def run(
         last = max(max(c.warm, default=0.0) for c in cases)
         angles = sorted({*_steps(int(last)), *(a for c in cases for a in c.cold)})
         ref = dict(zip(angles, reference_path(model, path, angles), strict=True))
-        for c in cases:
-            t = time.perf_counter()
-            repeats = 1 if c.method in SLOW or n > 20 else c.repeats
-            os.environ[COMPILE_ENV] = "auto" if c.compiled else "off"
-            if c.compiled:  # first compile in an empty cache; then the cached start below
-                compiles[(family, n)] = first_compile(model)
-            row = measure(c.method, model, path, ref, c.cold, c.warm, repeats=repeats)
-            os.environ[COMPILE_ENV] = "off"
-            row = replace(row, method=c.label)
-            rows.append(row)
-            print(
-                f"{family:10s} n={n:3d} {c.label:19s} build {row.build_s:6.2f} s  "
-                f"cold {row.cold_ms:9.2f} ms  warm {row.warm_ms:8.3f} ms  "
-                f"err {row.error_m:.1e} m  ({time.perf_counter() - t:.1f} s)",
-                file=sys.stderr,
-                flush=True,
-            )
+        # the validation chain's methods take turns, pass after pass, so that each sees the
+        # machine's fast and slow minutes alike; each row keeps its fastest pass
+        done: dict[str, list[SpeedRow]] = {c.label: [] for c in cases}
+        for k in range(passes if family == "validation" else 1):
+            for c in cases:
+                t = time.perf_counter()
+                repeats = 1 if c.method in SLOW or n > 20 else c.repeats
+                os.environ[COMPILE_ENV] = "auto" if c.compiled else "off"
+                if c.compiled and k == 0:  # first compile in an empty cache; then cached starts
+                    compiles[(family, n)] = first_compile(model)
+                row = measure(c.method, model, path, ref, c.cold, c.warm, repeats=repeats)
+                os.environ[COMPILE_ENV] = "off"
+                row = replace(row, method=c.label)
+                done[c.label].append(row)
+                print(
+                    f"{family:10s} n={n:3d} {c.label:19s} build {row.build_s:6.2f} s  "
+                    f"cold {row.cold_ms:9.2f} ms  warm {row.warm_ms:8.3f} ms  "
+                    f"err {row.error_m:.1e} m  ({time.perf_counter() - t:.1f} s, pass {k + 1})",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        rows += [_fastest(done[c.label]) for c in cases]
     return rows, model_build, compiles
 
 
@@ -277,15 +307,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-dir", type=Path, default=ROOT / "bench", help="CSV and Markdown")
     ap.add_argument("--figure", type=Path, default=ROOT / "figures" / "forward_scaling.png")
     ap.add_argument("--methods", nargs="*", help="only these methods")
+    ap.add_argument(
+        "--passes",
+        type=int,
+        default=3,
+        help="passes over the validation chain's methods, taking turns (each row: its fastest)",
+    )
     args = ap.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
-    rows, model_build, compiles = run(args.quick, set(args.methods) if args.methods else None)
+    only = set(args.methods) if args.methods else None
+    rows, model_build, compiles = run(args.quick, only, max(args.passes, 1))
     wall = time.perf_counter() - t0
     header = (
         f"Measured by `scripts/bench_forward.py{' --quick' if args.quick else ''}` in"
         f" {wall:.0f} s on {os.cpu_count()} cores (1-minute load average {load:.1f} at the"
-        " start; wall times).\n"
+        " start; wall times). The validation chain's methods took turns over"
+        f" {max(args.passes, 1)} passes; each of its rows gives the fastest pass's cold and warm"
+        " times, the first pass's build and the largest error.\n"
     )
     suffix = "_quick" if args.quick else ""
     columns = [f.name for f in fields(SpeedRow)] if rows else []

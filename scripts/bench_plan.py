@@ -14,7 +14,9 @@ along +x), realized by continuation, planned point by point.
 For each method: the share of targets reached (realized tip within 0.1 mm, stable, on the branch
 the plan assumed), median and worst wall time of a cold plan (from the starting equilibrium, which
 is solved once and timed separately) and of a trajectory point. Method "kkt" is timed as shipped
-(its failures repaired by outer iterations) and reported raw (reached without repair).
+(its failures repaired by outer iterations) and reported raw (reached without repair). The
+trajectories are planned ``--passes`` times (default 3), the methods taking turns, and each
+method's fastest pass is reported.
 
 Writes ``bench/plan.json`` (every number) and ``bench/plan.md`` (the table in docs/planning.md).
 Times depend on the machine's load: the script prints the load average it started with.
@@ -131,6 +133,12 @@ def main() -> None:
     ap.add_argument("--targets", type=int, default=60, help="reachable targets (cold plans)")
     ap.add_argument("--trajectory", type=int, default=40, help="points of the trajectory")
     ap.add_argument("--seed", type=int, default=2024)
+    ap.add_argument(
+        "--passes",
+        type=int,
+        default=3,
+        help="passes over the trajectories, the methods taking turns (each: its fastest)",
+    )
     ap.add_argument("--out", default=str(ROOT / "bench" / "plan"), help="output stem")
     ap.add_argument(
         "--compile",
@@ -200,11 +208,20 @@ def main() -> None:
     # the shipped default (fidelity = "auto"): outer on the dipole model, realized and corrected
     # on the exact field, on targets the exact field reaches
     runs.append(("outer, exact field", exact.plan, xtargets, xpath, xstart))
-    for name, plan, cold_targets, traj_targets, first in runs:
+    for name, plan, cold_targets, _, first in runs:
         cold = summary(*timed(plan, cold_targets, first, chained=False))
-        traj = summary(*timed(plan, traj_targets, first, chained=True))
-        out["methods"][name] = {"cold": cold, "trajectory": traj}
-        print(f"{name}: cold {cold}\n{name}: trajectory {traj}")
+        out["methods"][name] = {"cold": cold}
+        print(f"{name}: cold {cold}")
+    # the trajectories (a fraction of a second each) in turns, pass after pass: each method's
+    # fastest pass, so that a minute of a slow machine does not fall on one method alone
+    for k in range(max(args.passes, 1)):
+        for name, plan, _, traj_targets, first in runs:
+            traj = summary(*timed(plan, traj_targets, first, chained=True))
+            best = out["methods"][name].get("trajectory")
+            if best is None or traj["median_ms"] < best["median_ms"]:
+                out["methods"][name]["trajectory"] = traj
+            print(f"{name}: trajectory, pass {k + 1}: {traj}")
+    out["trajectory_passes"] = max(args.passes, 1)
 
     write_json(f"{args.out}.json", out)
     write_text(f"{args.out}.md", table(out))
@@ -216,7 +233,8 @@ def table(out: dict) -> str:
     lines = [
         f"Validation chain + N52 magnet (`{out['scene']}`); load average {m['load_average']:.1f} "
         f"on {m['cores']} cores at the start of the run. Forward solver functions: "
-        f"{out['codegen']['dipole']}.",
+        f"{out['codegen']['dipole']}. Trajectories: the fastest of "
+        f"{out.get('trajectory_passes', 1)} passes, the methods taking turns.",
         "",
         "| method | targets reached (cold) | without repair | cold plan median / worst (ms) "
         "| trajectory points reached | trajectory point median / worst (ms) "

@@ -15,13 +15,25 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _docs_tables():
-    path = ROOT / "scripts" / "docs_tables.py"
-    spec = importlib.util.spec_from_file_location("docs_tables", path)
+def _script(name: str):
+    path = ROOT / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _docs_tables():
+    return _script("docs_tables")
+
+
+def test_the_speed_goals_table_is_the_committed_benchmarks():
+    # bench/goals.md is what scripts/speed_goals.py makes of the committed outputs
+    want = _script("speed_goals").goals()
+    assert (ROOT / "bench" / "goals.md").read_text() == want, (
+        "bench/goals.md is out of date; run `python scripts/speed_goals.py`"
+    )
 
 
 def test_docs_tables_match_the_committed_benchmarks():

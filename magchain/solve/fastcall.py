@@ -8,11 +8,12 @@ evaluation on each call.
 A sparse output (a Hessian or Jacobian of a rod or a long chain, mostly zeros) is evaluated as its
 nonzeros and scattered into a dense array here: densifying it in the graph costs one instruction
 per zero entry, which made such graphs several times larger (too large to compile) and slower
-to interpret. The scatter goes through precomputed flat indices (a fifth of the cost of
-indexing by row and column: 5.8 against 27 µs for the validation chain's 54 × 54 Hessian).
+to interpret. The scatter goes through precomputed flat indices, several times faster than
+indexing by row and column (``bench/calls.md``, from ``scripts/bench_calls.py``).
 
 :class:`NamedCall` does the same for a Function called with keyword arguments, such as a QP
-solver (``ca.conic``): 23 against 275 µs per call of the planners' 5-variable QP.
+solver (``ca.conic``), a fraction of the cost of CasADi's keyword call for the planners' QP
+(``bench/calls.md``).
 """
 
 from __future__ import annotations

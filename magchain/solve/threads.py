@@ -10,9 +10,8 @@ machine the benchmarks ran on (a continuation step of the 20-sphere chain: 4 ms 
 solve runs and restores the previous limits when the last concurrent solve ends (a reference
 count, so that solves in several threads do not undo each other's limit). It uses
 ``threadpoolctl`` when it is installed and does nothing otherwise: the libraries it found at the
-first solve are set directly (``set_num_threads``), not through ``threadpool_limits``, which
-queries every library again on each entry (31 against 15 µs per entry, twice per continuation
-step).
+first solve are set directly (``set_num_threads``), not through threadpoolctl's ``limit``, which
+queries every library again on each entry (``bench/calls.md``, from ``scripts/bench_calls.py``).
 """
 
 from __future__ import annotations

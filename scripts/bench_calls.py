@@ -1,0 +1,223 @@
+"""What one call costs around the compiled functions: the Python side of a Newton step.
+
+    .venv/bin/python scripts/bench_calls.py        # about 20 s
+
+On the validation chain (``problems/validation_down.toml``, solved at ψ = 30° on the gimbal path
+of :func:`magchain.bench.loads.validation_path`), with its functions compiled, each row times
+one operation, ``--calls`` times per round, fastest of ``--rounds`` rounds, the variants of a row
+alternating in one process:
+
+- each compiled function through :class:`~magchain.solve.fastcall.DenseCall` against the bare
+  evaluation of its bound buffers (what the call adds: copying the arguments in, the outputs out);
+- the Hessian's nonzeros scattered into a dense array by flat indices against row and column
+  indices (the same array);
+- the planners' 5-variable QP through :class:`~magchain.solve.fastcall.NamedCall` against
+  CasADi's keyword call (the same solution);
+- the linear algebra of one Newton step and its stability test (the KKT factorization, the
+  null space of the active rows, the reduced Hessian's lowest eigenpair), one way only;
+- entering one-BLAS-thread solves (:func:`magchain.solve.threads.single_threaded_blas`) against
+  ``threadpoolctl``'s own limit of a controller found once (which queries every library again
+  on each entry).
+
+Writes ``bench/calls.md`` (``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from magchain.bench.loads import validation_path
+from magchain.models.factory import build_model
+from magchain.outputs import write_text
+from magchain.plan.blocks import qp_for
+from magchain.solve.methods import make_method
+from magchain.solve.stability import _lowest_eigenpair, active_set, null_space
+from magchain.solve.threads import single_threaded_blas
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = ROOT / "problems" / "validation_down.toml"
+
+
+def _per_call(variants: dict[str, object], calls: int, rounds: int) -> dict[str, float]:
+    """The fastest round's time per call in µs of each variant, the variants alternating."""
+    best = dict.fromkeys(variants, np.inf)
+    for _ in range(rounds):
+        for name, fn in variants.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / calls)
+    return {k: 1e6 * v for k, v in best.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=2000)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--out", default=str(ROOT / "bench" / "calls.md"))
+    args = ap.parse_args()
+    os.environ.setdefault("MAGCHAIN_COMPILE", "on")
+    path = validation_path(SCENE)
+    model = build_model(path.robot)
+    solver = make_method("newton", model)
+    p = path.params(30.0)
+    eq = solver.solve(p)
+    x, lam, one = eq.x, eq.lam_g, np.ones(1)
+    rows = []
+    calls = {
+        "kkt": (solver._kkt_call, (x, p, one, lam)),
+        "residual": (solver._residual_call, (x, p, lam)),
+        "shape": (solver._shape_call, (x, p)),
+        "constraints": (solver._constraints_call, (x, p)),
+        "objective": (solver._objective_call, (x, p)),
+    }
+    for name, (call, argv) in calls.items():
+        call(*argv)
+        trigger = call._local.bound[1]
+        t = _per_call(
+            {"call": lambda c=call, a=argv: c(*a), "bare": trigger}, args.calls, args.rounds
+        )
+        rows.append(
+            (
+                f"`{name}` function ({call.function.name()})",
+                "DenseCall",
+                t["call"],
+                "bare",
+                t["bare"],
+            )
+        )
+    # the step's own linear algebra at this equilibrium, as the solver calls it (one way only)
+    hess, jac, g = solver.kkt_at(x, p, lam)
+    idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
+    sym = solver.symmetry_generator(x, p)
+    a = jac[idx]
+    z = null_space(a, model.nx)
+    hz = np.asfortranarray(z.T @ (0.5 * (hess + hess.T)) @ z)
+    pieces = {
+        f"KKT matrix factorized ({model.nx + idx.size} rows, dense LU)": (
+            lambda: solver.factor_kkt(hess, jac, idx)
+        ),
+        f"null space of the {idx.size} active rows (QR)": lambda: null_space(a, model.nx),
+        f"lowest eigenpair of the reduced Hessian ({hz.shape[0]}×{hz.shape[0]})": (
+            lambda: _lowest_eigenpair(hz.copy(order="F"))
+        ),
+        "whole second-order test (null space, reduced Hessian, eigenpair)": (
+            lambda: solver.verdict(hess, jac, idx, sym, np.isin(np.arange(g.size), idx), False)
+        ),
+    }
+    with single_threaded_blas():  # as in a solve
+        t = _per_call(pieces, max(args.calls // 4, 50), args.rounds)
+    for name, us in t.items():
+        rows.append((name, "LAPACK through SciPy", us, "", float("nan")))
+    # the Hessian's scatter, both ways
+    f = solver._kkt_call.function
+    sp = f.sparsity_out(0)
+    r, c = (np.asarray(v, dtype=np.intp) for v in sp.get_triplet())
+    nr, nc = f.size_out(0)
+    flat = r * nc + c
+    vals = np.asarray(solver._kkt_call._local.bound[3][0][0])
+
+    def by_flat() -> np.ndarray:
+        out = np.zeros(nr * nc)
+        out[flat] = vals
+        return out.reshape(nr, nc)
+
+    def by_pairs() -> np.ndarray:
+        out = np.zeros((nr, nc))
+        out[r, c] = vals
+        return out
+
+    assert np.array_equal(by_flat(), by_pairs())
+    t = _per_call({"flat": by_flat, "pairs": by_pairs}, args.calls, args.rounds)
+    rows.append(
+        (
+            f"Hessian {nr}×{nc}, {sp.nnz()} nonzeros, scattered dense",
+            "flat indices",
+            t["flat"],
+            "row and column indices",
+            t["pairs"],
+        )
+    )
+    # the planners' QP, both ways
+    n = int(model.positions.shape[0])
+    qp = qp_for(n)
+    rng = np.random.default_rng(0)
+    jt = rng.normal(size=(3, 5))
+    rows_a = n + 3 * (n - 1)
+    qargs = {
+        "h": jt.T @ jt + 0.1 * np.eye(5),
+        "g": rng.normal(size=5),
+        "a": rng.normal(size=(rows_a, 5)),
+        "lba": np.full(rows_a, -2.0),
+        "uba": np.full(rows_a, 2.0),
+        "lbx": np.full(5, -0.3),
+        "ubx": np.full(5, 0.3),
+    }
+    same = np.array_equal(qp(**qargs)["x"], np.asarray(qp.function(**qargs)["x"]).ravel())
+    assert same
+    t = _per_call(
+        {"named": lambda: qp(**qargs), "casadi": lambda: qp.function(**qargs)},
+        max(args.calls // 10, 50),
+        args.rounds,
+    )
+    rows.append(
+        (
+            f"planners' QP (5 variables, {rows_a} rows, daqp)",
+            "NamedCall",
+            t["named"],
+            "CasADi keyword call",
+            t["casadi"],
+        )
+    )
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - optional dependency
+        ThreadpoolController = None
+    if ThreadpoolController is not None:
+        controller = ThreadpoolController()  # found once, as magchain does
+
+        def ours() -> None:
+            with single_threaded_blas():
+                pass
+
+        def theirs() -> None:
+            with controller.limit(limits=1, user_api="blas"):
+                pass
+
+        t = _per_call({"ours": ours, "theirs": theirs}, max(args.calls // 4, 50), args.rounds)
+        rows.append(
+            (
+                "one BLAS thread, entered and left",
+                "single_threaded_blas",
+                t["ours"],
+                "ThreadpoolController.limit",
+                t["theirs"],
+            )
+        )
+    lines = [
+        "| operation | as magchain does it | µs per call | against | µs per call |",
+        "|---|---|---:|---|---:|",
+    ]
+    for op, a, ta, b, tb in rows:
+        other = f"{tb:.1f}" if np.isfinite(tb) else "—"
+        lines.append(f"| {op} | {a} | {ta:.1f} | {b or '—'} | {other} |")
+    lines += [
+        "",
+        f"Measured by `scripts/bench_calls.py` on {os.cpu_count()} cores (1-minute load average "
+        f"{os.getloadavg()[0]:.1f} at the end): the validation chain's functions compiled; "
+        f"fastest of {args.rounds} rounds, the two variants of a row alternating. *bare*: the "
+        "compiled evaluation alone, on arguments already in its buffers.",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    write_text(args.out, text)
+
+
+if __name__ == "__main__":
+    main()
