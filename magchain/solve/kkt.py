@@ -23,10 +23,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 import scipy.sparse
-import scipy.sparse.linalg
 from numpy.typing import NDArray
 from scipy.linalg import lapack
-from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .stability import (
     CERTIFY_PENALTIES,
@@ -84,11 +82,13 @@ def kkt_factor(
     several times faster than the dense LU (``bench/kkt.md``, from ``scripts/bench_kkt.py``).
     """
     if sparse_hessian(hess):
+        from scipy.sparse.linalg import splu  # long sparse models only: 15 ms to import
+
         h = scipy.sparse.csc_array(hess)
         rows = scipy.sparse.csc_array(a)
         k_s = scipy.sparse.block_array([[h, rows.T], [rows, None]], format="csc")
         try:
-            lu_s = scipy.sparse.linalg.splu(k_s)
+            lu_s = splu(k_s)
         except RuntimeError:  # "Factor is exactly singular"
             return None
         return None if _singular(lu_s.U.diagonal()) else lu_s.solve
@@ -367,6 +367,8 @@ def _ordering(
     """The reverse Cuthill–McKee ordering of the symmetrized pattern (``rows``, ``cols``) of an
     n × n matrix, and its inverse (the new place of each row)."""
     pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    from scipy.sparse.csgraph import reverse_cuthill_mckee  # only where a band may pay
+
     perm = reverse_cuthill_mckee(pattern + pattern.T, symmetric_mode=True)
     inv = np.empty(n, dtype=np.intp)
     inv[perm] = np.arange(n)

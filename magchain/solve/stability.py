@@ -36,7 +36,6 @@ import scipy.linalg
 import scipy.sparse
 from numpy.typing import NDArray
 from scipy.linalg import lapack
-from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 __all__ = [
     "CERTIFY_MIN_NX",
@@ -148,6 +147,8 @@ def _positive_definite(m: scipy.sparse.csr_array) -> bool:
     a reverse Cuthill–McKee ordering, when that makes it narrow (``kN`` rungs of long chains),
     else dense."""
     nx = m.shape[0]
+    from scipy.sparse.csgraph import reverse_cuthill_mckee  # long sparse models only
+
     perm = reverse_cuthill_mckee(m, symmetric_mode=True)
     coo = m[perm][:, perm].tocoo()
     upper = coo.row <= coo.col
