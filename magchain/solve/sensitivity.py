@@ -27,14 +27,13 @@ a fold (smallest reduced eigenvalue → 0) they grow without bound, which is wha
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from ..models.base import SymbolicModel
 from .codegen import compiled_by_policy, newton_functions
@@ -212,14 +211,14 @@ class KKTSensitivity:
         rhs = -np.vstack([lxp, gp[active]])
         factor: Any
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
-                lu = scipy.linalg.lu_factor(kkt, check_finite=False)
-                sol = scipy.linalg.lu_solve(lu, rhs, check_finite=False)
+            # LAPACK's LU straight (what scipy.linalg.lu_factor and lu_solve call, without
+            # their wrappers' checks): a zero pivot (info > 0) is a singular matrix
+            lu = _getrf(kkt)
+            sol = _getrs(lu, rhs)
             if not np.all(np.isfinite(sol)):
                 raise np.linalg.LinAlgError("non-finite solution")
             regular, factor = True, ("lu", lu, active)
-        except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning, ValueError):
+        except np.linalg.LinAlgError:
             sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
             regular, factor = False, ("lstsq", kkt, active)
         dx = sol[:nx]
@@ -264,7 +263,7 @@ class KKTSensitivity:
         nx = x.shape[0]
         rhs = -np.concatenate([big2[:nx], big2[nx:][active]])
         if kind == "lu":
-            sol = scipy.linalg.lu_solve(mat, rhs, check_finite=False)
+            sol = _getrs(mat, rhs)
         else:
             sol = np.linalg.lstsq(mat, rhs, rcond=None)[0]
         dx2 = sol[:nx]
@@ -273,3 +272,21 @@ class KKTSensitivity:
             dtip2=tip2 + tip_x @ dx2,
             dpositions2=(pos2 + pos_x @ dx2).reshape(self._n, 3),
         )
+
+
+def _getrf(a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+    """The LU factorization (lu, piv) of ``a``; ``LinAlgError`` for a zero pivot."""
+    lu, piv, info = lapack.dgetrf(a)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (getrf info {info})")
+    return lu, piv
+
+
+def _getrs(
+    lu: tuple[NDArray[np.float64], NDArray[np.int32]], b: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The solution of A x = ``b`` from A's factorization ``lu`` (:func:`_getrf`)."""
+    x, info = lapack.dgetrs(lu[0], lu[1], b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"getrs info {info}")
+    return x
