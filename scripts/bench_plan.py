@@ -19,6 +19,9 @@ trajectories are planned ``--passes`` times (default 3), the methods taking turn
 method's fastest pass is reported.
 
 Writes ``bench/plan.json`` (every number) and ``bench/plan.md`` (the table in docs/planning.md).
+``--step-fallback on --out bench/plan_step_fallback`` runs the planners with
+``PlanOptions(step_fallback=True)`` (IPOPT for a path step Newton gives up on) instead, for the
+comparison in docs/planning.md.
 Times depend on the machine's load: the script prints the load average it started with.
 """
 
@@ -134,6 +137,12 @@ def main() -> None:
     ap.add_argument("--trajectory", type=int, default=40, help="points of the trajectory")
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument(
+        "--step-fallback",
+        choices=("on", "off"),
+        default="off",
+        help="PlanOptions.step_fallback: IPOPT for a path step Newton gives up on (default off)",
+    )
+    ap.add_argument(
         "--passes",
         type=int,
         default=3,
@@ -148,6 +157,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     os.environ[COMPILE_ENV] = args.compile
+    extra = {"step_fallback": args.step_fallback == "on"}
     load = os.getloadavg()[0]
     print(f"load average at start: {load:.2f} on {os.cpu_count()} cores")
 
@@ -159,8 +169,8 @@ def main() -> None:
     build_forward = time.perf_counter() - t0
     t0 = time.perf_counter()
     planners = {
-        "outer": Planner(solver, scene.base, env, cons, PlanOptions(method="outer")),
-        "kkt": Planner(solver, scene.base, env, cons, PlanOptions(method="kkt")),
+        "outer": Planner(solver, scene.base, env, cons, PlanOptions("outer", **extra)),
+        "kkt": Planner(solver, scene.base, env, cons, PlanOptions("kkt", **extra)),
     }
     build_sens = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -222,6 +232,7 @@ def main() -> None:
                 out["methods"][name]["trajectory"] = traj
             print(f"{name}: trajectory, pass {k + 1}: {traj}")
     out["trajectory_passes"] = max(args.passes, 1)
+    out["step_fallback"] = extra["step_fallback"]
 
     write_json(f"{args.out}.json", out)
     write_text(f"{args.out}.md", table(out))
@@ -233,7 +244,9 @@ def table(out: dict) -> str:
     lines = [
         f"Validation chain + N52 magnet (`{out['scene']}`); load average {m['load_average']:.1f} "
         f"on {m['cores']} cores at the start of the run. Forward solver functions: "
-        f"{out['codegen']['dipole']}. Trajectories: the fastest of "
+        f"{out['codegen']['dipole']}; path steps Newton gives up on: "
+        f"{'solved by IPOPT' if out.get('step_fallback', True) else 'refused'}. "
+        "Trajectories: the fastest of "
         f"{out.get('trajectory_passes', 1)} passes, the methods taking turns.",
         "",
         "| method | targets reached (cold) | without repair | cold plan median / worst (ms) "

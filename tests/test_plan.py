@@ -165,6 +165,24 @@ def test_a_state_takes_the_verdict_of_the_solve_that_found_it_bit_for_bit(
     assert planner.solver.kept_verdict(eq.x, st.p, eq.lam_g, sym) is None
 
 
+@pytest.mark.parametrize("fallback", [True, False])
+def test_a_path_step_newton_gives_up_on_goes_to_ipopt_only_with_step_fallback(
+    scene, solver, start, monkeypatch, fallback
+):
+    planner = _planner(scene, solver, step_fallback=fallback)
+    warm = planner._warm
+    ipopt = []
+    own = type(warm)._nlpsol_call
+    monkeypatch.setattr(warm, "_own_solve", lambda *a, **k: (None, {"fallback": "forced"}))
+    monkeypatch.setattr(warm, "_nlpsol_call", lambda *a, **k: ipopt.append(1) or own(warm, *a, **k))
+    pose = Pose(start.pose.position + np.array([0.0, 0.002, 0.0]), start.pose.direction)
+    new, why, dev = planner._step(start, pose)
+    if fallback:  # IPOPT solves the step from the prediction: a small move, accepted
+        assert ipopt and new is not None and why == ""
+    else:  # refused as not continuous, no IPOPT
+        assert not ipopt and new is None and "Own_Solve_Gave_Up" in why and dev == np.inf
+
+
 def test_tip_derivatives_match_finite_differences(planner, start):
     """d(tip)/d(magnet centre, moment) by the implicit function theorem against central
     differences of warm-started forward solves, at the start and at a strongly bent shape."""

@@ -136,7 +136,9 @@ class PlannerBase:
             bend = float(np.max(np.linalg.norm(second, axis=1))) / self.model.length_scale
             if bend > self.options.jump_tol:  # beyond the predictor's reach: do not solve
                 return None, f"the predicted shape curves {bend:.2g} sphere diameters", 2 * bend
-        eq = self._warm.solve(p, x_pred, lam_pred, stability=False, escape=False)
+        eq = self._warm.solve(
+            p, x_pred, lam_pred, stability=False, escape=False, fallback=self.options.step_fallback
+        )
         self._solves += 1
         if not eq.success:
             return None, f"forward solve failed ({eq.status})", np.inf

@@ -141,6 +141,13 @@ class PlanOptions:
         minimum-norm in the pose directions that do not move the tip, so the pose is already
         near the start (on the benchmark's targets 6 such iterations shorten the pose change
         by about 9 % for 40 % more time).
+    step_fallback : bool
+        A path step whose forward solve Newton's method gives up on from the prediction (its
+        step too long, no convergence) is refused as not continuous, as a jump from the
+        prediction is (False, the default: the outer iteration shrinks its trust radius, a walk
+        halves its step); True: it is solved by IPOPT, warm-started at the prediction. Such
+        IPOPT solves were most of the slowest cold plans' time for the same targets reached:
+        ``bench/plan.md`` (False) against ``bench/plan_step_fallback.md`` (True).
     """
 
     method: str = DEFAULT_METHOD
@@ -158,6 +165,7 @@ class PlanOptions:
     geodesic: bool = True
     restarts: int = 4
     nearest_iter: int = 0
+    step_fallback: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in PLAN_METHODS:
