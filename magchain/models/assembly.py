@@ -89,14 +89,20 @@ def family_values(fam: Family, blocks: ca.SX, shared: ca.SX) -> ca.SX:
     return mapped(*args, fam._inst(), shared).T
 
 
-def _kernel_hessian(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]:
-    """The structural nonzeros of the lower triangle of the kernel's Hessian in its blocks, as a
-    Function of the kernel's inputs, with their (row, column) in the stacked local blocks."""
+def _kernel_symbols(kernel: ca.Function) -> tuple[list[ca.SX], ca.SX, ca.SX, ca.SX]:
+    """Symbols for the kernel's inputs, (its blocks, the per-instance numbers, the shared
+    parameters), and the kernel's value at them: what its derivatives are taken of."""
     k = kernel.n_in() - 2
     local = [ca.SX.sym(f"z{c}", kernel.size_in(c)) for c in range(k)]
     inst = ca.SX.sym("inst", kernel.size_in(k))
     shared = ca.SX.sym("shared", kernel.size_in(k + 1))
-    value = kernel(*local, inst, shared)
+    return local, inst, shared, kernel(*local, inst, shared)
+
+
+def _kernel_hessian(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]:
+    """The structural nonzeros of the lower triangle of the kernel's Hessian in its blocks, as a
+    Function of the kernel's inputs, with their (row, column) in the stacked local blocks."""
+    local, inst, shared, value = _kernel_symbols(kernel)
     hess = ca.tril(ca.hessian(value, ca.vertcat(*local))[0])  # the upper half is its mirror
     rows, cols = hess.sparsity().get_triplet()
     nz = ca.vertcat(*hess.nonzeros()) if hess.nnz() else ca.SX(0, 1)
@@ -186,11 +192,8 @@ def lagrangian_hessian_function(
 def _kernel_gradient(kernel: ca.Function) -> ca.Function:
     """The kernel's gradient in its stacked local blocks with its structural sparsity (the
     entries it depends on), a Function of the kernel's inputs."""
-    k = kernel.n_in() - 2
-    local = [ca.SX.sym(f"z{c}", kernel.size_in(c)) for c in range(k)]
-    inst = ca.SX.sym("inst", kernel.size_in(k))
-    shared = ca.SX.sym("shared", kernel.size_in(k + 1))
-    grad = ca.jacobian(kernel(*local, inst, shared), ca.vertcat(*local)).T
+    local, inst, shared, value = _kernel_symbols(kernel)
+    grad = ca.jacobian(value, ca.vertcat(*local)).T
     return ca.Function(kernel.name() + "_grad", [*local, inst, shared], [grad])
 
 
