@@ -129,14 +129,17 @@ class NamedCall:
     def __init__(self, function: ca.Function) -> None:
         self.function = function
         self._names = {name: i for i, name in enumerate(function.name_in())}
+        n = range(function.n_in())
+        self._sizes = [int(function.numel_in(i)) for i in n]
+        self._defaults = [float(function.default_in(i)) for i in n]
         self._local = threading.local()
 
     def _bind(self) -> tuple:
         f = self.function
         buf, trigger = f.buffer()
         args = []
-        for i in range(f.n_in()):
-            a = np.full(int(f.numel_in(i)), float(f.default_in(i)))
+        for i, (size, default) in enumerate(zip(self._sizes, self._defaults, strict=True)):
+            a = np.full(size, default)
             buf.set_arg(i, memoryview(a))
             args.append(a)
         outs = {}
@@ -158,15 +161,15 @@ class NamedCall:
             if i is None:
                 raise TypeError(f"{f.name()} has no input {name!r}")
             a = np.asarray(value, dtype=float).ravel(order="F")
-            if a.shape[0] != f.numel_in(i):
-                raise ValueError(f"{f.name()}: {name} of size {a.shape[0]}, not {f.numel_in(i)}")
+            if a.shape[0] != self._sizes[i]:
+                raise ValueError(f"{f.name()}: {name} of size {a.shape[0]}, not {self._sizes[i]}")
             values[i] = a
         bound = getattr(self._local, "bound", None) or self._bind()
         _, trigger, bufs, outs, given = bound
         for i, a in values.items():
             bufs[i][:] = a
         for i in given - values.keys():  # given last time, not now: back to the default
-            bufs[i][:] = float(f.default_in(i))
+            bufs[i][:] = self._defaults[i]
         given.clear()
         given.update(values)
         trigger()

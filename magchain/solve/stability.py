@@ -270,9 +270,10 @@ def reduced_hessian(
         test runs.
     """
     nx = hess.shape[0]
-    with_symmetry = symmetry is not None and np.linalg.norm(symmetry) > 1e-9
+    norm = 0.0 if symmetry is None else float(np.linalg.norm(symmetry))
+    with_symmetry = norm > 1e-9
     if with_symmetry:
-        a = np.vstack([a, symmetry / np.linalg.norm(symmetry)])
+        a = np.vstack([a, symmetry / norm])
     act = np.zeros(0, dtype=bool) if active is None else active
     if certify and nx >= CERTIFY_MIN_NX:
         proved = None if band is None or with_symmetry else band()

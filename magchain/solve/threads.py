@@ -46,8 +46,8 @@ def single_threaded_blas() -> Iterator[None]:
             if _state["blas"] is None:
                 found = ThreadpoolController().lib_controllers
                 _state["blas"] = [lib for lib in found if lib.user_api == "blas"]
-            restore = [(lib, lib.get_num_threads()) for lib in _state["blas"]]
-            _state["restore"] = [(lib, n) for lib, n in restore if n != 1]
+            counts = ((lib, lib.get_num_threads()) for lib in _state["blas"])
+            _state["restore"] = [(lib, n) for lib, n in counts if n != 1]
             for lib, _ in _state["restore"]:
                 lib.set_num_threads(1)
         _state["depth"] += 1
