@@ -138,10 +138,12 @@ def test_ctrl_c_stops_workspace(tmp_path, workers):
 
 def test_ctrl_c_stops_solve(tmp_path):
     scene = tmp_path / "turning.toml"
-    scene.write_text(rotating_field_scene(900))
+    # 5000 steps: a solve long past the interrupt (900 took 3 s in all, start-up included)
+    scene.write_text(rotating_field_scene(5000))
     out = tmp_path / "out.json"
     out.write_text(OLD)
-    code, err, _, children = _interrupt(tmp_path, "solve", str(scene), "--out", str(out))
+    argv = ("solve", str(scene), "--large", "--out", str(out))
+    code, err, _, children = _interrupt(tmp_path, *argv)
     _check_left(tmp_path, out, err, code, children)
 
 
