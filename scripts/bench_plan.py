@@ -21,7 +21,9 @@ method's fastest pass is reported.
 Writes ``bench/plan.json`` (every number) and ``bench/plan.md`` (the table in docs/planning.md).
 ``--step-fallback on --out bench/plan_step_fallback`` runs the planners with
 ``PlanOptions(step_fallback=True)`` (IPOPT for a path step Newton gives up on) instead, for the
-comparison in docs/planning.md.
+comparison in docs/planning.md; ``--carry-defect off --out bench/plan_aim_target`` the
+exact-field planner with ``PlanOptions(carry_defect=False)`` (its first aim the target itself,
+not the target less the start's defect).
 Times depend on the machine's load: the script prints the load average it started with.
 """
 
@@ -143,6 +145,13 @@ def main() -> None:
         help="PlanOptions.step_fallback: IPOPT for a path step Newton gives up on (default off)",
     )
     ap.add_argument(
+        "--carry-defect",
+        choices=("on", "off"),
+        default="on",
+        help="PlanOptions.carry_defect: the exact-field planner's first aim is the target less "
+        "the start's defect (default on)",
+    )
+    ap.add_argument(
         "--passes",
         type=int,
         default=3,
@@ -157,7 +166,10 @@ def main() -> None:
     )
     args = ap.parse_args()
     os.environ[COMPILE_ENV] = args.compile
-    extra = {"step_fallback": args.step_fallback == "on"}
+    extra = {
+        "step_fallback": args.step_fallback == "on",
+        "carry_defect": args.carry_defect == "on",
+    }
     load = os.getloadavg()[0]
     print(f"load average at start: {load:.2f} on {os.cpu_count()} cores")
 
@@ -233,10 +245,17 @@ def main() -> None:
             print(f"{name}: trajectory, pass {k + 1}: {traj}")
     out["trajectory_passes"] = max(args.passes, 1)
     out["step_fallback"] = extra["step_fallback"]
+    out["carry_defect"] = extra["carry_defect"]
 
     write_json(f"{args.out}.json", out)
     write_text(f"{args.out}.md", table(out))
     print(table(out))
+
+
+def _first_aim(out: dict) -> str:
+    if out.get("carry_defect", False):
+        return "the target less the start pose's defect, exact less dipole tip"
+    return "the target"
 
 
 def table(out: dict) -> str:
@@ -276,7 +295,8 @@ def table(out: dict) -> str:
         "Iterations: outer steps (method outer), IPOPT iterations of the NLP plus outer steps "
         'of a repair (method kkt). *outer, exact field* (what `fidelity = "auto"` runs, the '
         "shipped scene's setting): outer plans on the dipole model, each realized on the exact "
-        "cylinder field and its aim corrected until the exact-field tip is within 0.1 mm; its "
+        "cylinder field and its aim corrected until the exact-field tip is within 0.1 mm (the "
+        f"first aim: {_first_aim(out)}); its "
         "targets are the exact-field tips of the same magnet paths (those that stay stable), "
         f"{out['methods']['outer, exact field']['cold']['count']} cold and "
         f"{out['methods']['outer, exact field']['trajectory']['count']} on the circle; "

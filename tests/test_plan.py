@@ -524,6 +524,33 @@ def test_exact_field_round_trips(scene, planner, start, exact_planner):
         assert dist.min() >= planner.constraints.min_distance - 1e-4
 
 
+def test_exact_field_trajectory_aims_off_by_the_defect_it_carries(scene, solver, exact_planner):
+    """Along the shipped circle each exact-field plan aims its dipole plan at the target less
+    the defect (exact less dipole tip) its start pose ended with: every point reached within
+    the tolerance either way, with fewer aim corrections than aiming at the target itself,
+    and a plan that needed none lands its dipole tip on that shifted aim."""
+    from magchain.plan.exact import ExactFieldPlanner
+    from magchain.targets import read_targets
+
+    targets = read_targets(SCENE.parent / "plan_circle.csv")
+    tol = scene.plan.tolerance
+    plain = ExactFieldPlanner(_planner(scene, solver, carry_defect=False), exact_planner.exact)
+    start = exact_planner.start_state()
+    carried = exact_planner.plan_trajectory(targets, start)
+    aimed = plain.plan_trajectory(targets, start)
+    for res in carried + aimed:
+        assert res.status == "reached" and res.tip_error <= tol, res.message
+    assert sum(r.corrections for r in carried) < sum(r.corrections for r in aimed)
+    starts = [start] + [r.state for r in carried[:-1]]
+    uncorrected = 0
+    for res, st, target in zip(carried, starts, targets, strict=True):
+        if res.corrections == 0:
+            aim = target - (st.exact.tip - st.planning.eq.tip)
+            assert np.linalg.norm(res.planned_tip - aim) <= tol
+            uncorrected += 1
+    assert uncorrected >= len(targets) // 2
+
+
 def test_cli_plan_model_fidelity(capsys, tmp_path):
     """``[model] fidelity``: auto plans for the exact field and says so; a rung planning does
     not support is bad input naming the key."""

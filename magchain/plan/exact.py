@@ -7,7 +7,10 @@ field (rung ``exact``) does not. Near a large magnet the dipole model is off by 
 reach), so a plan on the dipole model alone is not reached in reality. :class:`ExactFieldPlanner`
 closes the gap by *defect correction*:
 
-1. plan the pose for an aim point a₀ = target on the dipole model, from the starting pose;
+1. plan the pose for an aim point a₀ = target − d₀ on the dipole model, from the starting pose,
+   where d₀ is the start pose's *defect*, its exact-field tip less its dipole tip (along a
+   trajectory: the correction the previous point ended with; ``PlanOptions.carry_defect``,
+   default True; False aims at the target, a₀ = target);
 2. realize it on the exact field: move the magnet along the planned path of poses (at most
    :data:`MAX_LEGS` legs of it) and solve each pose's exact-field equilibrium from the previous
    one (continuation, which subdivides a leg that moves the shape too far);
@@ -128,6 +131,9 @@ class ExactFieldPlanner:
         start = start or self.start_state()
         tol = self.constraints.tolerance
         aim = target.copy()
+        defect = start.exact.tip - start.planning.eq.tip  # where the start pose ended
+        if self.options.carry_defect and start.exact.stable and np.all(np.isfinite(defect)):
+            aim -= defect  # (not from an unstable shape, which is on no branch to follow)
         best: tuple[float, TargetPlan, Equilibrium, bool, float] | None = None
         solves = corrections = 0
         last: tuple[Equilibrium, Pose] | None = None

@@ -148,6 +148,13 @@ class PlanOptions:
         halves its step); True: it is solved by IPOPT, warm-started at the prediction. Such
         IPOPT solves were most of the slowest cold plans' time for the same targets reached:
         ``bench/plan.md`` (False) against ``bench/plan_step_fallback.md`` (True).
+    carry_defect : bool
+        The exact-field planner (:mod:`magchain.plan.exact`) aims its first dipole plan at
+        the target less the defect of its start (the exact-field tip less the dipole tip at
+        the start pose: the correction the previous plan ended with) when True (the default),
+        at the target itself when False (or when the start's exact-field shape is not
+        stable). Along a trajectory the defect changes little from one point to the next, so
+        most points need no further correction.
     """
 
     method: str = DEFAULT_METHOD
@@ -166,6 +173,7 @@ class PlanOptions:
     restarts: int = 4
     nearest_iter: int = 0
     step_fallback: bool = False
+    carry_defect: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in PLAN_METHODS:
