@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import scipy.constants
 
 from magchain.physics.dipole import MU_0
@@ -37,6 +39,25 @@ def test_solving_a_scene_without_magnet_loads_neither(tmp_path):
     code = f"from magchain.cli import main\nassert main({args!r}) == 0"
     assert _loaded_after(code) == []
     assert out.exists()
+
+
+def test_the_exact_field_needs_no_magpylib_unless_asked_for(tmp_path, monkeypatch):
+    """A magnet scene whose model picks the exact cylinder field (``fidelity = "auto"``) is
+    solved without magpylib; with ``MAGCHAIN_FIELD=magpylib`` magpylib evaluates the same
+    closed form, and the shapes agree within 1e-9 m."""
+    scene = ROOT / "problems" / "validation_down.toml"
+    shapes = []
+    for backend in ("magchain", "magpylib"):
+        monkeypatch.setenv("MAGCHAIN_FIELD", backend)
+        out = tmp_path / f"{backend}.json"
+        args = ["solve", str(scene), "--out", str(out)]
+        code = f"from magchain.cli import main\nassert main({args!r}) == 0"
+        loaded = _loaded_after(code, ("magpylib",))
+        assert loaded == ([] if backend == "magchain" else ["magpylib"])
+        data = json.loads(out.read_text())
+        assert data["model"]["name"] == "exact"
+        shapes.append(np.array([s["positions"] for s in data["steps"]]))
+    np.testing.assert_allclose(shapes[0], shapes[1], rtol=0, atol=1e-9)
 
 
 def test_solving_loads_neither_the_planners_nor_the_workspace_study(tmp_path):

@@ -28,8 +28,10 @@ from magchain.physics.cylinder import (
     cylinder_field_and_gradient,
     dipole_error,
     dipole_field_and_gradient,
+    unit_axial_field,
 )
 from magchain.physics.dipole import cylinder_moment, dipole_field
+from magchain.physics.elliptic import cel
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
 from magchain.scenes.ladder import exact_sampler, rung_solver
@@ -93,6 +95,57 @@ def test_cylinder_field_pose_matches_magpylib_object(rng):
     )
     ours = cylinder_field(pts, D_MAG, L_MAG, BR_MAG, centre, axis)
     np.testing.assert_allclose(ours, magnet.getB(pts), rtol=1e-10, atol=1e-14)
+
+
+def test_both_backends_of_the_closed_form_agree_to_round_off(rng, monkeypatch):
+    """magchain's own evaluation of the closed form against magpylib's kernel: inside the
+    magnet, on its axis, on the cylinder through its rim and in its end planes included."""
+    from magpylib.core import magnet_cylinder_axial_Bfield
+
+    n = 4000
+    z0 = np.full(n, L_MAG / D_MAG)  # half length in radii
+    r = np.abs(rng.normal(size=n)) * 3.0
+    z = rng.normal(size=n) * 2.0
+    r[:200] = 0.0
+    r[200:400] = 1.0
+    z[400:600] = z0[0] * rng.choice([-1.0, 1.0], 200)
+    z[200:600] = np.where(np.abs(np.abs(z[200:600]) - z0[0]) < 1e-3, z[200:600] + 0.01, z[200:600])
+    b_r, b_z = unit_axial_field(z0, r, z)
+    ref = magnet_cylinder_axial_Bfield(z0, r, z)
+    scale = np.hypot(ref[0], ref[2])
+    np.testing.assert_allclose(b_r, ref[0], rtol=0, atol=1e-13 * scale.max())
+    assert np.max(np.hypot(b_r - ref[0], b_z - ref[2]) / scale) < 1e-12
+    pts = 0.1 * rng.normal(size=(30, 3))
+    ours = cylinder_field(pts, D_MAG, L_MAG, BR_MAG, (0, 0, 0), (0.6, 0.0, 0.8))
+    monkeypatch.setenv("MAGCHAIN_FIELD", "magpylib")
+    theirs = cylinder_field(pts, D_MAG, L_MAG, BR_MAG, (0, 0, 0), (0.6, 0.0, 0.8))
+    assert not np.array_equal(ours, theirs)  # the environment did switch the backend
+    np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-16)
+
+
+def test_bulirsch_cel_against_closed_forms_and_carlson():
+    """cel against K and E (SciPy), and for p < 0 (a principal value) against Carlson's forms:
+    cel(kc, p, a, b) = a R_F(0, kc², 1) + (b − p a)/3 R_J(0, kc², 1, p)."""
+    from scipy.special import ellipe, ellipk, elliprf, elliprj
+
+    m = np.linspace(0.0, 0.999999, 60)
+    kc = np.sqrt(1.0 - m)
+    np.testing.assert_allclose(cel(kc, 1.0, 1.0, 1.0), ellipk(m), rtol=1e-14)
+    np.testing.assert_allclose(cel(kc, 1.0, 1.0, kc**2), ellipe(m), rtol=1e-14)
+    p = np.linspace(-2.0, 3.0, 60)
+    p = p[p != 0.0]
+    kc = np.full(p.shape, 0.3)
+    ref = elliprf(0.0, kc**2, 1.0) + (0.5 - p) / 3.0 * elliprj(0.0, kc**2, 1.0, p)
+    np.testing.assert_allclose(cel(kc, p, 1.0, 0.5), ref, rtol=1e-12)
+    assert np.isnan(cel(0.0, 1.0, 1.0, 1.0))  # diverges at kc = 0
+
+
+def test_an_unknown_field_backend_is_bad_input(monkeypatch):
+    monkeypatch.setenv("MAGCHAIN_FIELD", "comsol")
+    with pytest.raises(InputError, match="MAGCHAIN_FIELD"):
+        exact_sampler((D_MAG, L_MAG))
+    with pytest.raises(InputError, match="MAGCHAIN_FIELD"):
+        cylinder_field([[0.1, 0.0, 0.0]], D_MAG, L_MAG, BR_MAG, (0, 0, 0), (0, 0, 1))
 
 
 def test_cylinder_tends_to_its_dipole_far_away_as_one_over_r_squared():

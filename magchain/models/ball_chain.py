@@ -31,9 +31,10 @@ token         meaning
 ``kN``        sphere–sphere interactions only between spheres at most N places apart, and the
               non-interpenetration constraints only up to max(N, 2) places apart (checked for
               every pair after the solve): a banded problem instead of a dense one.
-``exact``     the external magnet's exact cylinder field (magpylib): the dipole field plus, at each
-              sphere, an affine correction c + G·p re-sampled from the exact field and gradient at
-              the current shape until the shape stops moving (see :mod:`magchain.scenes.ladder`).
+``exact``     the external magnet's exact cylinder field (a closed form): the dipole field plus,
+              at each sphere, an affine correction c + G·p re-sampled from the exact field and
+              gradient at the current shape until the shape stops moving (see
+              :mod:`magchain.scenes.ladder`).
 ``dipole``    the magnet as a point dipole at its centre (the default, paper eq. (2)).
 ``uniform``   the magnet's exact field at the base, taken as uniform over the chain.
 ``gradient``  the magnet's exact field and gradient at the base: a field linear in position.

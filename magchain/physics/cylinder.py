@@ -1,10 +1,17 @@
 """The exact field of an axially magnetized cylinder magnet, and how far the point dipole is off.
 
-The field is magpylib's closed form (Derby 2010, ``magpylib.core.magnet_cylinder_axial_Bfield``,
-the kernel behind ``magpylib.magnet.Cylinder`` with its polarization J = Br along the axis),
-evaluated in the magnet's cylindrical frame and rotated back, vectorized over observers. Its
-gradient is a central difference of the closed form (step :data:`GRADIENT_STEP` radii; the
-truncation and round-off errors are both below 1e-9 of the gradient a few radii away).
+The field is the closed form of Derby and Olbert (Am. J. Phys. 78, 229, 2010) in Bulirsch's
+complete elliptic integrals (:func:`magchain.physics.elliptic.cel`), evaluated in the magnet's
+cylindrical frame and rotated back, vectorized over observers: the same formula as magpylib's
+``magpylib.core.magnet_cylinder_axial_Bfield`` (the kernel of ``magpylib.magnet.Cylinder`` with
+its polarization J = Br along the axis), against which the tests check it. magchain evaluates
+it itself (all four integrals in one vectorized pass) because a solve on the exact field samples
+it several times per step: on the validation chain's 70 observers of a gradient it takes less
+time than magpylib's kernel, and needs no import of magpylib (``bench/field.md``, from
+``scripts/bench_field.py``). ``$MAGCHAIN_FIELD=magpylib`` (or
+``backend="magpylib"``) evaluates magpylib's kernel instead. The gradient is a central
+difference of the closed form (step :data:`GRADIENT_STEP` radii; the truncation and round-off
+errors are both below 1e-9 of the gradient a few radii away).
 
 The paper (Sec. II, after Petruska 2013) models the magnet as a point dipole "with an error less
 than 2 % when every sphere is farther than D from its centre". :func:`dipole_error` measures that
@@ -17,13 +24,19 @@ thresholds at which magchain warns that a solve used the dipole model where it i
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import InputError
 from .dipole import KM, cylinder_moment, cylinder_remanence, dipole_field
+from .elliptic import cel
 
 __all__ = [
     "DIPOLE_ERROR_LIMIT",
+    "FIELD_BACKENDS",
+    "FIELD_ENV",
     "GRADIENT_STEP",
     "NEAR_FACTOR",
     "cylinder_field",
@@ -31,6 +44,8 @@ __all__ = [
     "cylinder_remanence",
     "dipole_error",
     "dipole_field_and_gradient",
+    "field_backend",
+    "unit_axial_field",
 ]
 
 GRADIENT_STEP = 1e-5
@@ -39,6 +54,54 @@ NEAR_FACTOR = 1.0
 """A sphere closer than this many magnet diameters to the magnet centre triggers a warning."""
 DIPOLE_ERROR_LIMIT = 0.02
 """Relative error of the dipole model (paper: 2 %) above which a solve warns."""
+FIELD_ENV = "MAGCHAIN_FIELD"
+"""The environment variable naming the default backend of :func:`cylinder_field`."""
+FIELD_BACKENDS = ("magchain", "magpylib")
+"""Who evaluates the closed form: magchain's own (:func:`unit_axial_field`) or magpylib's."""
+
+
+def field_backend(backend: str | None = None) -> str:
+    """``backend``, or ``$MAGCHAIN_FIELD`` when None (default ``"magchain"``).
+
+    Raises
+    ------
+    InputError
+        A name not in :data:`FIELD_BACKENDS` (key ``MAGCHAIN_FIELD``).
+    """
+    if backend is None:
+        backend = os.environ.get(FIELD_ENV, "").strip().lower() or FIELD_BACKENDS[0]
+    if backend not in FIELD_BACKENDS:
+        raise InputError(
+            FIELD_ENV, f"must be one of {', '.join(FIELD_BACKENDS)}; instead received {backend!r}"
+        )
+    return backend
+
+
+def unit_axial_field(
+    z0: NDArray[np.float64], r: NDArray[np.float64], z: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Radial and axial flux density (B_r, B_z) of a cylinder of unit radius and unit axial
+    polarization (1 T), centred at the origin, at observers (r, z) in radii; ``z0`` is the
+    half length in radii (Derby and Olbert 2010, module doc; NaN on the edge circles
+    r = 1, z = ±z0, where the field diverges)."""
+    zp, zm = z + z0, z - z0
+    dp, dm = 1.0 + r, 1.0 - r
+    sq_p = np.sqrt(zp * zp + dp * dp)
+    sq_m = np.sqrt(zm * zm + dp * dp)
+    k_p = np.sqrt((zp * zp + dm * dm) / (zp * zp + dp * dp))
+    k_m = np.sqrt((zm * zm + dm * dm) / (zm * zm + dp * dp))
+    gamma = dm / dp
+    one = np.ones_like(gamma)
+    # the four integrals in one pass: radial (p = 1, s = −1) and axial (p = γ², s = γ)
+    ints = cel(
+        np.concatenate([k_p, k_m, k_p, k_m]),
+        np.concatenate([one, one, gamma * gamma, gamma * gamma]),
+        1.0,
+        np.concatenate([-one, -one, gamma, gamma]),
+    ).reshape(4, -1)
+    b_r = (ints[0] / sq_p - ints[1] / sq_m) / np.pi
+    b_z = (zp * ints[2] / sq_p - zm * ints[3] / sq_m) / (np.pi * dp)
+    return b_r, b_z
 
 
 def cylinder_field(
@@ -48,6 +111,7 @@ def cylinder_field(
     remanence: float,
     position: ArrayLike,
     direction: ArrayLike,
+    backend: str | None = None,
 ) -> NDArray[np.float64]:
     """Flux density of a uniformly, axially magnetized cylinder.
 
@@ -63,15 +127,19 @@ def cylinder_field(
         Centre of the cylinder in m.
     direction : array-like, shape (3,)
         Unit vector along the axis, the sense of the magnetization.
+    backend : str or None
+        ``"magchain"`` or ``"magpylib"`` (:func:`field_backend`; None: ``$MAGCHAIN_FIELD``).
 
     Returns
     -------
     ndarray, shape (k, 3)
         B in T.
     """
-    # imported here: magpylib takes most of a second to import, and most solves never need it
-    from magpylib.core import magnet_cylinder_axial_Bfield
-
+    if field_backend(backend) == "magpylib":
+        # imported here: magpylib takes a tenth of a second or more to import
+        from magpylib.core import magnet_cylinder_axial_Bfield as kernel
+    else:
+        kernel = None
     q = np.atleast_2d(np.asarray(points, dtype=float)) - np.asarray(position, dtype=float)
     a = np.asarray(direction, dtype=float)
     a = a / np.linalg.norm(a)
@@ -80,7 +148,10 @@ def cylinder_field(
     radial = q - z[:, None] * a
     r = np.linalg.norm(radial, axis=1)
     z0 = np.full(z.shape, 0.5 * length / radius)
-    b_r, _, b_z = magnet_cylinder_axial_Bfield(z0, r / radius, z / radius)
+    if kernel is None:
+        b_r, b_z = unit_axial_field(z0, r / radius, z / radius)
+    else:
+        b_r, _, b_z = kernel(z0, r / radius, z / radius)
     safe = np.where(r > 0.0, r, 1.0)
     rhat = np.where(r[:, None] > 0.0, radial / safe[:, None], 0.0)
     return remanence * (b_r[:, None] * rhat + b_z[:, None] * a)
@@ -93,6 +164,7 @@ def cylinder_field_and_gradient(
     remanence: float,
     position: ArrayLike,
     direction: ArrayLike,
+    backend: str | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """:func:`cylinder_field` and its gradient G[k, a, b] = ∂B_a/∂x_b (T/m), shape (k, 3, 3).
 
@@ -102,7 +174,9 @@ def cylinder_field_and_gradient(
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     h = GRADIENT_STEP * 0.5 * diameter
     shifted = [pts] + [pts + s * h * e for e in np.eye(3) for s in (1.0, -1.0)]
-    b = cylinder_field(np.vstack(shifted), diameter, length, remanence, position, direction)
+    b = cylinder_field(
+        np.vstack(shifted), diameter, length, remanence, position, direction, backend
+    )
     b = b.reshape(7, pts.shape[0], 3)
     grad = np.stack([(b[1 + 2 * j] - b[2 + 2 * j]) / (2.0 * h) for j in range(3)], axis=-1)
     return b[0], grad

@@ -5,8 +5,9 @@ Two kinds need more, which :class:`RungSolver` adds around any method
 (:class:`magchain.solve.methods.Method`):
 
 - **Sampled fields** (``exact``, ``uniform``, ``gradient``). The exact cylinder field is numeric
-  (magpylib), not symbolic, so the ``exact`` model takes, at each sphere, the dipole field plus an
-  affine correction c + G·p whose 12 numbers are parameters. The solver samples the exact field and
+  (a closed form in elliptic integrals, :mod:`magchain.physics.cylinder`), not symbolic, so the
+  ``exact`` model takes, at each sphere, the dipole field plus an affine correction c + G·p
+  whose 12 numbers are parameters. The solver samples the exact field and
   its gradient at the current shape, solves, re-samples at the new shape, and repeats until what
   is left of the iteration (the last move times κ/(1 − κ), κ the ratio of the last two moves) is
   below :data:`RESAMPLE_TOL`; on the first solve of a call, κ is the largest of the recently
@@ -46,7 +47,7 @@ from ..designs.registry import design_of
 from ..models.ball_chain import ChainRung, ExactField, chain_state
 from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel
 from ..models.factory import build_model
-from ..physics.cylinder import cylinder_field_and_gradient, cylinder_remanence
+from ..physics.cylinder import cylinder_field_and_gradient, cylinder_remanence, field_backend
 from ..results import Equilibrium
 from ..solve.fastcall import DenseCall
 from ..solve.forward import SolverOptions, axial_generator, model_functions
@@ -80,7 +81,10 @@ MagnetShape = tuple[float, float] | None
 
 def exact_sampler(shape: MagnetShape) -> ExactField:
     """``exact(points, p) -> (B, G)``: the cylinder magnet's exact field (T) and gradient (T/m)
-    at ``points`` (k, 3) in m, its centre, moment and axis taken from p (shape (18,))."""
+    at ``points`` (k, 3) in m, its centre, moment and axis taken from p (shape (18,)); evaluated
+    by the backend ``$MAGCHAIN_FIELD`` names now (:func:`~magchain.physics.cylinder.field_backend`:
+    an unknown name is bad input here, not in the middle of a solve)."""
+    backend = field_backend()
 
     def exact(
         points: NDArray[np.float64], p: NDArray[np.float64]
@@ -93,7 +97,7 @@ def exact_sampler(shape: MagnetShape) -> ExactField:
         diameter, length = shape
         br = cylinder_remanence(diameter, length, nm)
         return cylinder_field_and_gradient(
-            pts, diameter, length, br, p[PARAM_SLICES["mag_pos"]], mom / nm
+            pts, diameter, length, br, p[PARAM_SLICES["mag_pos"]], mom / nm, backend
         )
 
     return exact
