@@ -68,12 +68,20 @@ def qp_for(n: int) -> NamedCall:
     return _QPS.get(n, build)
 
 
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """a × b of two 3-vectors: ``np.cross``'s products and differences (the same bits),
+    without its broadcasting machinery, which costs more than the arithmetic."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def tangent_basis(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Two unit vectors orthogonal to the unit vector ``u`` and to each other."""
     a = np.eye(3)[int(np.argmin(np.abs(u)))]
-    e1 = np.cross(u, a)
+    e1 = _cross(u, a)
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(u, e1)
+    return e1, _cross(u, e1)
 
 
 def interpolate_pose(a: Pose, b: Pose, s: float) -> Pose:
