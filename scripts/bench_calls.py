@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 
 from magchain.bench.loads import validation_path
+from magchain.bench.timing import per_call
 from magchain.models.factory import build_model
 from magchain.outputs import write_text
 from magchain.plan.blocks import qp_for
@@ -41,18 +41,6 @@ from magchain.solve.threads import single_threaded_blas
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "validation_down.toml"
-
-
-def _per_call(variants: dict[str, object], calls: int, rounds: int) -> dict[str, float]:
-    """The fastest round's time per call in µs of each variant, the variants alternating."""
-    best = dict.fromkeys(variants, np.inf)
-    for _ in range(rounds):
-        for name, fn in variants.items():
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                fn()
-            best[name] = min(best[name], (time.perf_counter() - t0) / calls)
-    return {k: 1e6 * v for k, v in best.items()}
 
 
 def main() -> None:
@@ -79,7 +67,7 @@ def main() -> None:
     for name, (call, argv) in calls.items():
         call(*argv)
         trigger = call._local.bound[1]
-        t = _per_call(
+        t = per_call(
             {"call": lambda c=call, a=argv: c(*a), "bare": trigger}, args.calls, args.rounds
         )
         rows.append(
@@ -111,7 +99,7 @@ def main() -> None:
         ),
     }
     with single_threaded_blas():  # as in a solve
-        t = _per_call(pieces, max(args.calls // 4, 50), args.rounds)
+        t = per_call(pieces, max(args.calls // 4, 50), args.rounds)
     for name, us in t.items():
         rows.append((name, "LAPACK through SciPy", us, "", float("nan")))
     # the Hessian's scatter, both ways
@@ -133,7 +121,7 @@ def main() -> None:
         return out
 
     assert np.array_equal(by_flat(), by_pairs())
-    t = _per_call({"flat": by_flat, "pairs": by_pairs}, args.calls, args.rounds)
+    t = per_call({"flat": by_flat, "pairs": by_pairs}, args.calls, args.rounds)
     rows.append(
         (
             f"Hessian {nr}×{nc}, {sp.nnz()} nonzeros, scattered dense",
@@ -160,7 +148,7 @@ def main() -> None:
     }
     same = np.array_equal(qp(**qargs)["x"], np.asarray(qp.function(**qargs)["x"]).ravel())
     assert same
-    t = _per_call(
+    t = per_call(
         {"named": lambda: qp(**qargs), "casadi": lambda: qp.function(**qargs)},
         max(args.calls // 10, 50),
         args.rounds,
@@ -189,7 +177,7 @@ def main() -> None:
             with controller.limit(limits=1, user_api="blas"):
                 pass
 
-        t = _per_call({"ours": ours, "theirs": theirs}, max(args.calls // 4, 50), args.rounds)
+        t = per_call({"ours": ours, "theirs": theirs}, max(args.calls // 4, 50), args.rounds)
         rows.append(
             (
                 "one BLAS thread, entered and left",

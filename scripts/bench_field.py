@@ -26,12 +26,12 @@ import argparse
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from magchain.bench.loads import validation_path
+from magchain.bench.timing import per_call
 from magchain.models.factory import build_model
 from magchain.outputs import write_text
 from magchain.physics.cylinder import cylinder_field, cylinder_field_and_gradient
@@ -42,18 +42,6 @@ from magchain.solve.methods import make_method
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "validation_down.toml"
 BACKENDS = ("magchain", "magpylib")
-
-
-def _per_call(variants: dict[str, object], calls: int, rounds: int) -> dict[str, float]:
-    """The fastest round's time per call in µs of each variant, the variants alternating."""
-    best = dict.fromkeys(variants, np.inf)
-    for _ in range(rounds):
-        for name, fn in variants.items():
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                fn()
-            best[name] = min(best[name], (time.perf_counter() - t0) / calls)
-    return {k: 1e6 * v for k, v in best.items()}
 
 
 def _import_ms(runs: int) -> float:
@@ -106,7 +94,9 @@ def main() -> None:
         k: (lambda k=k: cylinder_field_and_gradient(pts, d, length, br, centre, axis, k))
         for k in BACKENDS
     }
-    sample = _per_call(variants, args.calls, args.rounds)
+    for fn in variants.values():  # magpylib is imported at its first call: not timed
+        fn()
+    sample = per_call(variants, args.calls, args.rounds)
     imp = _import_ms(args.imports)
     diff = _largest_difference(d, length, br, 20_000)
     load = os.getloadavg()[0]
