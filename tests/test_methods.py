@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -209,6 +210,74 @@ def test_newton_continuation_step_equals_ipopt_and_skips_it(chain4):
     for a, b in zip(by_newton, by_ipopt, strict=True):
         np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)
         assert a.min_eigenvalue == pytest.approx(b.min_eigenvalue, rel=1e-6)
+
+
+def test_active_set_tells_contacts_from_interior_point_leftovers():
+    """After an interior-point solve every open inequality keeps |λ|·gap ≈ μ: with a large μ
+    its multiplier alone exceeds ACTIVE_MULTIPLIER on every row. Active are the rows at their
+    bound and those whose multiplier exceeds their gap (gap ≤ √μ), not the open ones."""
+    from magchain.solve.stability import active_set
+
+    n_eq, mu = 2, 1e-4
+    gap = np.array([0.0, 0.0, 1e-9, 1e-5, 0.05, 0.3, 2.0])  # the first two: equalities
+    lam = np.concatenate([[0.7, -0.2], -mu / np.maximum(gap[n_eq:], 1e-12)])
+    lam[n_eq] = -0.5  # a contact: at its bound, with a force
+    active = active_set(gap, np.zeros(gap.size), lam, n_eq)
+    assert active.tolist() == [True, True, True, True, False, False, False]
+    # a converged contact with a force and an open row without one
+    lam = np.array([0.7, -0.2, -0.5, 0.0, 0.0, 0.0, 0.0])
+    gap = np.array([0.0, 0.0, 3e-8, 1e-6, 1e-3, 0.3, 2.0])
+    assert active_set(gap, np.zeros(gap.size), lam, n_eq).tolist() == [True] * 3 + [False] * 4
+
+
+def test_a_newton_step_from_interior_point_leftovers_equals_the_clean_one(chain4):
+    """A continuation step from an equilibrium whose open inequalities carry the multipliers
+    an interior-point solve leaves (|λ|·gap = 1e-4) is the step from the clean multipliers:
+    one Newton solve, the same shape; none of those rows is taken as a contact."""
+    robot, model = chain4
+    newton = solver_for(robot, method="newton")
+    p0, p1 = _params(0.02, 60.0), _params(0.02, 61.0)
+    eq = newton.solve(p0)
+    _, _, g = newton.kkt_at(eq.x, p0, eq.lam_g)
+    gap = (g - model.lbg)[model.n_eq :]
+    assert gap.size and gap.min() > 1e-3  # no contact here
+    lam = eq.lam_g.copy()
+    lam[model.n_eq :] = -1e-4 / gap
+    clean = continue_to(newton, p0, eq, p1)
+    left = continue_to(newton, p0, replace(eq, lam_g=lam), p1)
+    assert clean.status == left.status == NEWTON_STATUS and left.substeps == clean.substeps == 1
+    np.testing.assert_allclose(left.positions, clean.positions, atol=1e-12)
+
+
+def test_a_step_from_a_start_that_did_not_converge_is_one_solve(chain4, reference4):
+    """A start that is not an equilibrium (a solve that stopped, its multipliers its
+    initial guesses) has no branch to follow: the step is one solve from its shape, which
+    finds the reference."""
+    robot, _ = chain4
+    newton = solver_for(robot, method="newton")
+    p0, p1 = _params(0.02, 60.0), _params(0.02, 61.0)
+    eq = newton.solve(p0)
+    stopped = replace(eq, success=False, status="Maximum_WallTime_Exceeded")
+    stopped = replace(stopped, lam_g=np.full(eq.lam_g.shape, -1e9))
+    step = continue_to(newton, p0, stopped, p1)
+    assert step.success and step.stable and step.substeps == 1
+    np.testing.assert_allclose(step.positions, reference4[1].positions, atol=1e-8)
+
+
+def test_newton_refuses_more_active_rows_than_variables():
+    """Fourteen spheres have more constraint rows (every pair) than variables: multipliers
+    that make every row active (a solve's initial guesses) are refused at once, not factored
+    into a singular KKT matrix of every constraint's size."""
+    robot = BallChain.from_remanence(14, D, BR, skin_youngs_modulus=42.7e3, skin_thickness=5e-4)
+    newton = solver_for(robot, method="newton")
+    model = newton.model
+    assert model.lbg.size > model.nx
+    p = _params(0.02, 60.0)
+    eq = newton.solve(p)
+    assert eq.success
+    found, reason = newton.newton(p, eq.x, np.full(eq.lam_g.shape, -1e9))
+    assert found is None and reason == "more active constraints than variables"
+    assert newton.predict(eq.x, np.full(eq.lam_g.shape, -1e9), p, _params(0.02, 61.0)) is None
 
 
 @pytest.fixture(scope="module")

@@ -135,10 +135,15 @@ def continue_to(
     the move shrinks with the leg; across a fold it does not). After a snap, the rest of the
     step is continued from the previous shapes, without the prediction. IPOPT never starts
     from a prediction: a leg Newton's method gives up on from one is subdivided, and at the
-    shortest length solved from the previous shape.
+    shortest length solved from the previous shape. From a ``start`` that did not converge
+    (``success`` False: not an equilibrium, its multipliers those of a solve that stopped)
+    there is no branch to follow: the step is one solve at ``p_to`` from its shape.
     """
     opts = options or ContinuationOptions()
     t0 = time.perf_counter()
+    if not start.success:  # not an equilibrium: no branch to follow, no multipliers to trust
+        sol = solver.solve(np.asarray(p_to, float), start.x)
+        return replace(sol, substeps=1, solve_time_s=time.perf_counter() - t0)
     length = solver.model.length_scale
     pa0, pb0 = np.asarray(p_from, float), np.asarray(p_to, float)
     min_span = 2.0**-opts.max_depth

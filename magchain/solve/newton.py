@@ -241,6 +241,10 @@ class NewtonSolver(ForwardSolver):
         else:
             hess, jac, g, _ = self.kkt(x, p, lam)
         active = active_set(g, lbg, lam, n_eq)
+        if np.count_nonzero(active) > model.nx:
+            # the KKT matrix is singular whatever the rows (rank at most twice the variables),
+            # and of the size of every constraint: the multipliers are not of a solution
+            return None, "more active constraints than variables"
         for update in range(o.newton_active_updates + 1):
             found, reason, end = self._newton_on(p, x, lam, active, hess, jac, certify)
             if found is not None or end is None or update == o.newton_active_updates:

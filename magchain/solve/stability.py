@@ -55,7 +55,7 @@ __all__ = [
 ]
 
 ACTIVE_MULTIPLIER = 1e-8
-"""An inequality whose multiplier exceeds this (in E0 units) is active."""
+"""An inequality whose multiplier exceeds this (in E0 units), and its gap, is active."""
 ACTIVE_GAP = 1e-7
 """An inequality within this of its bound is active."""
 STABLE_EIGENVALUE = 1e-9
@@ -108,7 +108,14 @@ def active_set(
     g: NDArray[np.float64], lbg: NDArray[np.float64], lam_g: NDArray[np.float64], n_eq: int
 ) -> NDArray[np.bool_]:
     """Which constraints are active: every equality, and each inequality ``g >= lbg`` whose
-    multiplier exceeds ``ACTIVE_MULTIPLIER`` or whose gap is below ``ACTIVE_GAP``.
+    gap is below ``ACTIVE_GAP``, or whose multiplier exceeds both ``ACTIVE_MULTIPLIER`` and
+    its gap.
+
+    The second test tells a contact from what an interior-point solve leaves on an open one:
+    there |λ|·gap ≈ μ, its barrier parameter, on every inequality, and |λ| ≥ gap is
+    gap ≤ √μ. A multiplier alone would take for contacts the open pairs whose gap is below
+    μ/``ACTIVE_MULTIPLIER`` (after IPOPT's usual final μ of about 1e-11, gaps up to 1e-3),
+    and Newton's method would then close them.
 
     Parameters
     ----------
@@ -119,7 +126,9 @@ def active_set(
     """
     active = np.ones(g.shape[0], dtype=bool)
     ineq = slice(n_eq, None)
-    active[ineq] = (np.abs(lam_g[ineq]) > ACTIVE_MULTIPLIER) | (g[ineq] - lbg[ineq] < ACTIVE_GAP)
+    gap = g[ineq] - lbg[ineq]
+    lam = np.abs(lam_g[ineq])
+    active[ineq] = (gap < ACTIVE_GAP) | ((lam > ACTIVE_MULTIPLIER) & (lam >= gap))
     return active
 
 
