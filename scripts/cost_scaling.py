@@ -232,6 +232,10 @@ def measure_one(n: int) -> dict[str, float]:
     }
 
 
+SOLVE_SERIES = ("cold_s", "warm_s")
+"""The series of :func:`measured_markdown` that only a converged solve measures."""
+
+
 def measured_markdown(rows: Sequence[dict], header: str) -> str:
     """The measured table and the log-log slopes of build, cold and warm."""
     lines = [
@@ -248,13 +252,23 @@ def measured_markdown(rows: Sequence[dict], header: str) -> str:
             f"| {r['warm_s']:.3g} | {r['warm_solves']} | {r['kkt_instructions']} "
             f"| {'yes' if r['ok'] else 'NO'} |"
         )
-    sizes = [r["n"] for r in rows]
     lines += ["", "| series | exponent b (t ∝ nᵇ), all n | from n = 20 on |", "|---|---:|---:|"]
     for key in ("build_s", "functions_s", "cold_s", "warm_s", "kkt_instructions"):
-        tail = [(n, r[key]) for n, r in zip(sizes, rows, strict=True) if n >= 20]
+        # a solve that did not converge (a time bound) says nothing of how its cost grows
+        fit = [r for r in rows if r["ok"] or key not in SOLVE_SERIES]
+        sizes = [r["n"] for r in fit]
+        tail = [(r["n"], r[key]) for r in fit if r["n"] >= 20]
         b_tail = loglog_slope([n for n, _ in tail], [v for _, v in tail]) if tail else math.nan
-        b_all = loglog_slope(sizes, [r[key] for r in rows])
+        b_all = loglog_slope(sizes, [r[key] for r in fit])
         lines.append(f"| {key} | {_exp(b_all)} | {_exp(b_tail)} |")
+    failed = [r for r in rows if not r["ok"]]
+    if failed:
+        which = ", ".join(f"n = {r['n']} ({r['cold_status']})" for r in failed)
+        lines += [
+            "",
+            f"Not converged, and left out of the cold and warm fits: {which}; the build "
+            "series take every length.",
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -207,6 +207,46 @@ def test_bench_out_must_be_a_directory(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
+def test_measured_scaling_leaves_unconverged_solves_out_of_the_solve_fits(monkeypatch):
+    """``cost_scaling.py --measure``'s table: exact power laws give their exponents back; a
+    length whose cold solve stopped at a time bound is left out of the cold and warm fits
+    (its times are the bound's, not the cost's) and named, and kept in the build's."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "cost_scaling.py"
+    spec = importlib.util.spec_from_file_location("cost_scaling", path)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "cost_scaling", module)  # its dataclasses look it up
+    spec.loader.exec_module(module)
+    rows = [
+        {
+            "n": n,
+            "model_s": 1e-4 * n,
+            "functions_s": 1e-3 * n**2,
+            "build_s": 2e-3 * n**2,
+            "cold_s": 60.0 if n == 200 else 1e-4 * n**3,
+            "warm_s": 60.0 if n == 200 else 1e-5 * n**2,
+            "cold_iterations": 9,
+            "cold_status": "Maximum_WallTime_Exceeded" if n == 200 else "Solve_Succeeded",
+            "warm_solves": 1,
+            "ok": n != 200,
+            "kkt_instructions": 100 * n**2,
+        }
+        for n in (5, 10, 20, 50, 100, 200)
+    ]
+    text = module.measured_markdown(rows, "header")
+    fits = {
+        r.split("|")[1].strip(): [float(v) for v in r.split("|")[2:4]]
+        for r in text.splitlines()
+        if r.startswith("| ") and r.split("|")[1].strip().endswith(("_s", "instructions"))
+    }
+    assert fits["cold_s"] == [3.0, 3.0] and fits["warm_s"] == [2.0, 2.0]
+    assert fits["build_s"] == [2.0, 2.0] and fits["kkt_instructions"] == [2.0, 2.0]
+    assert "n = 200 (Maximum_WallTime_Exceeded)" in text
+
+
 def test_cost_scaling_script_recovers_power_laws(tmp_path):
     """``scripts/cost_scaling.py`` fits t ∝ nᵇ over the chain-N rows of a results.csv: exact
     power laws give their exponents back; a method on one length only gets no fit."""
