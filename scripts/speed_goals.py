@@ -52,20 +52,24 @@ def _commands() -> dict[str, tuple[float, float]]:
     return out
 
 
-def _exponents() -> tuple[dict[str, tuple[float, float]], int, int]:
+def _exponents() -> tuple[dict[str, tuple[float, float]], list[int], list[int]]:
     """The growth exponents in ``bench/cost_scaling.md`` (the default method, all pairs), each
-    series' (over every length, from 20 spheres on), and the fewest and most spheres measured."""
+    series' (over every length, from 20 spheres on), the lengths measured, and those whose
+    solves converged (the cold and warm series are fitted over these)."""
     series: dict[str, tuple[float, float]] = {}
     spheres: list[int] = []
+    converged: list[int] = []
     for line in (BENCH / "cost_scaling.md").read_text().splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) >= 3 and cells[0].endswith("_s") and re.fullmatch(r"-?[\d.]+", cells[1]):
             series[cells[0]] = (float(cells[1]), float(cells[2]))
         elif len(cells) > 3 and cells[0].isdigit():
             spheres.append(int(cells[0]))
-    if "build_s" not in series or not spheres:
-        raise SystemExit("bench/cost_scaling.md: no build_s series or no measured lengths")
-    return series, min(spheres), max(spheres)
+            if cells[-1] == "yes":
+                converged.append(int(cells[0]))
+    if "build_s" not in series or not converged:
+        raise SystemExit("bench/cost_scaling.md: no build_s series or no converged lengths")
+    return series, spheres, converged
 
 
 def _row(goal: str, measured: str, source: str, met: bool) -> str:
@@ -91,7 +95,7 @@ def goals() -> str:
     exact, dipole = plan["outer, exact field"], plan["outer"]
     ex_cold, ex_traj = exact["cold"]["median_ms"], exact["trajectory"]["median_ms"]
     dp_traj = dipole["trajectory"]["median_ms"]
-    expos, n_lo, n_hi = _exponents()
+    expos, lengths, converged = _exponents()
     expo, expo20 = expos["build_s"]
     others = ", ".join(
         f"{name.removesuffix('_s')} {expos[name][0]:.2f}"
@@ -147,7 +151,8 @@ def goals() -> str:
         _row("100 spheres ≤ 15 s", f"{c100:.2f} s", "bench/commands.md", c100 <= 15.0),
         _row(
             "build grows as n², not n³",
-            f"exponent {expo:.2f} over {n_lo}–{n_hi} spheres, {expo20:.2f} from 20 on ({others})",
+            f"exponent {expo:.2f} over {min(lengths)}–{max(lengths)} spheres, {expo20:.2f} "
+            f"from 20 on; {others} over the {min(converged)}–{max(converged)} that converged",
             "bench/cost_scaling.md",
             expo20 < 2.5,
         ),
