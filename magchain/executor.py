@@ -137,6 +137,7 @@ def _terminate(pool: ProcessPoolExecutor, wait: bool = True) -> None:
         for proc in processes:
             proc.kill()
         return
+    manager = getattr(pool, "_executor_manager_thread", None)  # shutdown() forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         if proc.is_alive():
@@ -146,8 +147,8 @@ def _terminate(pool: ProcessPoolExecutor, wait: bool = True) -> None:
         if proc.is_alive():
             proc.kill()
             proc.join(timeout=0.5)
-    manager = getattr(pool, "_executor_manager_thread", None)  # exits once it sees them gone
-    if manager is not None:
+    if manager is not None:  # it exits once it sees them gone
         manager.join(timeout=0.5)
-        # the pool is ended: its exit hook must not write to a wake-up pipe the manager closes
+        # the pool is ended: the interpreter's exit hook must not write to the wake-up pipe
+        # the manager closes (a race that printed an OSError traceback after Ctrl-C)
         concurrent.futures.process._threads_wakeups.pop(manager, None)

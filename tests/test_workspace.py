@@ -273,6 +273,23 @@ def test_executor_errors():
             ex.submit(divmod, 1, 0).result()
 
 
+def test_an_interrupted_pool_leaves_no_wake_up_pipe_to_the_exit_hook():
+    """Ending a process pool early (Ctrl-C in a sweep) unregisters its manager thread from
+    concurrent.futures' exit hook: the hook would otherwise write to the wake-up pipe the
+    manager closes, and a race between the two printed an OSError traceback at exit."""
+    import concurrent.futures.process as cfp
+
+    from magchain.executor import _terminate
+
+    with make_executor(1) as pool:
+        assert pool.submit(pow, 2, 10).result() == 1024
+        manager = pool._executor_manager_thread
+        assert manager in cfp._threads_wakeups
+        _terminate(pool)
+        assert manager not in cfp._threads_wakeups
+        assert not manager.is_alive()
+
+
 # -- files and the command ----------------------------------------------------------------------
 SMALL_FILE = """
 name = "small"
