@@ -76,14 +76,16 @@ def test_mkdocs_builds_strictly(tmp_path):
         pytest.skip("mkdocs is not installed (pip install -e '.[test]')")
     if importlib.util.find_spec("mkdocstrings") is None:
         pytest.skip("mkdocstrings is not installed (pip install -e '.[test]')")
+    # not --quiet: it hides the warnings from strict mode too, which then passes a dead link
     run = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet", "-d", str(tmp_path)],
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert run.returncode == 0, run.stderr[-3000:]
+    assert "WARNING" not in run.stderr, run.stderr[-3000:]
     assert (tmp_path / "api" / "index.html").is_file()
 
 
