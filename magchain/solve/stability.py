@@ -114,8 +114,9 @@ def active_set(
     The second test tells a contact from what an interior-point solve leaves on an open one:
     there |λ|·gap ≈ μ, its barrier parameter, on every inequality, and |λ| ≥ gap is
     gap ≤ √μ. A multiplier alone would take for contacts the open pairs whose gap is below
-    μ/``ACTIVE_MULTIPLIER`` (after IPOPT's usual final μ of about 1e-11, gaps up to 1e-3),
-    and Newton's method would then close them.
+    μ/``ACTIVE_MULTIPLIER`` (gaps up to 1e-3 after the 100-sphere cold solve of
+    ``bench/cost_scaling.md``, which ended with |λ|·gap ≈ 9e-12 on every pair), and Newton's
+    method would then close them.
 
     Parameters
     ----------
