@@ -3,14 +3,31 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from magchain.solve.fastcall import NamedCall
+from magchain.solve.fastcall import DenseCall, NamedCall
 from magchain.solve.ipopt import nlp_status
 from magchain.solve.threads import single_threaded, single_threaded_blas
+
+
+def _failures_in_threads(check: Callable[[int], bool], n: int, threads: int = 4) -> list[int]:
+    """The cases ``i`` in range(n) for which ``check(i)`` is False, the cases shared out among
+    ``threads`` threads running at once."""
+    failed: list[int] = []
+
+    def worker(cases: range) -> None:
+        failed.extend(i for i in cases if not check(i))
+
+    pool = [threading.Thread(target=worker, args=(range(k, n, threads),)) for k in range(threads)]
+    for t in pool:
+        t.start()
+    for t in pool:
+        t.join()
+    return failed
 
 
 def _qp(rows: int) -> ca.Function:
@@ -68,20 +85,12 @@ def test_a_named_call_keeps_one_buffer_per_thread():
     rng = np.random.default_rng(11)
     cases = [rng.normal(size=3) for _ in range(24)]
     want = [np.asarray(qp(h=np.eye(3), g=g, a=np.ones((1, 3)))["x"]).ravel() for g in cases]
-    errors = []
 
-    def worker(idx: range) -> None:
-        for i in idx:
-            got = call(h=np.eye(3), g=cases[i], a=np.ones((1, 3)))["x"]
-            if not np.array_equal(got, want[i]):
-                errors.append(i)
+    def same(i: int) -> bool:
+        got = call(h=np.eye(3), g=cases[i], a=np.ones((1, 3)))["x"]
+        return np.array_equal(got, want[i])
 
-    threads = [threading.Thread(target=worker, args=(range(k, 24, 4),)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
+    assert not _failures_in_threads(same, len(cases))
 
 
 def test_blas_runs_one_thread_inside_and_its_own_count_again_after():
@@ -110,3 +119,41 @@ def test_blas_runs_one_thread_inside_and_its_own_count_again_after():
         assert inside() == [1] * len(outer)
         assert counts() == outer
     assert counts() == before
+
+
+def test_dense_call_scatters_sparse_outputs_into_dense_arrays():
+    # a banded Hessian, a Jacobian with empty rows and a column vector with structural zeros
+    x = ca.SX.sym("x", 5)
+    f_x = ca.sum1(ca.sin(x[1:] * x[:-1])) + x[0] ** 3
+    c = ca.vertcat(x[0] * x[4], ca.SX(1, 1), x[2] ** 2)
+    f = ca.Function(
+        "f",
+        [x],
+        [ca.hessian(f_x, x)[0], ca.jacobian(c, x), ca.vertcat(x[3] ** 2, ca.SX(3, 1), x[1])],
+    )
+    assert not any(f.sparsity_out(i).is_dense() for i in range(3))
+    xv = np.array([0.3, -1.2, 0.7, 2.0, -0.4])
+    got = DenseCall(f)(xv)
+    for out, want in zip(got, f(xv), strict=True):
+        np.testing.assert_array_equal(
+            out, np.squeeze(want.full(), axis=1) if want.size2() == 1 else want.full()
+        )
+    assert got[0][0, 4] == 0.0 and got[0].shape == (5, 5) and got[2].shape == (5,)
+
+
+def test_dense_call_equals_a_casadi_call_in_every_thread():
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 2)
+    f = ca.Function("f", [x, p], [ca.densify(ca.jacobian(ca.sin(x) * p[0], x)), x * p[1]])
+    fast = DenseCall(f)
+    rng = np.random.default_rng(7)
+    args = [(rng.normal(size=3), rng.normal(size=2)) for _ in range(40)]
+    want = [tuple(o.full() for o in f(*a)) for a in args]
+
+    def same(i: int) -> bool:
+        jac, y = fast(*args[i])
+        return np.allclose(jac, want[i][0]) and np.allclose(y, want[i][1].ravel())
+
+    assert not _failures_in_threads(same, len(args))
+    with pytest.raises(ValueError):
+        fast(np.zeros(4), np.zeros(2))

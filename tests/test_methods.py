@@ -4,7 +4,6 @@ paths (Newton steps, compiled code, the reach box) change nothing but the time."
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,7 +21,6 @@ from magchain.scene import Base, Environment, Gravity, UniformField
 from magchain.scenes.solvers import solver_for
 from magchain.solve import codegen
 from magchain.solve.continuation import continue_to, solve_path
-from magchain.solve.fastcall import DenseCall
 from magchain.solve.forward import ForwardSolver, SolverOptions, reach_box
 from magchain.solve.methods import DEFAULT_METHOD, METHODS, check_method, make_method
 from magchain.solve.newton import DESCENT_STATUS, NEWTON_STATUS
@@ -432,49 +430,3 @@ def test_reduced_hessian_matches_an_svd_null_space(rng):
             np.testing.assert_allclose(a @ v.direction, 0.0, atol=1e-10)
         d = v.direction
         assert d @ h @ d == pytest.approx(want, rel=1e-8)
-
-
-def test_dense_call_scatters_sparse_outputs_into_dense_arrays():
-    # a banded Hessian, a Jacobian with empty rows and a column vector with structural zeros
-    x = ca.SX.sym("x", 5)
-    f_x = ca.sum1(ca.sin(x[1:] * x[:-1])) + x[0] ** 3
-    c = ca.vertcat(x[0] * x[4], ca.SX(1, 1), x[2] ** 2)
-    f = ca.Function(
-        "f",
-        [x],
-        [ca.hessian(f_x, x)[0], ca.jacobian(c, x), ca.vertcat(x[3] ** 2, ca.SX(3, 1), x[1])],
-    )
-    assert not any(f.sparsity_out(i).is_dense() for i in range(3))
-    xv = np.array([0.3, -1.2, 0.7, 2.0, -0.4])
-    got = DenseCall(f)(xv)
-    for out, want in zip(got, f(xv), strict=True):
-        np.testing.assert_array_equal(
-            out, np.squeeze(want.full(), axis=1) if want.size2() == 1 else want.full()
-        )
-    assert got[0][0, 4] == 0.0 and got[0].shape == (5, 5) and got[2].shape == (5,)
-
-
-def test_dense_call_equals_a_casadi_call_in_every_thread():
-    x = ca.SX.sym("x", 3)
-    p = ca.SX.sym("p", 2)
-    f = ca.Function("f", [x, p], [ca.densify(ca.jacobian(ca.sin(x) * p[0], x)), x * p[1]])
-    fast = DenseCall(f)
-    rng = np.random.default_rng(7)
-    args = [(rng.normal(size=3), rng.normal(size=2)) for _ in range(40)]
-    want = [tuple(o.full() for o in f(*a)) for a in args]
-    errors = []
-
-    def worker(idx):
-        for i in idx:
-            jac, y = fast(*args[i])
-            if not (np.allclose(jac, want[i][0]) and np.allclose(y, want[i][1].ravel())):
-                errors.append(i)
-
-    threads = [threading.Thread(target=worker, args=(range(k, 40, 4),)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
-    with pytest.raises(ValueError):
-        fast(np.zeros(4), np.zeros(2))
