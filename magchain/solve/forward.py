@@ -567,8 +567,6 @@ class ForwardSolver:
         lam = np.asarray(lam_g, dtype=float)
         hess, jac, g = self.kkt_at(x, np.asarray(p_from, dtype=float), lam)
         idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
-        if idx.size > model.nx:  # a singular matrix of every constraint's size (Newton's)
-            return None
         lu = self.factor_kkt(hess, jac, idx)
         if lu is None:
             return None

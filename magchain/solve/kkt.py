@@ -278,7 +278,10 @@ class KKTPattern:
     ) -> Callable[[NDArray[np.float64]], NDArray[np.float64]] | None:
         """A solver of the KKT system of ``hess`` (nx, nx) and the rows ``idx`` of ``jac``
         (ng, nx), or None when it is numerically singular (band LU where narrow, else
-        :func:`kkt_factor`)."""
+        :func:`kkt_factor`), or has more rows than variables (then singular whatever its
+        entries: not factored, nor laid out)."""
+        if idx.size > self.nx:
+            return None
         plan = None if self._dense_kkt else self.plan(idx)
         if plan is None:
             return kkt_factor(hess, jac[idx])
