@@ -173,11 +173,10 @@ class NamedCall:
         given.clear()
         given.update(values)
         trigger()
-        self._local.ran = True
         return {name: arr.copy() for name, arr in outs.items()}
 
     def stats(self) -> dict:
-        """The solver statistics of this thread's last call (``{}`` before any)."""
-        if not getattr(self._local, "ran", False):
-            return {}
-        return dict(self._local.bound[0].stats())
+        """The solver statistics of this thread's last call (``{}`` before any: its buffers
+        are bound at its first call, once the inputs are checked)."""
+        bound = getattr(self._local, "bound", None)
+        return {} if bound is None else dict(bound[0].stats())
