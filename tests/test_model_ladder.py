@@ -34,7 +34,7 @@ from magchain.physics.dipole import cylinder_moment, dipole_field
 from magchain.physics.elliptic import cel
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
-from magchain.scenes.ladder import exact_sampler, rung_solver
+from magchain.scenes.ladder import RESAMPLE_TOL, exact_sampler, rung_solver
 from magchain.solve.continuation import continue_to
 
 D_MAG, L_MAG, BR_MAG = 76.2e-3, 38.1e-3, 1.48  # the validation experiment's N52 magnet
@@ -339,6 +339,47 @@ def test_exact_rung_is_a_fixed_point_of_the_exact_field(validation_30):
     assert at_exact < 1e-6 * scale
     assert at_dipole > 1e3 * at_exact
     assert ref.extra["resample_converged"]
+
+
+def test_exact_prediction_starts_from_the_params_of_its_solve_not_a_new_sample(monkeypatch):
+    """A continuation leg of the exact rung predicts from the parameters its start equilibrium
+    was solved with (one field sample, at the loads it goes to), and lands where a prediction
+    from a fresh sample at both loads does: the two start points differ by what the resampling
+    left (RESAMPLE_TOL), the equilibria they converge to not at all within the tolerance."""
+    robot, pa = _validation(30.0)
+    pb = _validation(31.0)[1]
+    solver = rung_solver(robot, "exact", magnet=(D_MAG, L_MAG))
+    start = solver.solve(pa)
+    assert start.success and start.extra["resample_converged"]
+    kept = solver.solved_params(pa, start.x)
+    assert kept is not None and solver.solved_params(pb, start.x) is None
+    assert solver.solved_params(pa, start.x + 1e-9) is None
+    sampled = solver.params(solver.reduced, pa, start.x)
+    assert np.max(np.abs(kept - sampled)) < 1e-3 * np.max(np.abs(sampled[18:]))
+    calls = []
+    exact = solver.exact
+    monkeypatch.setattr(solver, "exact", lambda pts, p: calls.append(1) or exact(pts, p))
+    reused = solver.predict(start.x, start.lam_g, pa, pb)
+    assert len(calls) == 1  # the loads it goes to only
+    fresh = solver.inner.predict(
+        start.x, start.lam_g, sampled, solver.params(solver.reduced, pb, start.x)
+    )
+    assert reused is not None and fresh is not None
+    monkeypatch.setattr(solver, "exact", exact)
+    ends = []
+    for use in (True, False):
+        if not use:
+            monkeypatch.setattr(solver, "solved_params", lambda p, x: None)
+        solver.solve(pa, start.x, start.lam_g)  # the same start kept
+        ends.append(continue_to(solver, pa, start, pb))
+    assert all(e.success and e.stable for e in ends)
+    assert _err(*ends) < 1e-9
+    pos = [solver.positions(x, pb) for x in (reused[0], fresh[0], start.x)]
+    moved = np.max(np.linalg.norm(ends[1].positions - pos[2], axis=1))
+    off = np.max(np.linalg.norm(ends[1].positions - pos[1], axis=1))
+    apart = np.max(np.linalg.norm(pos[0] - pos[1], axis=1))
+    assert 1e-4 < moved and 0.0 < off < 0.1 * moved  # a leg that moves it, a second-order miss
+    assert apart < min(RESAMPLE_TOL, 1e-2 * off)
 
 
 def test_dipole_error_shrinks_as_the_magnet_recedes():

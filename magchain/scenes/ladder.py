@@ -190,6 +190,7 @@ class RungSolver:
             lambda rung: rung_solver(robot, rung, inner.name, magnet, resample_tol=resample_tol)
         )
         self._kappas: list[float] = []
+        self._solved: tuple[NDArray[np.float64], ...] | None = None
         self.build_time_s = getattr(inner, "build_time_s", 0.0) + time.perf_counter() - t0
 
     # -- parameters ------------------------------------------------------------------------
@@ -244,10 +245,26 @@ class RungSolver:
         if self.planar or inner is None:
             return None
         x = np.asarray(x, dtype=float)
-        pa, pb = (
-            self.params(self.reduced, np.asarray(v, float)[:N_PARAMS], x) for v in (p_from, p_to)
-        )
+        p18 = np.asarray(p_from, float)[:N_PARAMS]
+        pa = self.solved_params(p18, x)
+        if pa is None:
+            pa = self.params(self.reduced, p18, x)
+        pb = self.params(self.reduced, np.asarray(p_to, float)[:N_PARAMS], x)
         return inner(x, lam_g, pa, pb)
+
+    def solved_params(
+        self, p: NDArray[np.float64], x: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """The inner model's parameters the last :meth:`solve` found the equilibrium ``x`` with
+        at the shared ``p`` (its field sampled at the shape before its last inner solve, which
+        ``x`` is a KKT point of), when that solve ended at ``x`` for ``p``; else None. A
+        continuation leg's tangent prediction from that equilibrium starts from them instead of
+        sampling the field at ``x`` once more (the two differ by what the resampling left,
+        :data:`RESAMPLE_TOL`)."""
+        last = self._solved
+        if last is None or not (np.array_equal(last[0], p) and np.array_equal(last[1], x)):
+            return None
+        return last[2]
 
     def solve(
         self,
@@ -317,6 +334,8 @@ class RungSolver:
         extra = dict(eq.extra)
         if resample:
             extra.update({"samplings": samplings, "resample_converged": converged})
+        solved = eq.success and not self.planar  # (a planar x is not the 3-D one predict gets)
+        self._solved = (p18.copy(), np.array(eq.x, dtype=float), pm) if solved else None
         if not self.planar:
             return replace(eq, solve_time_s=time.perf_counter() - t0, extra=extra)
 
