@@ -54,8 +54,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .chord import CHORD_SOURCE, ChordKernel, ChordUnavailable
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
+from .kkt import BAND_MIN_SIZE
 from .newton import NewtonSolver
 from .toolchain import COMPILE_ENV, POLICIES, compile_policy, compiler, graph_size
 
@@ -70,6 +72,7 @@ __all__ = [
     "CodegenNewton",
     "CodegenUnavailable",
     "cache_dir",
+    "chord_kernel",
     "compile_functions",
     "compile_kernels",
     "compile_policy",
@@ -383,6 +386,12 @@ one library (the planners' sensitivities of the forward solver's KKT function) g
 Function objects, unless the file has been replaced since."""
 
 
+_LIBRARY_OF: dict[int, tuple[ca.Function, Path]] = {}
+"""The library each compiled function of :data:`_LOADED` was loaded from under the library's
+own name (by the function's identity; those kept there stay alive): where another loader of
+that name finds the same mapping (:func:`chord_kernel`)."""
+
+
 def _identity(path: Path) -> tuple[int, int, int]:
     st = path.stat()
     return st.st_ino, st.st_mtime_ns, st.st_size
@@ -438,6 +447,8 @@ def load_library(
         else:
             if _agrees(loaded, functions):
                 _LOADED[(str(target), names)] = (_identity(target), loaded)
+                if attempt == 0 and not stale:  # loaded under its own name
+                    _LIBRARY_OF.update({id(f): (f, target) for f in loaded})
                 return loaded, cached and attempt == 0
             why = "disagrees with the graphs"
         target.unlink(missing_ok=True)  # rebuilt once
@@ -590,7 +601,33 @@ class AutoNewton(NewtonSolver):
         for n in NEWTON_FUNCTIONS:
             setattr(self, f"_{n}", funcs[n])
             setattr(self, f"_{n}_call", DenseCall(funcs[n]))
+        self.chord_kernel = chord_kernel(self.model, funcs)
         return "compiled"
+
+
+def _library_of(function: ca.Function) -> Path | None:
+    """The library ``function`` was loaded from under the library's own name, or None."""
+    entry = _LIBRARY_OF.get(id(function))
+    return entry[1] if entry is not None and entry[0] is function else None
+
+
+def chord_kernel(model: Any, funcs: dict[str, ca.Function]) -> ChordKernel | None:
+    """The compiled chord iteration (:mod:`magchain.solve.chord`) on the compiled ``kkt`` and
+    ``residual`` of ``funcs`` (those :func:`newton_functions` returned), or None where it does
+    not apply (KKT matrices of :data:`~magchain.solve.kkt.BAND_MIN_SIZE` rows or more, which may
+    be factorized in band form) or cannot be set up (``chord.c`` does not compile, a library
+    does not load): then the Python loop iterates, the same iteration."""
+    if model.nx + int(model.lbg.shape[0]) >= BAND_MIN_SIZE:
+        return None
+    library = _library_of(funcs["kkt"])
+    if library is None or _library_of(funcs["residual"]) != library:
+        return None
+    try:
+        source = CHORD_SOURCE.read_text()
+        step, _ = _compile([_Part("magchain_chord_0", source, "-O2", 0)], "magchain_chord")
+        return ChordKernel(step, library, model.nx, int(model.lbg.shape[0]), model.lbg)
+    except (OSError, CodegenUnavailable, ChordUnavailable):
+        return None
 
 
 def newton_functions(model: Any) -> tuple[dict[str, ca.Function], str, bool]:

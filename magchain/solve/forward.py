@@ -401,6 +401,9 @@ class ForwardSolver:
     plugin = "ipopt"
     result_extra: dict[str, Any] = {}  # noqa: RUF012 (read-only default; instances replace it)
     """Keys every result of this solver carries in ``Equilibrium.extra``."""
+    chord_kernel: Any = None
+    """The tangent prediction's factorization and solve and Newton's chord iteration compiled
+    (:class:`~magchain.solve.chord.ChordKernel`), or None: in Python, the same operations."""
 
     def __init__(self, model: SymbolicModel, options: SolverOptions | None = None) -> None:
         self.model = model
@@ -567,14 +570,22 @@ class ForwardSolver:
         lam = np.asarray(lam_g, dtype=float)
         hess, jac, g = self.kkt_at(x, np.asarray(p_from, dtype=float), lam)
         idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
-        lu = self.factor_kkt(hess, jac, idx)
-        if lu is None:
-            return None
-        grad_to, g_to = self._residual_call(x, np.asarray(p_to, dtype=float), lam)
-        grad_from, g_from = self._residual_call(x, np.asarray(p_from, dtype=float), lam)
-        # the change of the conditions alone: what is left of them at p_from (multipliers a
-        # descent did not compute, a tolerance) is not the load's to correct
-        step = lu(-np.concatenate([grad_to - grad_from, g_to[idx] - g_from[idx]]))
+        p_from, p_to = np.asarray(p_from, dtype=float), np.asarray(p_to, dtype=float)
+        kernel = self.chord_kernel  # the same in C, where it is compiled
+        done = None if kernel is None else kernel.predict(hess, jac, idx, x, lam, p_from, p_to)
+        if done is not None:
+            lu, step, g_to = done
+            if lu is None:
+                return None
+        else:
+            lu = self.factor_kkt(hess, jac, idx)
+            if lu is None:
+                return None
+            grad_to, g_to = self._residual_call(x, p_to, lam)
+            grad_from, g_from = self._residual_call(x, p_from, lam)
+            # the change of the conditions alone: what is left of them at p_from (multipliers a
+            # descent did not compute, a tolerance) is not the load's to correct
+            step = lu(-np.concatenate([grad_to - grad_from, g_to[idx] - g_from[idx]]))
         if not np.all(np.isfinite(step)):
             return None
         dx = step[: model.nx]

@@ -37,6 +37,7 @@ from .stability import (
 
 __all__ = [
     "BAND_MIN_SIZE",
+    "DenseLU",
     "KKTPattern",
     "constrained_response",
     "dense_kkt_factor",
@@ -107,11 +108,27 @@ def dense_kkt_factor(
     lu, piv, info = lapack.dgetrf(k, overwrite_a=1)
     if info != 0 or _singular(np.diag(lu)):
         return None
+    return DenseLU(lu, piv)
 
-    def solve(rhs: NDArray[np.float64]) -> NDArray[np.float64]:
-        return lapack.dgetrs(lu, piv, rhs)[0]
 
-    return solve
+class DenseLU:
+    """A dense LU factorization (LAPACK's dgetrf): called with a right side, the solution.
+
+    Attributes
+    ----------
+    lu : ndarray, shape (n, n), Fortran order
+        The factors.
+    piv : ndarray of int32, shape (n,)
+        The pivots, 0-based (SciPy's convention).
+    """
+
+    __slots__ = ("lu", "piv")
+
+    def __init__(self, lu: NDArray[np.float64], piv: NDArray[np.int32]) -> None:
+        self.lu, self.piv = lu, piv
+
+    def __call__(self, rhs: NDArray[np.float64]) -> NDArray[np.float64]:
+        return lapack.dgetrs(self.lu, self.piv, rhs)[0]
 
 
 BAND_MIN_SIZE = 200

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
-from .kkt import independent_rows
+from .kkt import DenseLU, independent_rows
 from .stability import (
     ACTIVE_GAP,
     ACTIVE_MULTIPLIER,
@@ -42,6 +42,9 @@ NEWTON_STATUS = "Newton_Converged"
 """``Equilibrium.status`` of a step solved by Newton's method."""
 DESCENT_STATUS = "Descent_Converged"
 """``Equilibrium.status`` of a solve without multipliers solved by projected Newton descent."""
+CHORD_RATIO = 0.1
+"""A chord iteration whose residual fell by less than this factor is followed by a true Newton
+step (the KKT matrix of the point reached)."""
 
 
 class NewtonSolver(ForwardSolver):
@@ -273,8 +276,7 @@ class NewtonSolver(ForwardSolver):
         """Newton's method on the KKT system of the active set ``active`` from (``x``, ``lam``)
         (:meth:`newton`); the third value is (x, λ, g) where it ended when it converged on a
         set that turned out wrong (an inequality pulls or one is violated), else None."""
-        o, model = self.options, self.model
-        nx, lbg, n_eq = model.nx, model.lbg, model.n_eq
+        o, n_eq = self.options, self.model.n_eq
         x = x.copy()
         lam = lam.copy()
         lam[~active] = 0.0
@@ -288,32 +290,15 @@ class NewtonSolver(ForwardSolver):
                 lu = self.factor_kkt(hess, jac, idx)
         if lu is None:
             return None, "singular KKT matrix", None
-        last = np.inf
-        for it in range(o.newton_max_iter + 1):
-            grad, g = self._residual_call(x, p, lam)
-            r = np.concatenate([grad, g[idx] - lbg[idx]])
-            res = float(np.max(np.abs(r)))
-            if not np.isfinite(res):
-                return None, "non-finite residual", None
-            if res <= o.newton_tol:
-                break
-            if it == o.newton_max_iter:
-                return None, "no convergence", None
-            fresh = res > 0.1 * last  # the chord is too old: a true Newton step
-            if fresh and (lu := self._fresh_factor(x, p, lam, idx)) is None:
-                return None, "singular KKT matrix", None
-            last = res
-            step = lu(-r)
-            if not fresh and not _short(step, nx, o.newton_max_step):
-                # too long a chord step (its matrix is that of another point): a true one
-                if (lu := self._fresh_factor(x, p, lam, idx)) is None:
-                    return None, "singular KKT matrix", None
-                step = lu(-r)
-            if not _short(step, nx, o.newton_max_step):
-                return None, "step too long", None
-            dx = step[:nx]
-            x += dx
-            lam[idx] += step[nx:]
+        kernel = self.chord_kernel
+        ran = None
+        if kernel is not None and isinstance(lu, DenseLU):
+            ran = kernel(
+                x, lam, p, idx, lu, o.newton_tol, o.newton_max_iter, o.newton_max_step, CHORD_RATIO
+            )
+        reason, x, lam, g, it = self._chord_iteration(p, x, lam, idx, lu) if ran is None else ran
+        if reason:
+            return None, reason, None
         ineq = idx[idx >= n_eq]
         if ineq.size and float(np.max(lam[ineq])) > ACTIVE_MULTIPLIER:
             return None, "active set changed (a contact opens)", (x, lam, g)
@@ -324,6 +309,46 @@ class NewtonSolver(ForwardSolver):
         if not verdict.stable:
             return None, "not a minimum", None
         return self._found(x, lam, p, verdict, NEWTON_STATUS, it), "", None
+
+    def _chord_iteration(
+        self,
+        p: NDArray[np.float64],
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        idx: NDArray[np.intp],
+        lu: Any,
+    ) -> tuple[str, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]:
+        """The chord iteration of :meth:`_newton_on` on the active rows ``idx`` from (``x``,
+        ``lam``) (updated in place) with the chord's factorization ``lu``: (why it gave up,
+        empty when it converged; x, λ and g where it ended; the iterations). What
+        :class:`~magchain.solve.chord.ChordKernel` does in C."""
+        o, nx, lbg = self.options, self.model.nx, self.model.lbg
+        last = np.inf
+        for it in range(o.newton_max_iter + 1):
+            grad, g = self._residual_call(x, p, lam)
+            r = np.concatenate([grad, g[idx] - lbg[idx]])
+            res = float(np.max(np.abs(r)))
+            if not np.isfinite(res):
+                return "non-finite residual", x, lam, g, it
+            if res <= o.newton_tol:
+                return "", x, lam, g, it
+            if it == o.newton_max_iter:
+                break
+            fresh = res > CHORD_RATIO * last  # the chord is too old: a true Newton step
+            if fresh and (lu := self._fresh_factor(x, p, lam, idx)) is None:
+                return "singular KKT matrix", x, lam, g, it
+            last = res
+            step = lu(-r)
+            if not fresh and not _short(step, nx, o.newton_max_step):
+                # too long a chord step (its matrix is that of another point): a true one
+                if (lu := self._fresh_factor(x, p, lam, idx)) is None:
+                    return "singular KKT matrix", x, lam, g, it
+                step = lu(-r)
+            if not _short(step, nx, o.newton_max_step):
+                return "step too long", x, lam, g, it
+            x += step[:nx]
+            lam[idx] += step[nx:]
+        return "no convergence", x, lam, g, o.newton_max_iter
 
     def _fresh_factor(
         self,

@@ -1,0 +1,273 @@
+"""The chord Newton iteration of a continuation step as one compiled call (``chord.c``).
+
+:meth:`magchain.solve.newton.NewtonSolver._newton_on` iterates in Python: each iteration is a
+residual evaluation, a solve with the chord's LU factors and now and then a fresh KKT matrix and
+its factorization, a few µs of compiled work apiece with tens of µs of Python around them. Where
+the model's functions are compiled, the default method runs the iteration in C instead
+(``chord.c``, shipped with the package and compiled once per machine into the cache of
+:mod:`magchain.solve.codegen`, a fraction of a second). It is the same iteration operation for
+operation: the same compiled functions (called through the library they were loaded from), the
+same LAPACK routines (SciPy's, through the pointers :mod:`scipy.linalg.cython_lapack` exports)
+and the same order of arithmetic, so its iterates are the Python loop's bit for bit
+(``tests/test_chord.py``). It applies where the KKT matrix is factorized dense
+(:class:`~magchain.solve.kkt.DenseLU`); band and sparse factorizations stay in Python.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .kkt import DenseLU
+
+__all__ = ["CHORD_SOURCE", "ChordKernel", "ChordUnavailable"]
+
+CHORD_SOURCE = Path(__file__).with_name("chord.c")
+"""The C source of the compiled iteration."""
+
+_REASONS = {
+    1: "non-finite residual",
+    2: "no convergence",
+    3: "singular KKT matrix",
+    4: "step too long",
+}
+"""The reasons :meth:`NewtonSolver._newton_on` gives up with, by the C function's status."""
+_FUNCTION_SYMBOLS = ("", "_work", "_sparsity_out", "_checkout", "_release")
+
+
+class ChordUnavailable(RuntimeError):
+    """The compiled iteration cannot be set up (the message says why)."""
+
+
+def _lapack_pointer(name: str) -> int:
+    """The address of SciPy's LAPACK routine ``name`` (what its own wrappers call)."""
+    from scipy.linalg import cython_lapack
+
+    capsule = cython_lapack.__pyx_capi__[name]
+    get_name = ctypes.pythonapi.PyCapsule_GetName
+    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
+    get_pointer.restype = ctypes.c_void_p
+    get_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    address = get_pointer(capsule, get_name(capsule))
+    if not address:
+        raise ChordUnavailable(f"no address for LAPACK's {name}")
+    return int(address)
+
+
+class _Buffers:
+    """One thread's arrays for the C call and their addresses."""
+
+    def __init__(self, nx: int, ng: int, sizes: tuple[int, int, int]) -> None:
+        n_real, n_int, n_ptr = sizes
+        n = nx + ng
+        self.x = np.zeros(nx)
+        self.lam = np.zeros(ng)
+        self.p = [np.zeros(0), np.zeros(0)]
+        self.lbg = np.zeros(ng)
+        self.idx = np.zeros(ng, dtype=np.intc)
+        self.lu = np.zeros(n * n)
+        self.piv = np.zeros(n, dtype=np.intc)
+        self.grad = np.zeros(nx)
+        self.g = np.zeros(ng)
+        self.counts = np.zeros(2, dtype=np.intc)
+        self.wr = np.zeros(n_real)
+        self.wi = np.zeros(n_int, dtype=np.int64)
+        self.wp = np.zeros(n_ptr, dtype=np.uintp)
+        self.step = np.zeros(n)
+        self.g_to = np.zeros(ng)
+        names = ("x", "lam", "lbg", "idx", "lu", "piv", "grad", "g", "counts", "wr", "wi", "wp")
+        self.addr = {k: getattr(self, k).ctypes.data for k in (*names, "step", "g_to")}
+        self.addr["iterations"] = self.addr["counts"]
+        self.addr["factored"] = self.addr["counts"] + ctypes.sizeof(ctypes.c_int)
+
+    def params(self, p: NDArray[np.float64], which: int = 0) -> int:
+        """``p`` copied into this thread's parameter array ``which`` (0 or 1); its address."""
+        if p.shape[0] != self.p[which].shape[0]:
+            self.p[which] = np.zeros(p.shape[0])
+        self.p[which][:] = p
+        return self.p[which].ctypes.data
+
+
+class ChordKernel:
+    """The compiled chord iteration for one model's compiled ``kkt`` and ``residual``.
+
+    Parameters
+    ----------
+    step_library : Path
+        ``chord.c`` compiled.
+    model_library : Path
+        The compiled library the model's ``kkt`` and ``residual`` functions were loaded from.
+    nx, ng : int
+        The model's variables and constraints.
+    lbg : ndarray, shape (ng,)
+        The constraints' lower bounds (the active rows' right sides).
+
+    Raises
+    ------
+    ChordUnavailable
+        A library does not load or lacks a symbol, or LAPACK's routines are not found.
+    """
+
+    def __init__(
+        self,
+        step_library: Path,
+        model_library: Path,
+        nx: int,
+        ng: int,
+        lbg: NDArray[np.float64],
+    ) -> None:
+        try:
+            step = ctypes.CDLL(str(step_library))
+            lib = ctypes.CDLL(str(model_library))
+            symbols = [f"{f}{s}" for f in ("kkt", "residual") for s in _FUNCTION_SYMBOLS]
+            addresses = [ctypes.cast(getattr(lib, s), ctypes.c_void_p).value for s in symbols]
+            addresses += [_lapack_pointer("dgetrf"), _lapack_pointer("dgetrs")]
+            self._chord = step.magchain_chord
+            self._predict = step.magchain_predict
+            work = step.magchain_chord_work
+        except (OSError, AttributeError, KeyError) as exc:
+            raise ChordUnavailable(str(exc)) from None
+        self._libraries = (step, lib)  # kept loaded as long as the kernel lives
+        self._pointers = np.array(addresses, dtype=np.uintp)
+        self._pointers_at = int(self._pointers.ctypes.data)
+        self.nx, self.ng = int(nx), int(ng)
+        self._lbg = np.array(lbg, dtype=float)
+        vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+        self._chord.restype = i
+        self._chord.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, vp]
+        self._chord.argtypes += [d, i, d, d, vp, vp, vp, vp, vp, vp, vp]
+        self._predict.restype = i
+        self._predict.argtypes = [vp, i, i, i] + [vp] * 14
+        work.restype = i
+        work.argtypes = [vp, i, i, vp, vp, vp]
+        sizes = (ctypes.c_longlong(), ctypes.c_longlong(), ctypes.c_longlong())
+        work(self._pointers_at, self.nx, self.ng, *(ctypes.byref(s) for s in sizes))
+        self._sizes = tuple(int(s.value) for s in sizes)
+        self._local = threading.local()
+
+    def _buffers(self) -> _Buffers:
+        buf = getattr(self._local, "buffers", None)
+        if buf is None:
+            buf = _Buffers(self.nx, self.ng, self._sizes)  # type: ignore[arg-type]
+            buf.lbg[:] = self._lbg
+            self._local.buffers = buf
+        return buf
+
+    def predict(
+        self,
+        hess: NDArray[np.float64],
+        jac: NDArray[np.float64],
+        idx: NDArray[np.intp],
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        p_from: NDArray[np.float64],
+        p_to: NDArray[np.float64],
+    ) -> tuple[DenseLU | None, NDArray[np.float64], NDArray[np.float64]] | None:
+        """The linear algebra of :meth:`~magchain.solve.forward.ForwardSolver.predict`: the KKT
+        matrix of ``hess`` and the rows ``idx`` of ``jac`` factorized (None when singular), its
+        solution for the change of the KKT conditions at (``x``, ``lam``) from ``p_from`` to
+        ``p_to``, and g at ``p_to``; None when the call is refused (as :meth:`__call__`)."""
+        nx, na = self.nx, int(idx.shape[0])
+        n = nx + na
+        if hess.shape != (nx, nx) or jac.shape != (self.ng, nx) or na > nx:
+            return None
+        if x.shape[0] != nx or lam.shape[0] != self.ng:
+            return None
+        buf = self._buffers()
+        hess = np.ascontiguousarray(hess, dtype=float)
+        jac = np.ascontiguousarray(jac, dtype=float)
+        buf.x[:] = x
+        buf.lam[:] = lam
+        buf.idx[:na] = idx
+        lu = np.empty((n, n), order="F")
+        piv = np.empty(n, dtype=np.intc)
+        a = buf.addr
+        status = self._predict(
+            self._pointers_at,
+            nx,
+            self.ng,
+            na,
+            a["idx"],
+            hess.ctypes.data,
+            jac.ctypes.data,
+            a["x"],
+            a["lam"],
+            buf.params(p_from, 0),
+            buf.params(p_to, 1),
+            lu.ctypes.data,
+            piv.ctypes.data,
+            a["step"],
+            a["g_to"],
+            a["wr"],
+            a["wi"],
+            a["wp"],
+        )
+        if status == 3:
+            return None, buf.step[:n].copy(), buf.g_to.copy()
+        if status != 0:
+            return None
+        piv -= 1  # SciPy's 0-based pivots
+        return DenseLU(lu, piv), buf.step[:n].copy(), buf.g_to.copy()
+
+    def __call__(
+        self,
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        p: NDArray[np.float64],
+        idx: NDArray[np.intp],
+        lu: DenseLU,
+        tol: float,
+        max_iter: int,
+        max_step: float,
+        ratio: float,
+    ) -> tuple[str, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int] | None:
+        """The iteration from (``x``, ``lam``) on the active rows ``idx`` with the chord's
+        factors ``lu`` (the arguments of the Python loop; none is modified): (why it gave up,
+        empty when it converged; x, λ and g where it ended; the iterations), or None when the
+        call is refused (an argument out of range, a function that failed to evaluate: the
+        Python loop then runs and says why)."""
+        nx, na = self.nx, int(idx.shape[0])
+        n = nx + na
+        if x.shape[0] != nx or lam.shape[0] != self.ng or lu.lu.shape != (n, n):
+            return None
+        buf = self._buffers()
+        buf.x[:] = x
+        buf.lam[:] = lam
+        buf.idx[:na] = idx
+        buf.lu[: n * n] = lu.lu.ravel(order="F")
+        buf.piv[:n] = lu.piv
+        buf.piv[:n] += 1  # LAPACK's 1-based pivots
+        a = buf.addr
+        status = self._chord(
+            self._pointers_at,
+            nx,
+            self.ng,
+            na,
+            a["idx"],
+            a["x"],
+            a["lam"],
+            buf.params(p, 0),
+            a["lbg"],
+            a["lu"],
+            a["piv"],
+            tol,
+            max_iter,
+            max_step,
+            ratio,
+            a["grad"],
+            a["g"],
+            a["iterations"],
+            a["factored"],
+            a["wr"],
+            a["wi"],
+            a["wp"],
+        )
+        if status not in (0, *_REASONS):
+            return None
+        reason = _REASONS.get(status, "")
+        return reason, buf.x.copy(), buf.lam.copy(), buf.g.copy(), int(buf.counts[0])
