@@ -1,6 +1,6 @@
 """What one call costs around the compiled functions: the Python side of a Newton step.
 
-    .venv/bin/python scripts/bench_calls.py        # about 20 s
+    .venv/bin/python scripts/bench_calls.py        # about 30 s
 
 On the validation chain (``problems/validation_down.toml``, solved at ψ = 30° on the gimbal path
 of :func:`magchain.bench.loads.validation_path`), with its functions compiled, each row times
@@ -15,6 +15,9 @@ alternating in one process:
   CasADi's keyword call (the same solution);
 - the linear algebra of one Newton step and its stability test (the KKT factorization, the
   null space of the active rows, the reduced Hessian's lowest eigenpair), one way only;
+- the tangent prediction and the chord iteration of a Newton step compiled
+  (:mod:`magchain.solve.chord`) against the same operations in Python (their results checked
+  identical);
 - entering one-BLAS-thread solves (:func:`magchain.solve.threads.single_threaded_blas`) against
   ``threadpoolctl``'s own limit of a controller found once (which queries every library again
   on each entry).
@@ -102,6 +105,62 @@ def main() -> None:
         t = per_call(pieces, max(args.calls // 4, 50), args.rounds)
     for name, us in t.items():
         rows.append((name, "LAPACK through SciPy", us, "", float("nan")))
+    # the tangent prediction and the chord iteration: compiled (chord.c) against the Python
+    # loop, the same operations (identical results, checked)
+    kernel = solver.chord_kernel
+    if kernel is not None:
+        p_to = path.params(31.0)
+        x_off = x + 1e-4 * np.cos(np.arange(x.size))
+        lu = solver.factor_kkt(hess, jac, idx)
+        o = solver.options
+
+        def with_kernel(k, run):
+            def go():
+                solver.chord_kernel = k
+                try:
+                    return run()
+                finally:
+                    solver.chord_kernel = kernel
+
+            return go
+
+        def chord_c():
+            return kernel(
+                x_off, lam, p, idx, lu, o.newton_tol, o.newton_max_iter, o.newton_max_step, 0.1
+            )
+
+        def chord_py():
+            return solver._chord_iteration(p, x_off.copy(), lam.copy(), idx, lu)
+
+        def predict():
+            return solver.predict(x, lam, p, p_to)
+
+        got_c, got_py = chord_c(), chord_py()
+        assert got_c[0] == got_py[0] == "" and np.array_equal(got_c[1], got_py[1])
+        assert np.array_equal(with_kernel(kernel, predict)()[0], with_kernel(None, predict)()[0])
+        with single_threaded_blas():
+            t = per_call(
+                {
+                    "pc": with_kernel(kernel, predict),
+                    "pp": with_kernel(None, predict),
+                    "cc": chord_c,
+                    "cp": chord_py,
+                },
+                max(args.calls // 4, 50),
+                args.rounds,
+            )
+        rows.append(
+            ("tangent prediction (1° of ψ)", "compiled (chord.c)", t["pc"], "Python", t["pp"])
+        )
+        rows.append(
+            (
+                f"chord iteration, {got_c[4]} iterations from 0.1 mm off",
+                "compiled (chord.c)",
+                t["cc"],
+                "Python",
+                t["cp"],
+            )
+        )
     # the Hessian's scatter, both ways
     f = solver._kkt_call.function
     sp = f.sparsity_out(0)
