@@ -29,13 +29,16 @@ from magchain.physics.cylinder import (
     dipole_error,
     dipole_field_and_gradient,
     unit_axial_field,
+    unit_axial_field_numpy,
 )
 from magchain.physics.dipole import cylinder_moment, dipole_field
-from magchain.physics.elliptic import cel
+from magchain.physics.elliptic import CEL_TOL, cel
+from magchain.physics.native import native_unit_axial
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
 from magchain.scenes.ladder import RESAMPLE_TOL, exact_sampler, rung_solver
 from magchain.solve.continuation import continue_to
+from magchain.solve.toolchain import compiler
 
 D_MAG, L_MAG, BR_MAG = 76.2e-3, 38.1e-3, 1.48  # the validation experiment's N52 magnet
 
@@ -121,6 +124,31 @@ def test_both_backends_of_the_closed_form_agree_to_round_off(rng, monkeypatch):
     theirs = cylinder_field(pts, D_MAG, L_MAG, BR_MAG, (0, 0, 0), (0.6, 0.0, 0.8))
     assert not np.array_equal(ours, theirs)  # the environment did switch the backend
     np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-16)
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_the_compiled_unit_cylinder_field_is_numpys_to_the_last_bit(rng, monkeypatch):
+    """axial.c against the NumPy closed form: every value equal (NaN where NumPy has NaN, on the
+    edge circles), on the axis, on the rim's cylinder, in the end planes, inside and far off;
+    with the compile policy off NumPy evaluates."""
+    n = 3000
+    z0 = np.full(n, L_MAG / D_MAG)
+    r = np.abs(rng.normal(size=n)) * 3.0
+    z = rng.normal(size=n) * 2.0
+    r[:100], r[100:200], z[200:300] = 0.0, 1.0, z0[0]
+    r[300:310], z[300:310] = 1.0, z0[0]  # the edge circle: NaN
+    r[310:400] = 1e3 * r[310:400] + 10.0  # far off
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
+    native = native_unit_axial()
+    assert native is not None
+    with np.errstate(all="ignore"):  # NumPy's warnings at the edge circles
+        want = unit_axial_field_numpy(z0, r, z)
+    got = native(z0, r, z, CEL_TOL)
+    for g, w in zip(got, want, strict=True):
+        assert np.array_equal(g, w, equal_nan=True)
+    assert np.isnan(got[0][300:310]).all() and np.isfinite(got[0][:300]).all()
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
+    assert native_unit_axial() is None
 
 
 def test_bulirsch_cel_against_closed_forms_and_carlson():

@@ -31,7 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from .dipole import KM, cylinder_moment, cylinder_remanence, dipole_field
-from .elliptic import cel
+from .elliptic import CEL_TOL, cel
+from .native import native_unit_axial
 
 __all__ = [
     "DIPOLE_ERROR_LIMIT",
@@ -46,6 +47,7 @@ __all__ = [
     "dipole_field_and_gradient",
     "field_backend",
     "unit_axial_field",
+    "unit_axial_field_numpy",
 ]
 
 GRADIENT_STEP = 1e-5
@@ -81,9 +83,21 @@ def unit_axial_field(
     z0: NDArray[np.float64], r: NDArray[np.float64], z: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Radial and axial flux density (B_r, B_z) of a cylinder of unit radius and unit axial
-    polarization (1 T), centred at the origin, at observers (r, z) in radii; ``z0`` is the
-    half length in radii (Derby and Olbert 2010, module doc; NaN on the edge circles
-    r = 1, z = ±z0, where the field diverges)."""
+    polarization (1 T), centred at the origin, at observers (r, z) in radii (arrays of one
+    size); ``z0`` is the half length in radii (Derby and Olbert 2010, module doc; NaN on the
+    edge circles r = 1, z = ±z0, where the field diverges). Compiled where magchain compiles
+    (:mod:`magchain.physics.native`, the same values to the last bit), else
+    :func:`unit_axial_field_numpy`."""
+    native = native_unit_axial()
+    if native is not None:
+        return native(z0, r, z, CEL_TOL)
+    return unit_axial_field_numpy(z0, r, z)
+
+
+def unit_axial_field_numpy(
+    z0: NDArray[np.float64], r: NDArray[np.float64], z: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`unit_axial_field` in NumPy."""
     zp, zm = z + z0, z - z0
     dp, dm = 1.0 + r, 1.0 - r
     sq_p = np.sqrt(zp * zp + dp * dp)

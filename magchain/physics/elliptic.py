@@ -14,9 +14,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["cel"]
+__all__ = ["CEL_TOL", "cel"]
 
-_TOL = float(np.sqrt(np.finfo(float).eps))
+CEL_TOL = float(np.sqrt(np.finfo(float).eps))
+"""The iteration stops when its last change is below this, relative."""
 _MAX_ITER = 60
 
 
@@ -62,7 +63,7 @@ def cel(kc: ArrayLike, p: ArrayLike, c: ArrayLike, s: ArrayLike) -> NDArray[np.f
         p = p + g
         g = em
         em = em + qc
-        if np.all(np.abs(g - qc) <= g * _TOL):
+        if np.all(np.abs(g - qc) <= g * CEL_TOL):
             break
         qc = 2.0 * np.sqrt(kk)
         kk = qc * em

@@ -76,6 +76,7 @@ __all__ = [
     "compile_functions",
     "compile_kernels",
     "compile_policy",
+    "compile_source",
     "compiled_by_policy",
     "compiler",
     "graph_size",
@@ -250,6 +251,20 @@ def _size_within(functions: list[ca.Function], limit: int) -> int:
     if size > limit:
         raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
     return size
+
+
+def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
+    """A hand-written C file of magchain (``source``) compiled with ``flags`` into a shared
+    object in the cache (named by its text, the flags and the compiler; built once), its path.
+
+    Raises
+    ------
+    CodegenUnavailable
+        There is no compiler, or compiling failed.
+    OSError
+        The source cannot be read.
+    """
+    return _compile([_Part(f"{name}_0", source.read_text(), flags, 0)], name)[0]
 
 
 def compile_functions(functions: list[ca.Function], name: str) -> Path:
@@ -623,8 +638,7 @@ def chord_kernel(model: Any, funcs: dict[str, ca.Function]) -> ChordKernel | Non
     if library is None or _library_of(funcs["residual"]) != library:
         return None
     try:
-        source = CHORD_SOURCE.read_text()
-        step, _ = _compile([_Part("magchain_chord_0", source, "-O2", 0)], "magchain_chord")
+        step = compile_source("magchain_chord", CHORD_SOURCE)
         return ChordKernel(step, library, model.nx, int(model.lbg.shape[0]), model.lbg)
     except (OSError, CodegenUnavailable, ChordUnavailable):
         return None
