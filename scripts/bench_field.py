@@ -9,8 +9,9 @@ On the validation magnet (76.2 × 38.1 mm, N52) and the validation chain's ten s
 - one sample of the field and its gradient
   (:func:`~magchain.physics.cylinder.cylinder_field_and_gradient`: 70 observers, seven per
   sphere for the central differences), what the exact-field solver evaluates several times per
-  step, with each backend (``backend="magchain"`` or ``"magpylib"``), ``--calls`` times per
-  round, fastest of ``--rounds`` rounds, the two alternating in one process;
+  step, with each backend (``backend="magchain"``, its unit-cylinder field compiled and in
+  NumPy, or ``"magpylib"``), ``--calls`` times per round, fastest of ``--rounds`` rounds, the
+  variants alternating in one process;
 - the import of magpylib in a fresh interpreter after NumPy and ``scipy.linalg`` (what a command
   on a magnet scene paid for it before), fastest of ``--imports`` runs;
 - the largest difference between the two backends' fields, relative to the field's magnitude, at
@@ -34,6 +35,7 @@ from magchain.bench.loads import validation_path
 from magchain.bench.timing import per_call
 from magchain.models.factory import build_model
 from magchain.outputs import write_text
+from magchain.physics import cylinder
 from magchain.physics.cylinder import cylinder_field, cylinder_field_and_gradient
 from magchain.physics.dipole import cylinder_remanence
 from magchain.scene_io import load_scene
@@ -42,6 +44,10 @@ from magchain.solve.methods import make_method
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "validation_down.toml"
 BACKENDS = ("magchain", "magpylib")
+
+
+def _none() -> None:
+    return None
 
 
 def _import_ms(runs: int) -> float:
@@ -90,22 +96,42 @@ def main() -> None:
     br = cylinder_remanence(d, length, float(magnet.moment))
     centre = np.asarray(magnet.position, dtype=float)
     axis = np.asarray(magnet.direction, dtype=float)
+    native = cylinder.native_unit_axial
+
+    def with_native(k: str, on: bool):
+        def sample() -> object:
+            cylinder.native_unit_axial = native if on else _none
+            try:
+                return cylinder_field_and_gradient(pts, d, length, br, centre, axis, k)
+            finally:
+                cylinder.native_unit_axial = native
+
+        return sample
+
     variants = {
-        k: (lambda k=k: cylinder_field_and_gradient(pts, d, length, br, centre, axis, k))
-        for k in BACKENDS
+        "compiled": with_native("magchain", True),
+        "magchain": with_native("magchain", False),
+        "magpylib": with_native("magpylib", False),
     }
+    compiled = native() is not None
+    if not compiled:
+        del variants["compiled"]
     for fn in variants.values():  # magpylib is imported at its first call: not timed
         fn()
     sample = per_call(variants, args.calls, args.rounds)
+    if compiled:  # the compiled closed form is NumPy's to the last bit
+        got, want = variants["compiled"](), variants["magchain"]()
+        assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
     imp = _import_ms(args.imports)
     diff = _largest_difference(d, length, br, 20_000)
     load = os.getloadavg()[0]
+    comp = f"{sample['compiled']:.1f}" if compiled else "— (no compiler)"
     lines = [
-        "| what | magchain | magpylib |",
-        "|---|---:|---:|",
+        "| what | magchain, compiled | magchain, NumPy | magpylib |",
+        "|---|---:|---:|---:|",
         f"| field and gradient at the 10 spheres (70 observers), µs per sample "
-        f"| {sample['magchain']:.1f} | {sample['magpylib']:.1f} |",
-        f"| import, ms (after NumPy and `scipy.linalg`) | — | {imp:.0f} |",
+        f"| {comp} | {sample['magchain']:.1f} | {sample['magpylib']:.1f} |",
+        f"| import, ms (after NumPy and `scipy.linalg`) | — | — | {imp:.0f} |",
         "",
         f"Largest difference of the two fields, relative to |B|, at 20 000 observers around the "
         f"magnet (inside, on the axis, on the cylinder through the rim): {diff:.1e}.",
@@ -113,8 +139,9 @@ def main() -> None:
         f"Measured by `scripts/bench_field.py` on {os.cpu_count()} cores (1-minute load average "
         f"{load:.1f} at the end): the validation magnet ({1e3 * d:.1f} × {1e3 * length:.1f} mm) "
         "and the validation chain at ψ = 30°; fastest of "
-        f"{args.rounds} rounds of {args.calls} samples, the backends alternating; the import "
-        f"fastest of {args.imports} fresh interpreters.",
+        f"{args.rounds} rounds of {args.calls} samples, the variants alternating (*compiled*: "
+        "the unit cylinder's closed form in C, `magchain/physics/axial.c`, its values NumPy's "
+        f"to the last bit, checked); the import fastest of {args.imports} fresh interpreters.",
         "",
     ]
     text = "\n".join(lines)
