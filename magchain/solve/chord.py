@@ -233,7 +233,7 @@ class ChordKernel:
         Python loop then runs and says why)."""
         nx, na = self.nx, int(idx.shape[0])
         n = nx + na
-        if x.shape[0] != nx or lam.shape[0] != self.ng or lu.lu.shape != (n, n):
+        if x.shape[0] != nx or lam.shape[0] != self.ng or lu.lu.shape != (n, n) or na > nx:
             return None
         buf = self._buffers()
         buf.x[:] = x
