@@ -160,7 +160,7 @@ def test_without_the_step_library_the_python_loop_runs(path, monkeypatch, tmp_pa
     def fail(*args, **kwargs):
         raise codegen.CodegenUnavailable("compiler failed: on purpose")
 
-    monkeypatch.setattr(codegen, "_compile", fail)
+    monkeypatch.setattr(codegen, "compile_source", fail)
     model = build_model(path.robot)
     funcs, why, _ = codegen.newton_functions(model)
     assert not why

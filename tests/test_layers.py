@@ -25,6 +25,7 @@ LAYERS: dict[str, int] = {
     "magchain.executor": 0,
     "magchain.cache": 0,
     "magchain.interrupt": 0,
+    "magchain.compiling": 0,
     # 1 physics kernels
     "magchain.physics": 1,
     # 2 data: robot designs' and scenes' frozen data, independent references

@@ -6,7 +6,7 @@ more in NumPy's dispatch than in arithmetic. ``axial.c`` does the same operation
 order on each element (Bulirsch's iteration run on all elements in lockstep, as the vectorized
 one is), compiled without fused multiply-adds, so its results are NumPy's to the last bit
 (``tests/test_model_ladder.py``). It is compiled once per machine into magchain's compile
-cache (:func:`magchain.solve.codegen.compile_source`) under the compile policy
+cache (:func:`magchain.compiling.compile_source`) under the compile policy
 (``$MAGCHAIN_COMPILE``: ``off`` keeps NumPy); without a compiler NumPy evaluates.
 """
 
@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..compiling import CodegenUnavailable, compile_policy, compile_source
 
 __all__ = ["AXIAL_SOURCE", "native_unit_axial"]
 
@@ -36,8 +38,6 @@ _LOCK = threading.Lock()
 
 
 def _load() -> UnitAxial | None:
-    from ..solve.codegen import CodegenUnavailable, compile_source
-
     try:
         lib = ctypes.CDLL(str(compile_source("magchain_axial", AXIAL_SOURCE, AXIAL_FLAGS)))
         fn = lib.magchain_unit_axial
@@ -72,8 +72,6 @@ def native_unit_axial() -> UnitAxial | None:
     of one size, as :func:`~magchain.physics.cylinder.unit_axial_field`; ``tol`` Bulirsch's
     tolerance), or None where the compile policy is ``off``, there is no compiler or it failed
     (the library is built or found once per process)."""
-    from ..solve.toolchain import compile_policy
-
     if compile_policy() == "off":
         return None
     if not _LOADED:

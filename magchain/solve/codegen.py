@@ -47,19 +47,30 @@ import shutil
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from ..compiling import (
+    COMPILE_ENV,
+    POLICIES,
+    CodegenUnavailable,
+    cache_dir,
+    compile_policy,
+    compile_source,
+    compiler,
+)
+from ..compiling import Part as _Part
+from ..compiling import build as _build
+from ..compiling import write_job as _write_job
 from .chord import CHORD_SOURCE, ChordKernel, ChordUnavailable
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
 from .kkt import BAND_MIN_SIZE
 from .newton import NewtonSolver
-from .toolchain import COMPILE_ENV, POLICIES, compile_policy, compiler, graph_size
+from .toolchain import graph_size
 
 __all__ = [
     "AUTO_MAX_INSTRUCTIONS",
@@ -103,37 +114,10 @@ times at each level)."""
 OPT_LEVEL = "-Og"
 """gcc's optimization level for the functions up to :data:`OPTIMIZE_MAX_INSTRUCTIONS`
 (``scripts/bench_opt_levels.py`` compares the levels)."""
-MAX_JOBS = 4
-"""Most compiler processes one build runs at once (never more than the machine's cores)."""
-COMPILE_TIMEOUT_S = 600.0
 NEWTON_FUNCTIONS = ("kkt", "shape", "residual", "constraints", "objective")
 """The functions of :func:`magchain.solve.forward.model_functions` the default method compiles."""
 PROBE_SEED = 20_261_217
 PROBE_RTOL = 1e-9
-
-
-class CodegenUnavailable(RuntimeError):
-    """Code cannot be generated or compiled here (the reason is the message)."""
-
-
-def cache_dir() -> Path:
-    """Directory of the compiled shared objects (created on first use)."""
-    env = os.environ.get("MAGCHAIN_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "magchain"
-
-
-@dataclass(frozen=True)
-class _Part:
-    """One function's C code, compiled as its own object file: ``stem.c`` at ``opt``; ``size``:
-    its instructions, what compiling it costs."""
-
-    stem: str
-    source: str
-    opt: str
-    size: int
 
 
 def _opt(function: ca.Function) -> str:
@@ -164,34 +148,6 @@ def _generate(functions: list[ca.Function], name: str, opt: str | None = None) -
     return parts
 
 
-def _recipe(parts: list[_Part]) -> str:
-    """A POSIX shell script, run in a directory holding the parts' sources with the compiler as
-    its argument, that compiles them into ``lib.so``: the parts in at most :data:`MAX_JOBS`
-    parallel queues (the largest first, each into the least loaded queue), then one link."""
-    jobs = max(1, min(len(parts), MAX_JOBS, os.cpu_count() or 1))
-    queues: list[list[_Part]] = [[] for _ in range(jobs)]
-    loads = [0] * jobs
-    for part in sorted(parts, key=lambda q: -q.size):
-        k = loads.index(min(loads))
-        queues[k].append(part)
-        loads[k] += part.size
-    lines = ["cc=$1", "ok=1"]
-    for k, queue in enumerate(queues):
-        steps = " && ".join(f'"$cc" {q.opt} -fPIC -c {q.stem}.c -o {q.stem}.o' for q in queue)
-        lines.append(f"( {steps} ) & j{k}=$!")
-    lines += [f"wait $j{k} || ok=0" for k in range(jobs)]
-    objects = " ".join(f"{q.stem}.o" for q in parts)
-    lines.append(f'[ $ok = 1 ] && "$cc" -shared -o lib.so {objects} -lm')
-    return "\n".join(lines) + "\n"
-
-
-def _write_job(parts: list[_Part], where: Path) -> None:
-    """The parts' sources and their build script (``build.sh``) into the directory ``where``."""
-    for part in parts:
-        Path(where, f"{part.stem}.c").write_text(part.source)
-    Path(where, "build.sh").write_text(_recipe(parts))
-
-
 def _source_key(parts: list[_Part]) -> str:
     cc = compiler()
     if cc is None:
@@ -205,33 +161,6 @@ def _source_key(parts: list[_Part]) -> str:
 
 def _target(parts: list[_Part], name: str) -> Path:
     return cache_dir() / f"{name}-{_source_key(parts)}.so"
-
-
-def _build(parts: list[_Part], target: Path) -> None:
-    """Compile ``parts`` into ``target`` (:func:`_recipe`): in a temporary directory beside it,
-    then an atomic rename, so that concurrent builders of one library agree and a reader never
-    sees half."""
-    cc = compiler()
-    if cc is None:
-        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        _write_job(parts, Path(tmp))
-        try:
-            done = subprocess.run(
-                ["sh", "build.sh", str(cc)],
-                cwd=tmp,
-                capture_output=True,
-                text=True,
-                timeout=COMPILE_TIMEOUT_S,
-            )
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise CodegenUnavailable(f"compiler failed: {exc}") from None
-        out = Path(tmp, "lib.so")
-        if done.returncode != 0 or not out.exists():
-            first = (done.stderr.strip().splitlines() or ["?"])[0]
-            raise CodegenUnavailable(f"compiler failed: {first[:200]}")
-        os.replace(out, target)
 
 
 def _compile(parts: list[_Part], name: str) -> tuple[Path, bool]:
@@ -251,20 +180,6 @@ def _size_within(functions: list[ca.Function], limit: int) -> int:
     if size > limit:
         raise CodegenUnavailable(f"graph of {size} instructions is too large to compile")
     return size
-
-
-def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
-    """A hand-written C file of magchain (``source``) compiled with ``flags`` into a shared
-    object in the cache (named by its text, the flags and the compiler; built once), its path.
-
-    Raises
-    ------
-    CodegenUnavailable
-        There is no compiler, or compiling failed.
-    OSError
-        The source cannot be read.
-    """
-    return _compile([_Part(f"{name}_0", source.read_text(), flags, 0)], name)[0]
 
 
 def compile_functions(functions: list[ca.Function], name: str) -> Path:

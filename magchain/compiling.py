@@ -1,0 +1,172 @@
+"""Compiling magchain's C: the compile policy, the C compiler, the cache of compiled libraries.
+
+Two kinds of C are compiled: CasADi's code generated from a model's graphs
+(:mod:`magchain.solve.codegen`, which names its libraries by what the graphs compute) and the
+few files of C magchain ships (:func:`compile_source`: ``magchain/solve/chord.c``,
+``magchain/physics/axial.c``), named by their text. Both are built the same way (:func:`build`):
+each part compiled as its own object file, in parallel, and linked, in a temporary directory
+beside the cache that is renamed into place, so that concurrent builders of one library agree
+and no reader sees half of one. Core of the package: no solver, model or CasADi here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import InputError
+
+__all__ = [
+    "COMPILE_ENV",
+    "COMPILE_TIMEOUT_S",
+    "MAX_JOBS",
+    "POLICIES",
+    "CodegenUnavailable",
+    "Part",
+    "build",
+    "cache_dir",
+    "compile_policy",
+    "compile_source",
+    "compiler",
+    "recipe",
+    "write_job",
+]
+
+COMPILE_ENV = "MAGCHAIN_COMPILE"
+"""Environment variable of the compile policy (:func:`compile_policy`)."""
+POLICIES = ("auto", "on", "off")
+
+
+def compile_policy() -> str:
+    """``$MAGCHAIN_COMPILE``: ``"auto"`` (default), ``"on"`` or ``"off"``.
+
+    Raises
+    ------
+    InputError
+        Any other value (key ``MAGCHAIN_COMPILE``).
+    """
+    value = os.environ.get(COMPILE_ENV, "").strip().lower() or "auto"
+    if value not in POLICIES:
+        raise InputError(
+            COMPILE_ENV, f"must be one of {', '.join(POLICIES)}; instead received {value!r}"
+        )
+    return value
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC``, else ``gcc`` or ``cc`` on the path, else None."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc) or None
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+MAX_JOBS = 4
+"""Most compiler processes one build runs at once (never more than the machine's cores)."""
+COMPILE_TIMEOUT_S = 600.0
+
+
+class CodegenUnavailable(RuntimeError):
+    """Code cannot be generated or compiled here (the reason is the message)."""
+
+
+def cache_dir() -> Path:
+    """Directory of the compiled shared objects (created on first use)."""
+    env = os.environ.get("MAGCHAIN_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "magchain"
+
+
+@dataclass(frozen=True)
+class Part:
+    """One function's C code, compiled as its own object file: ``stem.c`` at ``opt``; ``size``:
+    its instructions, what compiling it costs."""
+
+    stem: str
+    source: str
+    opt: str
+    size: int
+
+
+def recipe(parts: list[Part]) -> str:
+    """A POSIX shell script, run in a directory holding the parts' sources with the compiler as
+    its argument, that compiles them into ``lib.so``: the parts in at most :data:`MAX_JOBS`
+    parallel queues (the largest first, each into the least loaded queue), then one link."""
+    jobs = max(1, min(len(parts), MAX_JOBS, os.cpu_count() or 1))
+    queues: list[list[Part]] = [[] for _ in range(jobs)]
+    loads = [0] * jobs
+    for part in sorted(parts, key=lambda q: -q.size):
+        k = loads.index(min(loads))
+        queues[k].append(part)
+        loads[k] += part.size
+    lines = ["cc=$1", "ok=1"]
+    for k, queue in enumerate(queues):
+        steps = " && ".join(f'"$cc" {q.opt} -fPIC -c {q.stem}.c -o {q.stem}.o' for q in queue)
+        lines.append(f"( {steps} ) & j{k}=$!")
+    lines += [f"wait $j{k} || ok=0" for k in range(jobs)]
+    objects = " ".join(f"{q.stem}.o" for q in parts)
+    lines.append(f'[ $ok = 1 ] && "$cc" -shared -o lib.so {objects} -lm')
+    return "\n".join(lines) + "\n"
+
+
+def write_job(parts: list[Part], where: Path) -> None:
+    """The parts' sources and their build script (``build.sh``) into the directory ``where``."""
+    for part in parts:
+        Path(where, f"{part.stem}.c").write_text(part.source)
+    Path(where, "build.sh").write_text(recipe(parts))
+
+
+def build(parts: list[Part], target: Path) -> None:
+    """Compile ``parts`` into ``target`` (:func:`recipe`): in a temporary directory beside it,
+    then an atomic rename, so that concurrent builders of one library agree and a reader never
+    sees half."""
+    cc = compiler()
+    if cc is None:
+        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        write_job(parts, Path(tmp))
+        try:
+            done = subprocess.run(
+                ["sh", "build.sh", str(cc)],
+                cwd=tmp,
+                capture_output=True,
+                text=True,
+                timeout=COMPILE_TIMEOUT_S,
+            )
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise CodegenUnavailable(f"compiler failed: {exc}") from None
+        out = Path(tmp, "lib.so")
+        if done.returncode != 0 or not out.exists():
+            first = (done.stderr.strip().splitlines() or ["?"])[0]
+            raise CodegenUnavailable(f"compiler failed: {first[:200]}")
+        os.replace(out, target)
+
+
+def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
+    """A C file magchain ships (``source``) compiled with ``flags`` into a shared object in the
+    cache, named by its text, the flags and the compiler (built once per machine), its path.
+
+    Raises
+    ------
+    CodegenUnavailable
+        There is no compiler, or compiling failed.
+    OSError
+        The source cannot be read.
+    """
+    text = source.read_text()
+    cc = compiler()
+    if cc is None:
+        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
+    key = hashlib.sha256("\0".join([cc, flags, text]).encode()).hexdigest()[:24]
+    target = cache_dir() / f"{name}-{key}.so"
+    if not target.exists():
+        build([Part(f"{name}_0", text, flags, 0)], target)
+    return target
