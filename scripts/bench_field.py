@@ -96,15 +96,15 @@ def main() -> None:
     br = cylinder_remanence(d, length, float(magnet.moment))
     centre = np.asarray(magnet.position, dtype=float)
     axis = np.asarray(magnet.direction, dtype=float)
-    native = cylinder.native_unit_axial
+    native = cylinder.native_field
 
     def with_native(k: str, on: bool):
         def sample() -> object:
-            cylinder.native_unit_axial = native if on else _none
+            cylinder.native_field = native if on else _none
             try:
                 return cylinder_field_and_gradient(pts, d, length, br, centre, axis, k)
             finally:
-                cylinder.native_unit_axial = native
+                cylinder.native_field = native
 
         return sample
 
@@ -140,7 +140,8 @@ def main() -> None:
         f"{load:.1f} at the end): the validation magnet ({1e3 * d:.1f} × {1e3 * length:.1f} mm) "
         "and the validation chain at ψ = 30°; fastest of "
         f"{args.rounds} rounds of {args.calls} samples, the variants alternating (*compiled*: "
-        "the unit cylinder's closed form in C, `magchain/physics/axial.c`, its values NumPy's "
+        "the field from the observers' axial coordinates on in C, `magchain/physics/axial.c`, its "
+        "values NumPy's "
         f"to the last bit, checked); the import fastest of {args.imports} fresh interpreters.",
         "",
     ]

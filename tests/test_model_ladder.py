@@ -33,7 +33,7 @@ from magchain.physics.cylinder import (
 )
 from magchain.physics.dipole import cylinder_moment, dipole_field
 from magchain.physics.elliptic import CEL_TOL, cel
-from magchain.physics.native import native_unit_axial
+from magchain.physics.native import native_field
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
 from magchain.scenes.ladder import RESAMPLE_TOL, exact_sampler, rung_solver
@@ -127,10 +127,11 @@ def test_both_backends_of_the_closed_form_agree_to_round_off(rng, monkeypatch):
 
 
 @pytest.mark.skipif(compiler() is None, reason="no C compiler")
-def test_the_compiled_unit_cylinder_field_is_numpys_to_the_last_bit(rng, monkeypatch):
+def test_the_compiled_cylinder_field_is_numpys_to_the_last_bit(rng, monkeypatch):
     """axial.c against the NumPy closed form: every value equal (NaN where NumPy has NaN, on the
-    edge circles), on the axis, on the rim's cylinder, in the end planes, inside and far off;
-    with the compile policy off NumPy evaluates."""
+    edge circles), on the axis, on the rim's cylinder, in the end planes, inside and far off,
+    for the unit cylinder and for a magnet at a pose; with the compile policy off NumPy
+    evaluates."""
     n = 3000
     z0 = np.full(n, L_MAG / D_MAG)
     r = np.abs(rng.normal(size=n)) * 3.0
@@ -139,16 +140,25 @@ def test_the_compiled_unit_cylinder_field_is_numpys_to_the_last_bit(rng, monkeyp
     r[300:310], z[300:310] = 1.0, z0[0]  # the edge circle: NaN
     r[310:400] = 1e3 * r[310:400] + 10.0  # far off
     monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
-    native = native_unit_axial()
+    native = native_field()
     assert native is not None
     with np.errstate(all="ignore"):  # NumPy's warnings at the edge circles
         want = unit_axial_field_numpy(z0, r, z)
-    got = native(z0, r, z, CEL_TOL)
+    got = native.unit_axial(z0, r, z, CEL_TOL)
     for g, w in zip(got, want, strict=True):
         assert np.array_equal(g, w, equal_nan=True)
     assert np.isnan(got[0][300:310]).all() and np.isfinite(got[0][:300]).all()
+    centre, axis = np.array([0.3, -0.05, 0.1]), np.array([0.6, 0.0, 0.8])
+    pts = centre + 0.1 * rng.normal(size=(500, 3))
+    pts[:50] = centre + np.outer(rng.normal(size=50), axis)  # on the axis
+    pts[50:100] = centre + 0.01 * rng.normal(size=(50, 3))  # inside
+    args = (pts, D_MAG, L_MAG, BR_MAG, centre, axis)
+    compiled = cylinder_field(*args), cylinder_field_and_gradient(*args)
     monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
-    assert native_unit_axial() is None
+    assert native_field() is None
+    numpy = cylinder_field(*args), cylinder_field_and_gradient(*args)
+    assert np.array_equal(compiled[0], numpy[0])
+    assert all(np.array_equal(c, w) for c, w in zip(compiled[1], numpy[1], strict=True))
 
 
 def test_bulirsch_cel_against_closed_forms_and_carlson():

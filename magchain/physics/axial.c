@@ -1,7 +1,8 @@
-/* The field of a unit axially polarized cylinder, compiled (magchain.physics.cylinder).
+/* The field of an axially polarized cylinder, compiled (magchain.physics.cylinder).
  *
- * magchain.physics.cylinder.unit_axial_field and magchain.physics.elliptic.cel operation for
- * operation: the same IEEE operations in the same order on every element, and the iteration of
+ * magchain.physics.cylinder.unit_axial_field, magchain.physics.elliptic.cel and the part of
+ * cylinder_field after the observers' axial coordinates (a matrix product, left to NumPy)
+ * operation for operation: the same IEEE operations in the same order on every element, and the iteration of
  * cel run on all elements in lockstep until all have converged (as the vectorized version
  * does), so the results are the NumPy ones to the last bit. Compile without contracting
  * multiplications and additions into fused ones (-ffp-contract=off), which would round
@@ -105,6 +106,36 @@ MC_EXPORT int magchain_unit_axial(int n, const double *z0, const double *r, cons
         double sq_m = sqrt(zm * zm + dp * dp);
         b_r[i] = (s[i] / sq_p - s[n + i] / sq_m) / pi;
         b_z[i] = (zp * s[2 * n + i] / sq_p - zm * s[3 * n + i] / sq_m) / (pi * dp);
+    }
+    return 0;
+}
+
+/* B (n, 3, row-major) of cylinder_field at observers q (n, 3, row-major: the points less the
+ * magnet's centre) with axial coordinates z = q a (n) along the unit axis a (3), of a cylinder
+ * of radius `radius`, half length `half` in radii and remanence `remanence`; work: 38n doubles.
+ * Returns 0. */
+MC_EXPORT int magchain_cylinder_field(int n, const double *q, const double *z, const double *a,
+                                      double radius, double half, double remanence, double tol,
+                                      double *b, double *work) {
+    double *z0 = work, *rr = work + n, *zr = work + 2 * n, *r = work + 3 * n;
+    double *b_r = work + 4 * n, *b_z = work + 5 * n, *rest = work + 6 * n;
+    for (int i = 0; i < n; ++i) {
+        double x0 = q[3 * i] - z[i] * a[0];
+        double x1 = q[3 * i + 1] - z[i] * a[1];
+        double x2 = q[3 * i + 2] - z[i] * a[2];
+        r[i] = sqrt((x0 * x0 + x1 * x1) + x2 * x2);
+        z0[i] = half;
+        rr[i] = r[i] / radius;
+        zr[i] = z[i] / radius;
+    }
+    magchain_unit_axial(n, z0, rr, zr, tol, b_r, b_z, rest);
+    for (int i = 0; i < n; ++i) {
+        double safe = r[i] > 0.0 ? r[i] : 1.0;
+        for (int k = 0; k < 3; ++k) {
+            double radial = q[3 * i + k] - z[i] * a[k];
+            double rhat = r[i] > 0.0 ? radial / safe : 0.0;
+            b[3 * i + k] = remanence * (b_r[i] * rhat + b_z[i] * a[k]);
+        }
     }
     return 0;
 }

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from .dipole import KM, cylinder_moment, cylinder_remanence, dipole_field
 from .elliptic import CEL_TOL, cel
-from .native import native_unit_axial
+from .native import native_field
 
 __all__ = [
     "DIPOLE_ERROR_LIMIT",
@@ -88,9 +88,9 @@ def unit_axial_field(
     edge circles r = 1, z = ±z0, where the field diverges). Compiled where magchain compiles
     (:mod:`magchain.physics.native`, the same values to the last bit), else
     :func:`unit_axial_field_numpy`."""
-    native = native_unit_axial()
+    native = native_field()
     if native is not None:
-        return native(z0, r, z, CEL_TOL)
+        return native.unit_axial(z0, r, z, CEL_TOL)
     return unit_axial_field_numpy(z0, r, z)
 
 
@@ -159,6 +159,9 @@ def cylinder_field(
     a = a / np.linalg.norm(a)
     radius = 0.5 * diameter
     z = q @ a
+    native = None if kernel is not None else native_field()
+    if native is not None:  # the rest compiled, NumPy's operations (module native)
+        return native.cylinder_field(q, z, a, radius, 0.5 * length / radius, remanence, CEL_TOL)
     radial = q - z[:, None] * a
     r = np.linalg.norm(radial, axis=1)
     z0 = np.full(z.shape, 0.5 * length / radius)

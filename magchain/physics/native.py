@@ -1,12 +1,13 @@
-"""The unit cylinder's field compiled (``axial.c``), where magchain compiles.
+"""The cylinder's field compiled (``axial.c``), where magchain compiles.
 
-:func:`magchain.physics.cylinder.unit_axial_field` evaluates the closed form of every observer
+:func:`magchain.physics.cylinder.cylinder_field` evaluates the closed form of every observer
 in a few dozen NumPy operations on arrays of a few hundred numbers, where each operation costs
 more in NumPy's dispatch than in arithmetic. ``axial.c`` does the same operations in the same
 order on each element (Bulirsch's iteration run on all elements in lockstep, as the vectorized
 one is), compiled without fused multiply-adds, so its results are NumPy's to the last bit
-(``tests/test_model_ladder.py``). It is compiled once per machine into magchain's compile
-cache (:func:`magchain.compiling.compile_source`) under the compile policy
+(``tests/test_model_ladder.py``); the one matrix product, the observers' axial coordinates,
+stays NumPy's (its BLAS rounds in its own way). It is compiled once per machine into
+magchain's compile cache (:func:`magchain.compiling.compile_source`) under the compile policy
 (``$MAGCHAIN_COMPILE``: ``off`` keeps NumPy); without a compiler NumPy evaluates.
 """
 
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import ctypes
 import threading
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -22,56 +22,89 @@ from numpy.typing import NDArray
 
 from ..compiling import CodegenUnavailable, compile_policy, compile_source
 
-__all__ = ["AXIAL_SOURCE", "native_unit_axial"]
+__all__ = ["AXIAL_FLAGS", "AXIAL_SOURCE", "NativeField", "native_field"]
 
 AXIAL_SOURCE = Path(__file__).with_name("axial.c")
 """The C source of the compiled field."""
 AXIAL_FLAGS = "-O2 -ffp-contract=off"
 """Its compiler flags: no contraction of a product and a sum into one rounding."""
 
-UnitAxial = Callable[
-    [NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float],
-    tuple[NDArray[np.float64], NDArray[np.float64]],
-]
-_LOADED: list[UnitAxial | None] = []
+
+def _flat(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(v, dtype=float).ravel()
+
+
+class NativeField:
+    """The functions of the compiled ``axial.c`` (:func:`native_field`)."""
+
+    def __init__(self, library: ctypes.CDLL) -> None:
+        vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+        self._library = library  # kept loaded as long as this lives
+        self._axial = library.magchain_unit_axial
+        self._axial.restype = i
+        self._axial.argtypes = [i, vp, vp, vp, d, vp, vp, vp]
+        self._field = library.magchain_cylinder_field
+        self._field.restype = i
+        self._field.argtypes = [i, vp, vp, vp, d, d, d, d, vp, vp]
+
+    def unit_axial(
+        self, z0: NDArray[np.float64], r: NDArray[np.float64], z: NDArray[np.float64], tol: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:func:`~magchain.physics.cylinder.unit_axial_field` (``tol``: Bulirsch's)."""
+        args = [_flat(v) for v in (z0, r, z)]
+        n = args[0].shape[0]
+        b_r, b_z, work = np.empty(n), np.empty(n), np.empty(32 * n)
+        out = (b_r.ctypes.data, b_z.ctypes.data, work.ctypes.data)
+        self._axial(n, *(a.ctypes.data for a in args), tol, *out)
+        return b_r, b_z
+
+    def cylinder_field(
+        self,
+        q: NDArray[np.float64],
+        z: NDArray[np.float64],
+        axis: NDArray[np.float64],
+        radius: float,
+        half: float,
+        remanence: float,
+        tol: float,
+    ) -> NDArray[np.float64]:
+        """B (k, 3) in T at observers ``q`` (k, 3, m, relative to the centre) with axial
+        coordinates ``z`` = q·axis (m), of a cylinder of ``radius`` (m), half length ``half``
+        (radii) and ``remanence`` (T): :func:`~magchain.physics.cylinder.cylinder_field` from
+        its axial coordinates on."""
+        q, z, axis = _flat(q), _flat(z), _flat(axis)
+        n = z.shape[0]
+        b, work = np.empty((n, 3)), np.empty(38 * n)
+        self._field(
+            n,
+            q.ctypes.data,
+            z.ctypes.data,
+            axis.ctypes.data,
+            radius,
+            half,
+            remanence,
+            tol,
+            b.ctypes.data,
+            work.ctypes.data,
+        )
+        return b
+
+
+_LOADED: list[NativeField | None] = []
 _LOCK = threading.Lock()
 
 
-def _load() -> UnitAxial | None:
+def _load() -> NativeField | None:
     try:
         lib = ctypes.CDLL(str(compile_source("magchain_axial", AXIAL_SOURCE, AXIAL_FLAGS)))
-        fn = lib.magchain_unit_axial
+        return NativeField(lib)
     except (CodegenUnavailable, OSError, AttributeError):
         return None
-    vp = ctypes.c_void_p
-    fn.restype = ctypes.c_int
-    fn.argtypes = [ctypes.c_int, vp, vp, vp, ctypes.c_double, vp, vp, vp]
-
-    def unit_axial(
-        z0: NDArray[np.float64], r: NDArray[np.float64], z: NDArray[np.float64], tol: float
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        args = [np.ascontiguousarray(v, dtype=float).ravel() for v in (z0, r, z)]
-        n = args[0].shape[0]
-        b_r, b_z, work = np.empty(n), np.empty(n), np.empty(32 * n)
-        fn(
-            n,
-            *(a.ctypes.data for a in args),
-            tol,
-            b_r.ctypes.data,
-            b_z.ctypes.data,
-            work.ctypes.data,
-        )
-        return b_r, b_z
-
-    unit_axial.library = lib  # type: ignore[attr-defined]  # kept loaded with the function
-    return unit_axial
 
 
-def native_unit_axial() -> UnitAxial | None:
-    """The compiled unit-cylinder field ``f(z0, r, z, tol) -> (B_r, B_z)`` (observers' arrays
-    of one size, as :func:`~magchain.physics.cylinder.unit_axial_field`; ``tol`` Bulirsch's
-    tolerance), or None where the compile policy is ``off``, there is no compiler or it failed
-    (the library is built or found once per process)."""
+def native_field() -> NativeField | None:
+    """The compiled field (:class:`NativeField`), or None where the compile policy is ``off``,
+    there is no compiler or it failed (the library is built or found once per process)."""
     if compile_policy() == "off":
         return None
     if not _LOADED:
