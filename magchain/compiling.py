@@ -34,6 +34,7 @@ __all__ = [
     "compile_source",
     "compiler",
     "recipe",
+    "writable_cache",
     "write_job",
 ]
 
@@ -123,31 +124,56 @@ def write_job(parts: list[Part], where: Path) -> None:
     Path(where, "build.sh").write_text(recipe(parts))
 
 
+def writable_cache(where: Path) -> Path:
+    """The directory ``where`` of the compile cache, created if needed.
+
+    Raises
+    ------
+    CodegenUnavailable
+        It cannot be created (a read-only home, a file in its place).
+    """
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CodegenUnavailable(f"cannot write the compile cache {where}: {exc}") from None
+    return where
+
+
 def build(parts: list[Part], target: Path) -> None:
     """Compile ``parts`` into ``target`` (:func:`recipe`): in a temporary directory beside it,
     then an atomic rename, so that concurrent builders of one library agree and a reader never
-    sees half."""
+    sees half.
+
+    Raises
+    ------
+    CodegenUnavailable
+        There is no compiler, it failed, or the cache cannot be written (a read-only home, a
+        full disk).
+    """
     cc = compiler()
     if cc is None:
         raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        write_job(parts, Path(tmp))
-        try:
-            done = subprocess.run(
-                ["sh", "build.sh", str(cc)],
-                cwd=tmp,
-                capture_output=True,
-                text=True,
-                timeout=COMPILE_TIMEOUT_S,
-            )
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise CodegenUnavailable(f"compiler failed: {exc}") from None
-        out = Path(tmp, "lib.so")
-        if done.returncode != 0 or not out.exists():
-            first = (done.stderr.strip().splitlines() or ["?"])[0]
-            raise CodegenUnavailable(f"compiler failed: {first[:200]}")
-        os.replace(out, target)
+    writable_cache(target.parent)
+    try:
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            write_job(parts, Path(tmp))
+            try:
+                done = subprocess.run(
+                    ["sh", "build.sh", str(cc)],
+                    cwd=tmp,
+                    capture_output=True,
+                    text=True,
+                    timeout=COMPILE_TIMEOUT_S,
+                )
+            except (OSError, subprocess.TimeoutExpired) as exc:
+                raise CodegenUnavailable(f"compiler failed: {exc}") from None
+            out = Path(tmp, "lib.so")
+            if done.returncode != 0 or not out.exists():
+                first = (done.stderr.strip().splitlines() or ["?"])[0]
+                raise CodegenUnavailable(f"compiler failed: {first[:200]}")
+            os.replace(out, target)
+    except OSError as exc:
+        raise CodegenUnavailable(f"cannot write the compile cache {target.parent}: {exc}") from None
 
 
 def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:

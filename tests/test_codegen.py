@@ -132,6 +132,24 @@ def test_without_a_compiler_the_interpreted_path_runs(model, cache, interpreted,
 
 
 @needs_cc
+@pytest.mark.parametrize("policy", ["auto", "on"])
+def test_a_cache_that_cannot_be_written_runs_interpreted(
+    model, tmp_path, monkeypatch, interpreted, policy
+):
+    """A cache directory that cannot be created (here a file stands where its parent should
+    be; a read-only home alike) is no error: the graphs run and the JSON says why."""
+    (tmp_path / "file").write_text("not a directory")
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path / "file" / "cache"))
+    monkeypatch.setenv("MAGCHAIN_COMPILE", policy)
+    solver = make_method("newton", model)
+    assert solver.codegen.startswith("interpreted: cannot write the compile cache")
+    for got, want in zip(_path_of_two_steps(solver), interpreted, strict=True):
+        np.testing.assert_array_equal(got.positions, want.positions)
+    with pytest.raises(codegen.CodegenUnavailable, match="cannot write the compile cache"):
+        codegen.compile_source("t", codegen.CHORD_SOURCE)
+
+
+@needs_cc
 def test_larger_graphs_compile_in_the_background_for_the_next_run(model, cache, monkeypatch):
     monkeypatch.setattr(codegen, "SYNC_MAX_INSTRUCTIONS", 10)
     (cache / "pending").mkdir()

@@ -61,6 +61,7 @@ from ..compiling import (
     compile_policy,
     compile_source,
     compiler,
+    writable_cache,
 )
 from ..compiling import Part as _Part
 from ..compiling import build as _build
@@ -281,10 +282,12 @@ def _queue(parts: list[_Part], target: Path) -> None:
     """Queue ``parts`` to be compiled into ``target`` by the background compiler, and start
     it unless it runs: one compiler at a time per cache, detached, so that it outlives this
     process and a machine is not flooded by the workers of a study."""
-    pending = target.parent / "pending"
-    pending.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=pending, prefix=".part-"))  # hidden until complete
-    _write_job(parts, tmp)
+    pending = writable_cache(target.parent / "pending")
+    try:
+        tmp = Path(tempfile.mkdtemp(dir=pending, prefix=".part-"))  # hidden until complete
+        _write_job(parts, tmp)
+    except OSError as exc:
+        raise CodegenUnavailable(f"cannot write the compile cache {pending}: {exc}") from None
     try:
         os.rename(tmp, pending / target.stem)
     except OSError:  # queued already
