@@ -30,6 +30,7 @@ __all__ = [
     "Part",
     "build",
     "cache_dir",
+    "compile_parts",
     "compile_policy",
     "compile_source",
     "compiler",
@@ -176,9 +177,33 @@ def build(parts: list[Part], target: Path) -> None:
         raise CodegenUnavailable(f"cannot write the compile cache {target.parent}: {exc}") from None
 
 
+def compile_parts(parts: list[Part], name: str, salt: str = "") -> tuple[Path, bool]:
+    """The library of ``parts`` in the cache, named ``name`` and a hash of the compiler,
+    ``salt`` (what else the code depends on, such as the version of its generator) and each
+    part's flags and text; built unless it is there. Returns its path and whether it was.
+
+    Raises
+    ------
+    CodegenUnavailable
+        There is no compiler, compiling failed, or the cache cannot be written.
+    """
+    cc = compiler()
+    if cc is None:
+        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
+    h = hashlib.sha256("\0".join([cc, salt]).encode())
+    for part in parts:
+        h.update(f"\0{part.opt}\0".encode())
+        h.update(part.source.encode())
+    target = cache_dir() / f"{name}-{h.hexdigest()[:24]}.so"
+    cached = target.exists()
+    if not cached:
+        build(parts, target)
+    return target, cached
+
+
 def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
-    """A C file magchain ships (``source``) compiled with ``flags`` into a shared object in the
-    cache, named by its text, the flags and the compiler (built once per machine), its path.
+    """A C file magchain ships (``source``) compiled with ``flags`` into the cache
+    (:func:`compile_parts`, built once per machine), its path.
 
     Raises
     ------
@@ -187,12 +212,4 @@ def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
     OSError
         The source cannot be read.
     """
-    text = source.read_text()
-    cc = compiler()
-    if cc is None:
-        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    key = hashlib.sha256("\0".join([cc, flags, text]).encode()).hexdigest()[:24]
-    target = cache_dir() / f"{name}-{key}.so"
-    if not target.exists():
-        build([Part(f"{name}_0", text, flags, 0)], target)
-    return target
+    return compile_parts([Part(f"{name}_0", source.read_text(), flags, 0)], name)[0]

@@ -391,7 +391,7 @@ def test_compiled_methods_equal_the_graph_methods(methods4, reference4):
 
 def test_compiled_methods_fall_back_without_a_compiler(chain4, reference4, monkeypatch):
     _, model = chain4
-    monkeypatch.setattr(codegen, "compiler", lambda: None)
+    monkeypatch.setenv("CC", "/nonexistent/cc")  # as CI hides it
     solver = make_method("newton-codegen", model)
     assert solver.codegen.startswith("unavailable") and "compiler" in solver.codegen
     eq = solver.solve(_params(0.02, 60.0))

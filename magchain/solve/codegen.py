@@ -58,6 +58,7 @@ from ..compiling import (
     POLICIES,
     CodegenUnavailable,
     cache_dir,
+    compile_parts,
     compile_policy,
     compile_source,
     compiler,
@@ -149,29 +150,10 @@ def _generate(functions: list[ca.Function], name: str, opt: str | None = None) -
     return parts
 
 
-def _source_key(parts: list[_Part]) -> str:
-    cc = compiler()
-    if cc is None:
-        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    h = hashlib.sha256("\0".join([cc, ca.__version__]).encode())
-    for part in parts:
-        h.update(f"\0{part.opt}\0".encode())
-        h.update(part.source.encode())
-    return h.hexdigest()[:24]
-
-
-def _target(parts: list[_Part], name: str) -> Path:
-    return cache_dir() / f"{name}-{_source_key(parts)}.so"
-
-
 def _compile(parts: list[_Part], name: str) -> tuple[Path, bool]:
-    """The library of ``parts`` named by their source (:func:`_target`), built unless it is in
-    the cache, and whether it was."""
-    target = _target(parts, name)
-    cached = target.exists()
-    if not cached:
-        _build(parts, target)
-    return target, cached
+    """The library of generated ``parts``, named by their source and CasADi's version (the
+    generator), built unless it is in the cache, and whether it was."""
+    return compile_parts(parts, name, ca.__version__)
 
 
 def _size_within(functions: list[ca.Function], limit: int) -> int:
