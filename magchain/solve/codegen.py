@@ -295,16 +295,14 @@ def _queue(parts: list[_Part], target: Path) -> None:
     )
 
 
-_LOADED: dict[tuple[str, tuple[str, ...]], tuple[tuple[int, int, int], list[ca.Function]]] = {}
-"""Libraries this process loaded and checked, with the file's identity then: a second user of
-one library (the planners' sensitivities of the forward solver's KKT function) gets the same
-Function objects, unless the file has been replaced since."""
-
-
-_LIBRARY_OF: dict[int, tuple[ca.Function, Path]] = {}
-"""The library each compiled function of :data:`_LOADED` was loaded from under the library's
-own name (by the function's identity; those kept there stay alive): where another loader of
-that name finds the same mapping (:func:`chord_kernel`)."""
+_LOADED: dict[
+    tuple[str, tuple[str, ...]], tuple[tuple[int, int, int], list[ca.Function], bool]
+] = {}
+"""Libraries this process loaded and checked, with the file's identity then and whether they
+were loaded under their own name (not a fresh link to a replaced file: then another loader of
+that name finds the same mapping, :func:`chord_kernel`): a second user of one library (the
+planners' sensitivities of the forward solver's KKT function) gets the same Function objects,
+unless the file has been replaced since."""
 
 
 def _identity(path: Path) -> tuple[int, int, int]:
@@ -361,9 +359,8 @@ def load_library(
             why = f"does not load ({str(exc).strip().splitlines()[-1][:120]})"
         else:
             if _agrees(loaded, functions):
-                _LOADED[(str(target), names)] = (_identity(target), loaded)
-                if attempt == 0 and not stale:  # loaded under its own name
-                    _LIBRARY_OF.update({id(f): (f, target) for f in loaded})
+                direct = attempt == 0 and not stale  # under its own name
+                _LOADED[(str(target), names)] = (_identity(target), loaded, direct)
                 return loaded, cached and attempt == 0
             why = "disagrees with the graphs"
         target.unlink(missing_ok=True)  # rebuilt once
@@ -522,8 +519,10 @@ class AutoNewton(NewtonSolver):
 
 def _library_of(function: ca.Function) -> Path | None:
     """The library ``function`` was loaded from under the library's own name, or None."""
-    entry = _LIBRARY_OF.get(id(function))
-    return entry[1] if entry is not None and entry[0] is function else None
+    for (target, _), (_, loaded, direct) in _LOADED.items():
+        if direct and any(f is function for f in loaded):
+            return Path(target)
+    return None
 
 
 def chord_kernel(model: Any, funcs: dict[str, ca.Function]) -> ChordKernel | None:
