@@ -70,7 +70,7 @@ from ..compiling import write_job as _write_job
 from .chord import CHORD_SOURCE, ChordKernel, ChordUnavailable
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
-from .kkt import BAND_MIN_SIZE
+from .kkt import always_dense
 from .newton import NewtonSolver
 from .toolchain import graph_size
 
@@ -528,10 +528,10 @@ def _library_of(function: ca.Function) -> Path | None:
 def chord_kernel(model: Any, funcs: dict[str, ca.Function]) -> ChordKernel | None:
     """The compiled chord iteration (:mod:`magchain.solve.chord`) on the compiled ``kkt`` and
     ``residual`` of ``funcs`` (those :func:`newton_functions` returned), or None where it does
-    not apply (KKT matrices of :data:`~magchain.solve.kkt.BAND_MIN_SIZE` rows or more, which may
-    be factorized in band form) or cannot be set up (``chord.c`` does not compile, a library
-    does not load): then the Python loop iterates, the same iteration."""
-    if model.nx + int(model.lbg.shape[0]) >= BAND_MIN_SIZE:
+    not apply (KKT matrices that may be factorized in band form,
+    :func:`~magchain.solve.kkt.always_dense`) or cannot be set up (``chord.c`` does not
+    compile, a library does not load): then the Python loop iterates, the same iteration."""
+    if not always_dense(model.nx, int(model.lbg.shape[0])):
         return None
     library = _library_of(funcs["kkt"])
     if library is None or _library_of(funcs["residual"]) != library:

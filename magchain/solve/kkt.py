@@ -39,6 +39,7 @@ __all__ = [
     "BAND_MIN_SIZE",
     "DenseLU",
     "KKTPattern",
+    "always_dense",
     "constrained_response",
     "dense_kkt_factor",
     "independent_rows",
@@ -134,6 +135,14 @@ class DenseLU:
 BAND_MIN_SIZE = 200
 """Smallest KKT matrix (rows) factorized in band form when its ordering makes it narrow; a
 smaller one is factorized dense (0.26 ms at 192 rows, ``bench/kkt.md``)."""
+
+
+def always_dense(nx: int, ng: int) -> bool:
+    """Whether every KKT matrix of a model of ``nx`` variables and ``ng`` constraints is
+    factorized dense: even with every row active it is smaller than :data:`BAND_MIN_SIZE`."""
+    return nx + ng < BAND_MIN_SIZE
+
+
 _BAND_MAX_WIDTH = 1.0 / 8.0
 """Widest band, as a fraction of the rows, that is factorized in band form."""
 _MAX_PLANS = 64
@@ -175,7 +184,7 @@ class KKTPattern:
         self._lock = threading.Lock()
         # no active set makes a KKT matrix (nx + its rows) or the certificate's (nx) large
         # enough for the band: dense at once, without looking up a layout per call
-        self._dense_kkt = self.nx + self.ng < BAND_MIN_SIZE
+        self._dense_kkt = always_dense(self.nx, self.ng)
         self._dense_certificate = self.nx < BAND_MIN_SIZE
 
     def _cached(self, kind: str, idx: NDArray[np.intp], make: Callable[[NDArray[np.intp]], Any]):
