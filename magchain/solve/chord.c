@@ -303,17 +303,16 @@ MC_EXPORT int magchain_predict(void *const *pointers, int nx, int ng, int na, co
 /* The chord iteration on the active rows idx (na of them) from (x, lam), with lu and piv
  * (1-based) the factorization of the chord's KKT matrix; x and lam are updated in place, and
  * lu and piv hold the factorization last used. On return grad and g are the residual at the
- * last point evaluated, *iterations the iteration count and *factored the factorizations made.
+ * last point evaluated and *iterations the iteration count.
  * Returns one of the MC_ statuses. */
 MC_EXPORT int magchain_chord(void *const *pointers, int nx, int ng, int na, const int *idx,
                              double *x, double *lam, const double *p, const double *lbg,
                              double *lu, int *piv, double tol, int max_iter, double max_step,
                              double ratio, double *grad, double *g, int *iterations,
-                             int *factored, double *wr, mc_int *wi, void **wp) {
+                             double *wr, mc_int *wi, void **wp) {
     mc_state s;
     double *r, *step;
     *iterations = 0;
-    *factored = 0;
     if (mc_setup(&s, pointers, nx, ng, na, idx, p, wr, wi, wp, &r)) return MC_BAD_CALL;
     step = r + (nx + ng);
     int n = s.n, one = 1, info = 0;
@@ -336,7 +335,6 @@ MC_EXPORT int magchain_chord(void *const *pointers, int nx, int ng, int na, cons
         if (it == max_iter) return MC_NO_CONVERGENCE;
         int fresh = res > ratio * last;
         if (fresh) {
-            ++*factored;
             int f = mc_fresh_factor(&s, x, lam, lu, piv);
             if (f) return f == 2 ? MC_BAD_CALL : MC_SINGULAR;
         }
@@ -345,7 +343,6 @@ MC_EXPORT int magchain_chord(void *const *pointers, int nx, int ng, int na, cons
         s.o.getrs(&trans, &n, &one, lu, &n, piv, step, &n, &info);
         if (!fresh && !mc_short(step, n, nx, max_step)) {
             /* too long a chord step (its matrix is that of another point): a true one */
-            ++*factored;
             int f = mc_fresh_factor(&s, x, lam, lu, piv);
             if (f) return f == 2 ? MC_BAD_CALL : MC_SINGULAR;
             for (int i = 0; i < n; ++i) step[i] = -r[i];

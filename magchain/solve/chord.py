@@ -74,16 +74,14 @@ class _Buffers:
         self.piv = np.zeros(n, dtype=np.intc)
         self.grad = np.zeros(nx)
         self.g = np.zeros(ng)
-        self.counts = np.zeros(2, dtype=np.intc)
+        self.iterations = np.zeros(1, dtype=np.intc)
         self.wr = np.zeros(n_real)
         self.wi = np.zeros(n_int, dtype=np.int64)
         self.wp = np.zeros(n_ptr, dtype=np.uintp)
         self.step = np.zeros(n)
         self.g_to = np.zeros(ng)
-        names = ("x", "lam", "lbg", "idx", "lu", "piv", "grad", "g", "counts", "wr", "wi", "wp")
+        names = ("x", "lam", "lbg", "idx", "lu", "piv", "grad", "g", "iterations", "wr", "wi", "wp")
         self.addr = {k: getattr(self, k).ctypes.data for k in (*names, "step", "g_to")}
-        self.addr["iterations"] = self.addr["counts"]
-        self.addr["factored"] = self.addr["counts"] + ctypes.sizeof(ctypes.c_int)
 
     def params(self, p: NDArray[np.float64], which: int = 0) -> int:
         """``p`` copied into this thread's parameter array ``which`` (0 or 1); its address."""
@@ -140,7 +138,7 @@ class ChordKernel:
         vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
         self._chord.restype = i
         self._chord.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, vp]
-        self._chord.argtypes += [d, i, d, d, vp, vp, vp, vp, vp, vp, vp]
+        self._chord.argtypes += [d, i, d, d, vp, vp, vp, vp, vp, vp]
         self._predict.restype = i
         self._predict.argtypes = [vp, i, i, i] + [vp] * 14
         work.restype = i
@@ -262,7 +260,6 @@ class ChordKernel:
             a["grad"],
             a["g"],
             a["iterations"],
-            a["factored"],
             a["wr"],
             a["wi"],
             a["wp"],
@@ -270,4 +267,4 @@ class ChordKernel:
         if status not in (0, *_REASONS):
             return None
         reason = _REASONS.get(status, "")
-        return reason, buf.x.copy(), buf.lam.copy(), buf.g.copy(), int(buf.counts[0])
+        return reason, buf.x.copy(), buf.lam.copy(), buf.g.copy(), int(buf.iterations[0])
