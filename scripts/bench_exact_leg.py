@@ -20,11 +20,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 from pathlib import Path
 
 import numpy as np
-from bench_plan import circle_targets  # the circle of the planning benchmark (scripts/)
+from bench_plan import (  # the circle and the timing of the planning benchmark (scripts/)
+    circle_targets,
+    exact_targets,
+    timed,
+)
 
 from magchain.outputs import write_text
 from magchain.physics import cylinder
@@ -60,10 +63,7 @@ def main() -> None:
     exact_solver = rung_solver(scene.robot, "exact", magnet=(mag.diameter, mag.length))
     exact = ExactFieldPlanner(planner, exact_solver)
     first = ExactStart(start, exact_solver.solve(start.p))
-    eq, targets = first.exact, []
-    for _, path in circle_targets(planner, start, args.points):
-        eq = exact.realize(eq, path)[0]
-        targets.append(eq.tip)
+    targets = exact_targets(exact, first.exact, circle_targets(planner, start, args.points), True)
 
     kept, native = RungSolver.solved_params, cylinder.native_field
 
@@ -72,13 +72,7 @@ def main() -> None:
             RungSolver.solved_params = kept if keep else (lambda self, p, x: None)
             cylinder.native_field = native if compiled else (lambda: None)
             try:
-                times, results, st = [], [], first
-                for tgt in targets:
-                    t0 = time.perf_counter()
-                    res = exact.plan(tgt, st)
-                    times.append(time.perf_counter() - t0)
-                    results.append(res)
-                    st = res.state
+                results, times = timed(exact.plan, targets, first, chained=True)
                 return 1e3 * float(np.median(times)), results
             finally:
                 RungSolver.solved_params, cylinder.native_field = kept, native
