@@ -165,8 +165,8 @@ def cylinder_field(
     radial = q - z[:, None] * a
     r = np.linalg.norm(radial, axis=1)
     z0 = np.full(z.shape, 0.5 * length / radius)
-    if kernel is None:
-        b_r, b_z = unit_axial_field(z0, r / radius, z / radius)
+    if kernel is None:  # not compiled (asked above): NumPy
+        b_r, b_z = unit_axial_field_numpy(z0, r / radius, z / radius)
     else:
         b_r, _, b_z = kernel(z0, r / radius, z / radius)
     safe = np.where(r > 0.0, r, 1.0)
