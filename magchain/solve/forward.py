@@ -568,9 +568,9 @@ class ForwardSolver:
         model = self.model
         x = np.asarray(x, dtype=float)
         lam = np.asarray(lam_g, dtype=float)
-        hess, jac, g = self.kkt_at(x, np.asarray(p_from, dtype=float), lam)
-        idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
         p_from, p_to = np.asarray(p_from, dtype=float), np.asarray(p_to, dtype=float)
+        hess, jac, g = self.kkt_at(x, p_from, lam)
+        idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
         kernel = self.chord_kernel  # the same in C, where it is compiled
         done = None if kernel is None else kernel.predict(hess, jac, idx, x, lam, p_from, p_to)
         if done is not None:
