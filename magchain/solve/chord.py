@@ -68,7 +68,6 @@ class _Buffers:
         self.x = np.zeros(nx)
         self.lam = np.zeros(ng)
         self.p = [np.zeros(0), np.zeros(0)]
-        self.lbg = np.zeros(ng)
         self.idx = np.zeros(ng, dtype=np.intc)
         self.lu = np.zeros(n * n)
         self.piv = np.zeros(n, dtype=np.intc)
@@ -80,7 +79,7 @@ class _Buffers:
         self.wp = np.zeros(n_ptr, dtype=np.uintp)
         self.step = np.zeros(n)
         self.g_to = np.zeros(ng)
-        names = ("x", "lam", "lbg", "idx", "lu", "piv", "grad", "g", "iterations", "wr", "wi", "wp")
+        names = ("x", "lam", "idx", "lu", "piv", "grad", "g", "iterations", "wr", "wi", "wp")
         self.addr = {k: getattr(self, k).ctypes.data for k in (*names, "step", "g_to")}
 
     def params(self, p: NDArray[np.float64], which: int = 0) -> int:
@@ -134,7 +133,8 @@ class ChordKernel:
         self._pointers = np.array(addresses, dtype=np.uintp)
         self._pointers_at = int(self._pointers.ctypes.data)
         self.nx, self.ng = int(nx), int(ng)
-        self._lbg = np.array(lbg, dtype=float)
+        self._lbg = np.array(lbg, dtype=float)  # read only: one copy for every thread
+        self._lbg_at = int(self._lbg.ctypes.data)
         vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
         self._chord.restype = i
         self._chord.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, vp]
@@ -152,7 +152,6 @@ class ChordKernel:
         buf = getattr(self._local, "buffers", None)
         if buf is None:
             buf = _Buffers(self.nx, self.ng, self._sizes)  # type: ignore[arg-type]
-            buf.lbg[:] = self._lbg
             self._local.buffers = buf
         return buf
 
@@ -250,7 +249,7 @@ class ChordKernel:
             a["x"],
             a["lam"],
             buf.params(p, 0),
-            a["lbg"],
+            self._lbg_at,
             a["lu"],
             a["piv"],
             tol,
