@@ -22,6 +22,7 @@ from .errors import InputError
 from .outputs import json_text
 from .scene import Scene
 from .scenes.solve import SceneResult, scene_json, solve_scene
+from .solve.continuation import ContinuationOptions
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -127,7 +128,7 @@ class SolveResult(_ModelWarnings, SceneResult):
         return ax.figure
 
 
-def solve(scene: Scene, *, fidelity: str | None = None) -> SolveResult:
+def solve(scene: Scene, *, fidelity: str | None = None, eigenvalues: bool = True) -> SolveResult:
     """Solve every step of ``scene`` in order, each from the previous shape.
 
     Parameters
@@ -137,6 +138,12 @@ def solve(scene: Scene, *, fidelity: str | None = None) -> SolveResult:
     fidelity : str or None
         The model rung (``"full"``, ``"auto"``, ``"exact"``, ``"k4"``, ...); None: the
         scene's ``model.fidelity``.
+    eigenvalues : bool
+        Compute each step's smallest reduced-Hessian eigenvalue (``min_eigenvalue``). False,
+        for a study that needs only the stability verdicts: a step after the first may keep
+        the verdict of a cheaper proof of stability and ``min_eigenvalue`` NaN (null in the
+        JSON); its shape is the same. With the default method compiled, a continuation step
+        then takes about a third of the time (``bench/forward.md``).
 
     Returns
     -------
@@ -154,5 +161,6 @@ def solve(scene: Scene, *, fidelity: str | None = None) -> SolveResult:
             scene = replace(scene, model=replace(scene.model, fidelity=fidelity))
         except InputError as err:
             raise err.within("model") from None
-    result = solve_scene(scene)
+    continuation = None if eigenvalues else ContinuationOptions(eigenvalue=False)
+    result = solve_scene(scene, continuation=continuation)
     return SolveResult(result.scene, result.steps, result.model)

@@ -38,6 +38,7 @@ from magchain.bench.runner import csv_text
 from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
 from magchain.solve.codegen import COMPILE_ENV, NEWTON_FUNCTIONS, cache_dir, graph_size
+from magchain.solve.continuation import ContinuationOptions
 from magchain.solve.forward import model_functions
 from magchain.solve.methods import METHODS, make_method
 
@@ -45,22 +46,27 @@ ROOT = Path(__file__).resolve().parents[1]
 SLOW = {"scipy-slsqp", "scipy-trust-constr", "ipopt-lbfgs"}
 EXPLICIT = {"ipopt-codegen", "newton-codegen"}
 COMPILED = "newton (compiled)"
+VERDICTS = "newton (compiled, verdicts only)"
 
 
 @dataclass(frozen=True)
 class Case:
     """What to measure for one method on one path (``compiled``: the default method's compiled
-    path, :data:`COMPILED`; otherwise interpreted)."""
+    path, :data:`COMPILED`; otherwise interpreted; ``verdicts``: continuation steps that need
+    only the stability verdicts, ``ContinuationOptions(eigenvalue=False)``, :data:`VERDICTS`)."""
 
     method: str
     cold: tuple[float, ...]
     warm: tuple[float, ...]
     repeats: int = 3
     compiled: bool = False
+    verdicts: bool = False
 
     @property
     def label(self) -> str:
         """The row's name."""
+        if self.verdicts:
+            return VERDICTS
         return COMPILED if self.compiled else self.method
 
 
@@ -75,6 +81,7 @@ def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list
         v10 = [
             Case("newton", cold4, _steps(90)),
             Case("newton", cold4, _steps(90), compiled=True),
+            Case("newton", (), _steps(90), compiled=True, verdicts=True),
             Case("ipopt", cold4, _steps(90)),
             Case("sqp", cold4, _steps(30)),
             Case("ipopt-lbfgs", cold4, ()),
@@ -83,6 +90,7 @@ def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list
         return [("validation", 10, v10), ("uniform", 20, [Case("newton", (30.0,), _steps(10))])]
     v10 = [Case(m, cold4, _steps(90)) for m in METHODS if m not in SLOW | EXPLICIT]
     v10.insert(1, Case("newton", cold4, _steps(90), compiled=True))
+    v10.insert(2, Case("newton", (), _steps(90), compiled=True, verdicts=True))
     v10 += [Case(m, cold4, _steps(90)) for m in sorted(EXPLICIT & (only or set()))]
     v10 += [
         Case("ipopt-lbfgs", cold4, _steps(10)),
@@ -177,9 +185,13 @@ def run(
                 t = time.perf_counter()
                 repeats = 1 if c.method in SLOW or n > 20 else c.repeats
                 os.environ[COMPILE_ENV] = "auto" if c.compiled else "off"
-                if c.compiled and k == 0:  # first compile in an empty cache; then cached starts
+                if c.compiled and k == 0 and not c.verdicts:  # first compile in an empty cache
                     compiles[(family, n)] = first_compile(model)
-                row = measure(c.method, model, path, ref, c.cold, c.warm, repeats=repeats)
+                continuation = ContinuationOptions(eigenvalue=False) if c.verdicts else None
+                row = measure(
+                    c.method, model, path, ref, c.cold, c.warm, repeats=repeats,
+                    continuation=continuation,
+                )  # fmt: skip
                 os.environ[COMPILE_ENV] = "off"
                 row = replace(row, method=c.label)
                 done[c.label].append(row)
@@ -192,6 +204,11 @@ def run(
                 )
         rows += [_fastest(done[c.label]) for c in cases]
     return rows, model_build, compiles
+
+
+def _times(v: float) -> str:
+    """A speed-up, or a dash where there is none."""
+    return f"{_fmt(v)}×" if math.isfinite(v) else "—"
 
 
 def _fmt(v: float, digits: int = 3) -> str:
@@ -243,11 +260,12 @@ def markdown(rows: list[SpeedRow], model_build: dict, header: str, compiles: dic
         for r in val:
             vs_slsqp = slsqp.cold_ms / r.cold_ms if slsqp else float("nan")
             vs_ipopt = ipopt.warm_ms / r.warm_ms if ipopt else float("nan")
+            iters = f"{_fmt(r.cold_iterations)} ({r.cold_solves})" if r.cold_solves else "—"
             out.write(
                 f"| {r.method} | {_fmt(r.build_s)} | {_fmt(r.cold_ms)} |"
-                f" {_fmt(r.cold_iterations)} ({r.cold_solves}) | {_fmt(r.warm_ms)} |"
-                f" {r.warm_steps} | {_fmt(r.error_m, 2)} | {_fmt(vs_slsqp)}× |"
-                f" {_fmt(vs_ipopt)}× | {'yes' if r.success and r.stable else 'NO'} |\n"
+                f" {iters} | {_fmt(r.warm_ms)} |"
+                f" {r.warm_steps} | {_fmt(r.error_m, 2)} | {_times(vs_slsqp)} |"
+                f" {_times(vs_ipopt)} | {'yes' if r.success and r.stable else 'NO'} |\n"
             )
     uni = [r for r in rows if r.family == "uniform"]
     if uni:

@@ -32,7 +32,7 @@ from ..results import Equilibrium
 from ..robots import BallChain
 from ..scene import Base, Environment, Gravity, UniformField
 from ..scene_io import load_scene
-from ..solve.continuation import continue_to, solve_path
+from ..solve.continuation import ContinuationOptions, continue_to, solve_path
 from ..solve.forward import ForwardSolver, SolverOptions
 from ..solve.methods import make_method
 
@@ -176,9 +176,11 @@ def measure(
     warm_angles: Sequence[float],
     options: SolverOptions | None = None,
     repeats: int = 1,
+    continuation: ContinuationOptions | None = None,
 ) -> SpeedRow:
     """Time ``method`` on ``path``: its build, cold solves at ``cold_angles`` (each ``repeats``
-    times), and continuation steps along ``warm_angles`` (the first solved cold, untimed).
+    times), and continuation steps along ``warm_angles`` (the first solved cold, untimed; with
+    ``continuation``'s options).
 
     ``reference`` maps each angle used to the reference equilibrium (:func:`reference_path`).
     """
@@ -205,7 +207,7 @@ def measure(
         for a, b in itertools.pairwise(warm_angles):
             pa, pb = path.params(a), path.params(b)
             t = time.perf_counter()
-            eq = continue_to(solver, pa, eq, pb)
+            eq = continue_to(solver, pa, eq, pb, continuation)
             warm_t.append(time.perf_counter() - t)
             solves.append(eq.substeps)
             fallbacks += "fallback" in eq.extra

@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import ctypes
 import threading
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .kkt import DenseLU
 
-__all__ = ["CHORD_SOURCE", "ChordKernel", "ChordUnavailable"]
+__all__ = ["CHORD_SOURCE", "LEG_SETTINGS", "ChordKernel", "ChordUnavailable", "LegOutcome"]
 
 CHORD_SOURCE = Path(__file__).with_name("chord.c")
 """The C source of the compiled iteration."""
@@ -37,6 +39,44 @@ _REASONS = {
 }
 """The reasons :meth:`NewtonSolver._newton_on` gives up with, by the C function's status."""
 _FUNCTION_SYMBOLS = ("", "_work", "_sparsity_out", "_checkout", "_release")
+LEG_SETTINGS = (
+    "tol",
+    "max_step",
+    "ratio",
+    "feasibility_tol",
+    "jump",
+    "active_gap",
+    "active_multiplier",
+    "stable_eigenvalue",
+    "certify_margin",
+    "penalty_1",
+    "penalty_2",
+)
+"""The settings of ``magchain_leg``, in the order it reads them (``chord.c``)."""
+LEG_DONE = 0
+"""``magchain_leg``'s status of a leg converged, accepted and certified stable."""
+LEG_REASONS = {
+    1: "singular KKT matrix at the start",
+    2: "active set changes",
+    3: "Newton gave up",
+    4: "not certified stable",
+    5: "too far from the prediction",
+}
+"""Why ``magchain_leg`` returned a leg to its caller, by status."""
+
+
+@dataclass(frozen=True)
+class LegOutcome:
+    """A leg :meth:`ChordKernel.leg` took: x and λ (scaled) of the solution, its Newton
+    iterations, the largest distance of a sphere from where the prediction put it (m), and the
+    outputs of the model's ``shape`` function there (as :class:`~magchain.solve.fastcall.
+    DenseCall` returns them)."""
+
+    x: NDArray[np.float64]
+    lam: NDArray[np.float64]
+    iterations: int
+    moved: float
+    shape: tuple[NDArray[np.float64], ...]
 
 
 class ChordUnavailable(RuntimeError):
@@ -57,6 +97,48 @@ def _lapack_pointer(name: str) -> int:
     if not address:
         raise ChordUnavailable(f"no address for LAPACK's {name}")
     return int(address)
+
+
+def _work_sizes(work: Any, pointers: int, nx: int, ng: int) -> tuple[int, int, int]:
+    """The sizes of the work arrays (reals, integers, pointers) the C function ``work``
+    reports."""
+    work.restype = ctypes.c_int
+    work.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3
+    sizes = (ctypes.c_longlong(), ctypes.c_longlong(), ctypes.c_longlong())
+    work(pointers, nx, ng, *(ctypes.byref(s) for s in sizes))
+    return int(sizes[0].value), int(sizes[1].value), int(sizes[2].value)
+
+
+class _LegBuffers:
+    """One thread's arrays for ``magchain_leg``; they hold the KKT matrix of the last leg's
+    solution between calls (``at``: the bytes of its x, λ and loads)."""
+
+    def __init__(
+        self, nx: int, ng: int, sizes: tuple[int, int, int], shapes: tuple[tuple[int, int], ...]
+    ) -> None:
+        n_real, n_int, n_ptr = sizes
+        self.x = np.zeros(nx)
+        self.lam = np.zeros(ng)
+        self.p = [np.zeros(0), np.zeros(0)]
+        self.settings = np.zeros(len(LEG_SETTINGS))
+        self.iterations = np.zeros(1, dtype=np.intc)
+        self.moved = np.zeros(1)
+        self.wr = np.zeros(n_real)
+        self.wi = np.zeros(n_int, dtype=np.int64)
+        self.wp = np.zeros(n_ptr, dtype=np.uintp)
+        self.outs = [np.zeros((c, r)) for r, c in shapes]  # column-major, as CasADi's
+        self.matrix = [c > 1 for _, c in shapes]
+        self.out_at = np.array([o.ctypes.data for o in self.outs], dtype=np.uintp)
+        self.at: tuple[bytes, ...] | None = None
+        names = ("x", "lam", "settings", "iterations", "moved", "wr", "wi", "wp", "out_at")
+        self.addr = {k: getattr(self, k).ctypes.data for k in names}
+
+    def params(self, p: NDArray[np.float64], which: int) -> int:
+        """``p`` copied into the parameter array ``which`` (0 or 1); its address."""
+        if p.shape[0] != self.p[which].shape[0]:
+            self.p[which] = np.zeros(p.shape[0])
+        self.p[which][:] = p
+        return self.p[which].ctypes.data
 
 
 class _Buffers:
@@ -121,12 +203,19 @@ class ChordKernel:
         try:
             step = ctypes.CDLL(str(step_library))
             lib = ctypes.CDLL(str(model_library))
-            symbols = [f"{f}{s}" for f in ("kkt", "residual") for s in _FUNCTION_SYMBOLS]
-            addresses = [ctypes.cast(getattr(lib, s), ctypes.c_void_p).value for s in symbols]
+            functions = ("kkt", "residual", "shape")
+            symbols = [f"{f}{s}" for f in functions for s in _FUNCTION_SYMBOLS]
+            at = {s: ctypes.cast(getattr(lib, s), ctypes.c_void_p).value for s in symbols}
+            addresses = [at[f"{f}{s}"] for f in functions[:2] for s in _FUNCTION_SYMBOLS]
             addresses += [_lapack_pointer("dgetrf"), _lapack_pointer("dgetrs")]
+            addresses += [at[f"shape{s}"] for s in _FUNCTION_SYMBOLS]
+            addresses += [_lapack_pointer("dpotrf")]
             self._chord = step.magchain_chord
             self._predict = step.magchain_predict
+            self._leg = step.magchain_leg
             work = step.magchain_chord_work
+            leg_work = step.magchain_leg_work
+            shape_sparsity = lib.shape_sparsity_out
         except (OSError, AttributeError, KeyError) as exc:
             raise ChordUnavailable(str(exc)) from None
         self._libraries = (step, lib)  # kept loaded as long as the kernel lives
@@ -141,11 +230,15 @@ class ChordKernel:
         self._chord.argtypes += [d, i, d, d, vp, vp, vp, vp, vp, vp]
         self._predict.restype = i
         self._predict.argtypes = [vp, i, i, i] + [vp] * 14
-        work.restype = i
-        work.argtypes = [vp, i, i, vp, vp, vp]
-        sizes = (ctypes.c_longlong(), ctypes.c_longlong(), ctypes.c_longlong())
-        work(self._pointers_at, self.nx, self.ng, *(ctypes.byref(s) for s in sizes))
-        self._sizes = tuple(int(s.value) for s in sizes)
+        self._leg.restype = i
+        self._leg.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, i, i] + [vp] * 6
+        self._sizes = _work_sizes(work, self._pointers_at, self.nx, self.ng)
+        self._leg_sizes = _work_sizes(leg_work, self._pointers_at, self.nx, self.ng)
+        shape_sparsity.restype = ctypes.POINTER(ctypes.c_longlong)
+        shape_sparsity.argtypes = [ctypes.c_longlong]
+        self._shape_sizes = tuple(
+            (int(sp[0]), int(sp[1])) for sp in (shape_sparsity(k) for k in range(5))
+        )
         self._local = threading.local()
 
     def _buffers(self) -> _Buffers:
@@ -267,3 +360,62 @@ class ChordKernel:
             return None
         reason = _REASONS.get(status, "")
         return reason, buf.x.copy(), buf.lam.copy(), buf.g.copy(), int(buf.iterations[0])
+
+    def leg(
+        self,
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        p_from: NDArray[np.float64],
+        p_to: NDArray[np.float64],
+        n_eq: int,
+        settings: NDArray[np.float64],
+        max_iter: int,
+    ) -> LegOutcome | int:
+        """A continuation leg from the equilibrium (``x``, ``lam``) at ``p_from`` to ``p_to``
+        taken at once (``chord.c``, ``magchain_leg``): its outcome, or the status (a key of
+        :data:`LEG_REASONS`, 6 for a refused call) when it is not one the default method
+        accepts at once with a certified verdict. ``settings``: the values of
+        :data:`LEG_SETTINGS`."""
+        nx, ng = self.nx, self.ng
+        if x.shape[0] != nx or lam.shape[0] != ng or settings.shape[0] != len(LEG_SETTINGS):
+            return 6
+        buf = getattr(self._local, "legs", None)
+        if buf is None:
+            buf = _LegBuffers(nx, ng, self._leg_sizes, self._shape_sizes)
+            self._local.legs = buf
+        buf.x[:] = x
+        buf.lam[:] = lam
+        buf.p[0] = np.array(p_from, dtype=float)  # to compare it by its bytes
+        at, buf.at = buf.at, None
+        fresh = at != (buf.x.tobytes(), buf.lam.tobytes(), buf.p[0].tobytes())
+        buf.settings[:] = settings
+        a = buf.addr
+        status = self._leg(
+            self._pointers_at,
+            nx,
+            ng,
+            n_eq,
+            a["x"],
+            a["lam"],
+            buf.p[0].ctypes.data,
+            buf.params(p_to, 1),
+            self._lbg_at,
+            a["settings"],
+            max_iter,
+            int(fresh),
+            a["iterations"],
+            a["moved"],
+            a["out_at"],
+            a["wr"],
+            a["wi"],
+            a["wp"],
+        )
+        if status != LEG_DONE:
+            return int(status)
+        buf.at = (buf.x.tobytes(), buf.lam.tobytes(), buf.p[1].tobytes())
+        x_new, lam_new = buf.x.copy(), buf.lam.copy()
+        shape = tuple(
+            o.T.copy() if mat else o.ravel().copy()
+            for o, mat in zip(buf.outs, buf.matrix, strict=True)
+        )
+        return LegOutcome(x_new, lam_new, int(buf.iterations[0]), float(buf.moved[0]), shape)

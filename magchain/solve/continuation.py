@@ -51,7 +51,9 @@ class ContinuationOptions:
         Compute every step's smallest reduced-Hessian eigenvalue (``Equilibrium.
         min_eigenvalue``); False: a step whose stability the Cholesky certificate proved keeps
         that verdict with the eigenvalue NaN (:mod:`magchain.solve.stability`; a study that
-        needs only the verdicts saves the full test, a null space and an eigensolver).
+        needs only the verdicts saves the full test, a null space and an eigensolver), and a
+        method with a compiled leg (:meth:`magchain.solve.newton.NewtonSolver.certified_leg`)
+        takes each leg it can in one call: the same shapes, bit for bit.
     """
 
     jump_tol: float = 0.25
@@ -153,6 +155,8 @@ def continue_to(
     # positions it aims at); a leg the method's own solve gives up on from a prediction is
     # subdivided (the prediction is poor), not handed to IPOPT
     predict = opts.predict and callable(getattr(solver, "predict", None))
+    # verdicts only: a leg accepted at once, in one compiled call where the method has one
+    certified = None if opts.eigenvalue or not predict else getattr(solver, "certified_leg", None)
     newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
 
     def loads(s):
@@ -172,6 +176,11 @@ def continue_to(
         """The leg's solve, its move from ``eq`` and its distance from the prediction (the
         move, without one), both inf when it failed."""
         pb = loads(sb)
+        if use and certified is not None:
+            sol = certified(loads(sa), eq, pb, opts.jump_tol)
+            if sol is not None:  # accepted: its move from eq is not needed
+                state["solves"] += 1
+                return sol, np.nan, 0.0
         pred = solver.predict(eq.x, eq.lam_g, loads(sa), pb) if use else None
         x0, lam0 = (eq.x, eq.lam_g) if pred is None else pred
         sol = solve(sb, x0, lam0, False, fallback)

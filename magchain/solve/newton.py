@@ -20,11 +20,14 @@ does not know minima from saddles.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..results import ENERGY_TERMS, Equilibrium
+from .chord import LEG_SETTINGS, LegOutcome
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
@@ -32,6 +35,9 @@ from .kkt import DenseLU, independent_rows
 from .stability import (
     ACTIVE_GAP,
     ACTIVE_MULTIPLIER,
+    CERTIFY_MARGIN,
+    CERTIFY_PENALTIES,
+    STABLE_EIGENVALUE,
     StabilityVerdict,
     active_set,
 )
@@ -349,6 +355,88 @@ class NewtonSolver(ForwardSolver):
             x += step[:nx]
             lam[idx] += step[nx:]
         return "no convergence", x, lam, g, o.newton_max_iter
+
+    def certified_leg(
+        self,
+        p_from: NDArray[np.float64],
+        start: Equilibrium,
+        p_to: NDArray[np.float64],
+        jump_tol: float,
+    ) -> Equilibrium | None:
+        """The continuation leg from ``start`` (an equilibrium at ``p_from``) to ``p_to`` in
+        one compiled call (:meth:`~magchain.solve.chord.ChordKernel.leg`), where it is the leg
+        :func:`~magchain.solve.continuation.continue_to` accepts at once: the same prediction
+        and Newton iterates, bit for bit, with the stability verdict of the Cholesky
+        certificate (:func:`~magchain.solve.stability.certify_stable`) and ``min_eigenvalue``
+        NaN. None where there is no compiled kernel or the leg is not one of those (a changing
+        active set, a jump of more than ``jump_tol`` model lengths from the prediction, a
+        verdict the certificate does not prove, Newton giving up): the caller then takes it
+        the default way.
+
+        The certificate is taken without the rotation about the base axis that loads
+        symmetric about it leave free (:meth:`symmetry_generator`): there it fails, and the
+        default test, modulo the rotation, runs. Where it succeeds it proves more than that
+        test asks (positive curvature on a larger space), so the verdicts agree."""
+        kernel = self.chord_kernel
+        if kernel is None:
+            return None
+        t0 = time.perf_counter()
+        done = kernel.leg(
+            start.x,
+            start.lam_g,
+            p_from,
+            p_to,
+            self.model.n_eq,
+            self._leg_settings(jump_tol),
+            self.options.newton_max_iter,
+        )
+        if not isinstance(done, LegOutcome):
+            return None
+        pos, dip, tip, terms, _ = done.shape
+        e = self.model.energy_scale * terms
+        energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
+        energy["total"] = float(sum(energy.values()))
+        return Equilibrium(
+            positions=pos,
+            dipoles=dip,
+            tip=tip,
+            energy=energy,
+            success=True,
+            status=NEWTON_STATUS,
+            iterations=done.iterations,
+            solve_time_s=time.perf_counter() - t0,
+            stable=True,
+            min_eigenvalue=float("nan"),
+            x=done.x,
+            lam_g=done.lam,
+            method=self.method,
+            model=self.model.rung,
+            substeps=1,
+            extra=dict(self.result_extra),
+        )
+
+    def _leg_settings(self, jump_tol: float) -> NDArray[np.float64]:
+        """The settings of :meth:`certified_leg` (:data:`~magchain.solve.chord.LEG_SETTINGS`),
+        made once per jump tolerance."""
+        made = self.__dict__.setdefault("_legs", {})
+        if jump_tol in made:
+            return made[jump_tol]
+        o = self.options
+        values = {
+            "tol": o.newton_tol,
+            "max_step": o.newton_max_step,
+            "ratio": CHORD_RATIO,
+            "feasibility_tol": o.feasibility_tol,
+            "jump": jump_tol * self.model.length_scale,
+            "active_gap": ACTIVE_GAP,
+            "active_multiplier": ACTIVE_MULTIPLIER,
+            "stable_eigenvalue": STABLE_EIGENVALUE,
+            "certify_margin": CERTIFY_MARGIN,
+            "penalty_1": CERTIFY_PENALTIES[0],
+            "penalty_2": CERTIFY_PENALTIES[1],
+        }
+        made[jump_tol] = np.array([values[k] for k in LEG_SETTINGS])
+        return made[jump_tol]
 
     def _fresh_factor(
         self,

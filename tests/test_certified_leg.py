@@ -1,0 +1,197 @@
+"""A continuation leg in one compiled call (magchain.solve.chord.ChordKernel.leg): for a study
+that needs only the stability verdicts, the default method's leg accepted at once, bit for bit,
+with the verdict of the Cholesky certificate; every other leg left to the default way."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from magchain.bench.loads import validation_path
+from magchain.models.base import PARAM_SLICES
+from magchain.models.factory import build_model
+from magchain.solve import codegen
+from magchain.solve.chord import LEG_REASONS, LEG_SETTINGS, ChordKernel, LegOutcome
+from magchain.solve.continuation import ContinuationOptions, continue_to
+from magchain.solve.methods import make_method
+from magchain.solve.newton import NEWTON_STATUS
+from magchain.solve.stability import STABLE_EIGENVALUE
+
+pytestmark = pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
+
+VERDICTS = ContinuationOptions(eigenvalue=False)
+
+
+@pytest.fixture(scope="module")
+def path(problems_dir):
+    return validation_path(problems_dir / "validation_down.toml")
+
+
+@pytest.fixture(scope="module")
+def solver(path):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAGCHAIN_COMPILE", "on")
+        s = make_method("newton", build_model(path.robot))
+    assert s.codegen == "compiled" and isinstance(s.chord_kernel, ChordKernel)
+    return s
+
+
+def _walk(solver, path, angles, options):
+    eq = solver.solve(path.params(angles[0]))
+    out = [eq]
+    for a, b in itertools.pairwise(angles):
+        eq = continue_to(solver, path.params(a), eq, path.params(b), options)
+        out.append(eq)
+    return out
+
+
+def _leg(solver, eq, pa, pb, jump_tol=0.25):
+    return solver.chord_kernel.leg(
+        eq.x,
+        eq.lam_g,
+        pa,
+        pb,
+        solver.model.n_eq,
+        solver._leg_settings(jump_tol),
+        solver.options.newton_max_iter,
+    )
+
+
+def test_verdicts_only_continuation_is_the_default_one_bit_for_bit(solver, path):
+    """Steps of 1° (each one compiled leg) and of 15° (subdivided the default way): the same
+    shapes, multipliers, energies, statuses and iteration counts to the last bit; a compiled
+    leg's eigenvalue is not computed."""
+    angles = [0.0, 1.0, 2.0, 3.0, 4.0, 19.0, 34.0, 35.0, 36.0, 51.0, 66.0, 81.0, 90.0]
+    fast = _walk(solver, path, angles, VERDICTS)
+    default = _walk(solver, path, angles, None)
+    compiled = 0
+    for f, d in zip(fast, default, strict=True):
+        assert f.success and f.stable
+        np.testing.assert_array_equal(f.x, d.x)
+        np.testing.assert_array_equal(f.lam_g, d.lam_g)
+        np.testing.assert_array_equal(f.positions, d.positions)
+        np.testing.assert_array_equal(f.tip, d.tip)
+        assert f.energy == d.energy
+        assert (f.status, f.iterations, f.substeps, f.snap) == (
+            d.status,
+            d.iterations,
+            d.substeps,
+            d.snap,
+        )
+        compiled += bool(np.isnan(f.min_eigenvalue))
+    assert compiled >= 5  # the 1° steps took the compiled leg
+    assert all(f.extra == d.extra for f, d in zip(fast, default, strict=True))
+
+
+def test_a_certified_leg_is_a_minimum_by_the_full_test(solver, path):
+    """The certificate proves the reduced Hessian's smallest eigenvalue above
+    10 STABLE_EIGENVALUE: the full test of every compiled leg's result agrees."""
+    eq = solver.solve(path.params(40.0))
+    for a in np.arange(40.0, 50.0, 1.0):
+        pa, pb = path.params(a), path.params(a + 1.0)
+        done = _leg(solver, eq, pa, pb)
+        assert isinstance(done, LegOutcome)
+        verdict = solver.stability(done.x, pb, done.lam)
+        assert verdict.stable and verdict.min_eigenvalue > 10.0 * STABLE_EIGENVALUE
+        eq = continue_to(solver, pa, eq, pb, VERDICTS)
+        np.testing.assert_array_equal(eq.x, done.x)
+        assert eq.status == NEWTON_STATUS and np.isnan(eq.min_eigenvalue)
+
+
+def test_a_kept_matrix_serves_only_the_start_it_belongs_to(solver, path):
+    """After a leg, the kernel keeps its solution's KKT matrix for the next leg; a leg from any
+    other start (here: the same start again) evaluates its own, and lands where a first call
+    does."""
+    pa, pb, pc = (path.params(a) for a in (20.0, 21.0, 22.0))
+    eq = solver.solve(pa)
+    first = _leg(solver, eq, pa, pb)
+    again = _leg(solver, eq, pa, pb)  # the kept matrix is pb's: not used
+    assert isinstance(first, LegOutcome) and isinstance(again, LegOutcome)
+    np.testing.assert_array_equal(first.x, again.x)
+    nxt = continue_to(solver, pb, continue_to(solver, pa, eq, pb), pc)  # the default way
+    step = _leg(solver, replace(eq, x=again.x, lam_g=again.lam), pb, pc)
+    assert isinstance(step, LegOutcome)
+    np.testing.assert_array_equal(step.x, nxt.x)
+
+
+def test_a_leg_that_lands_too_far_from_the_prediction_is_left_to_subdivision(solver, path):
+    """With a jump tolerance no leg meets, the compiled leg declines (status 5) and the
+    default continuation subdivides: the result is the default one bit for bit."""
+    pa, pb = path.params(10.0), path.params(11.0)
+    eq = solver.solve(pa)
+    assert _leg(solver, eq, pa, pb, jump_tol=1e-12) == 5
+    assert "prediction" in LEG_REASONS[5]
+    tight = ContinuationOptions(jump_tol=1e-12, max_depth=2)
+    fast = continue_to(solver, pa, eq, pb, replace(tight, eigenvalue=False))
+    default = continue_to(solver, pa, eq, pb, tight)
+    np.testing.assert_array_equal(fast.x, default.x)
+    assert (fast.substeps, fast.snap) == (default.substeps, default.snap)
+    assert fast.substeps > 1
+
+
+def test_loads_symmetric_about_the_base_axis_are_left_to_the_full_test(solver, path):
+    """No magnet, gravity along the base and a field against the chain's moments: it buckles,
+    and the rotation of the bent shape about the axis costs no energy, so no certificate
+    exists. The compiled leg declines and the default test (modulo the rotation) gives the
+    verdict."""
+    p = path.params(0.0).copy()
+    u = p[PARAM_SLICES["base_dir"]]
+    p[PARAM_SLICES["mag_mom"]] = 0.0
+    p[PARAM_SLICES["field"]] = -0.03 * u
+    p[PARAM_SLICES["gravity"]] = 9.81 * u
+    q = p.copy()
+    q[PARAM_SLICES["field"]] = -0.0315 * u
+    eq = solver.solve(p)
+    sym = solver.symmetry_generator(eq.x, p)
+    assert eq.success and eq.stable and sym is not None and np.linalg.norm(sym) > 1.0
+    assert _leg(solver, eq, p, q) == 4  # the certificate proves nothing
+    fast = continue_to(solver, p, eq, q, VERDICTS)
+    default = continue_to(solver, p, eq, q)
+    np.testing.assert_array_equal(fast.x, default.x)
+    assert fast.stable and default.stable
+    assert fast.min_eigenvalue == default.min_eigenvalue  # computed, modulo the rotation
+
+
+def test_refused_calls_and_no_kernel_take_the_default_way(solver, path):
+    pa, pb = path.params(5.0), path.params(6.0)
+    eq = solver.solve(pa)
+    k = solver.chord_kernel
+    short = np.zeros(len(LEG_SETTINGS) - 1)
+    assert k.leg(eq.x[:-1], eq.lam_g, pa, pb, solver.model.n_eq, short, 10) == 6
+    assert k.leg(eq.x, eq.lam_g, pa, pb, solver.model.n_eq, short, 10) == 6
+    default = continue_to(solver, pa, eq, pb)
+    try:
+        solver.chord_kernel = None
+        assert solver.certified_leg(pa, eq, pb, 0.25) is None
+        python = continue_to(solver, pa, eq, pb, VERDICTS)
+    finally:
+        solver.chord_kernel = k
+    np.testing.assert_array_equal(python.x, default.x)
+    assert python.min_eigenvalue == default.min_eigenvalue  # the full test ran
+
+
+def test_solve_with_the_verdicts_only_gives_the_same_shapes(problems_dir, monkeypatch):
+    """``mc.solve(scene, eigenvalues=False)`` on the all-pairs dipole model: the same shapes and
+    verdicts as the default solve, bit for bit; the steps whose last leg was certified report
+    no eigenvalue (null in the JSON)."""
+    import json
+
+    import magchain as mc
+
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
+    scene = mc.load_scene(problems_dir / "validation_down.toml")
+    full = mc.solve(scene, fidelity="full")
+    lean = mc.solve(scene, fidelity="full", eigenvalues=False)
+    for f, v in zip(full.steps, lean.steps, strict=True):
+        np.testing.assert_array_equal(f.positions, v.positions)
+        assert (f.stable, f.success, f.substeps) == (v.stable, v.success, v.substeps)
+    assert np.isfinite(lean.steps[0].min_eigenvalue)  # the cold solve's full test
+    assert any(np.isnan(s.min_eigenvalue) for s in lean.steps[1:])
+    assert all(np.isfinite(s.min_eigenvalue) for s in full.steps)
+    steps = json.loads(lean.to_json())["steps"]
+    assert [s["min_eigenvalue"] is None for s in steps] == [
+        bool(np.isnan(s.min_eigenvalue)) for s in lean.steps
+    ]
