@@ -180,14 +180,18 @@ def test_solve_with_the_verdicts_only_gives_the_same_shapes(problems_dir, monkey
     import json
 
     import magchain as mc
+    from magchain.cache import BuildCache
+    from magchain.scenes import solvers
 
     monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
+    monkeypatch.setattr(solvers, "_SOLVERS", BuildCache())  # not one built interpreted
     scene = mc.load_scene(problems_dir / "validation_down.toml")
     full = mc.solve(scene, fidelity="full")
     lean = mc.solve(scene, fidelity="full", eigenvalues=False)
     for f, v in zip(full.steps, lean.steps, strict=True):
         np.testing.assert_array_equal(f.positions, v.positions)
         assert (f.stable, f.success, f.substeps) == (v.stable, v.success, v.substeps)
+    assert lean.steps[1].extra["codegen"] == "compiled"
     assert np.isfinite(lean.steps[0].min_eigenvalue)  # the cold solve's full test
     assert any(np.isnan(s.min_eigenvalue) for s in lean.steps[1:])
     assert all(np.isfinite(s.min_eigenvalue) for s in full.steps)
