@@ -181,10 +181,12 @@ def test_solve_with_the_verdicts_only_gives_the_same_shapes(problems_dir, monkey
 
     import magchain as mc
     from magchain.cache import BuildCache
-    from magchain.scenes import solvers
+    from magchain.scenes import ladder, solvers
 
     monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
-    monkeypatch.setattr(solvers, "_SOLVERS", BuildCache())  # not one built interpreted
+    for module in (solvers, ladder):  # not the solvers an earlier test built interpreted
+        name = "_RUNG_SOLVERS" if module is ladder else "_SOLVERS"
+        monkeypatch.setattr(module, name, BuildCache())
     scene = mc.load_scene(problems_dir / "validation_down.toml")
     full = mc.solve(scene, fidelity="full")
     lean = mc.solve(scene, fidelity="full", eigenvalues=False)
