@@ -431,10 +431,12 @@ enum {
     MC_S_MARGIN,     /* CERTIFY_MARGIN */
     MC_S_PENALTY1,   /* the two CERTIFY_PENALTIES */
     MC_S_PENALTY2,
+    MC_S_CERTIFY,    /* 1: the certificate is the verdict; 0: the caller tests (outputs 5-7) */
     MC_N_SETTINGS
 };
 
 enum { MC_SHAPE_OUTPUTS = 5 }; /* positions, dipoles, tip, energy terms, g */
+enum { MC_LEG_OUTPUTS = 8 };   /* those, then the solution's Hessian, Jacobian and g */
 
 /* Where the leg's work arrays go: offsets into the reals and the integers. */
 typedef struct {
@@ -585,14 +587,17 @@ static int mc_certify(mc_state *s, const double *set, double *m, double *ata, do
  * p_to (module section above). fresh: evaluate the KKT matrix of the start; 0: the work arrays
  * hold it from the previous leg this call returned MC_LEG_DONE for, whose solution the start
  * is. On MC_LEG_DONE, x and lam are the solution, *iterations its Newton iterations, *moved
- * the largest distance of a sphere from where the prediction put it (m), and out[k] the k-th
- * output of shape at the solution, dense column-major; the work arrays then hold its KKT
- * matrix for the next leg. Any other status leaves x, lam and out undefined. */
+ * the largest distance of a sphere from where the prediction put it (m), rows[0 .. *n_rows)
+ * the active rows Newton solved on, and out[k] the k-th output of shape at the solution,
+ * dense column-major; without the certificate (settings), out[5], out[6] and out[7] are the
+ * Hessian, the Jacobian and g of the KKT function there, dense column-major, for the caller's
+ * test. The work arrays then hold that KKT matrix for the next leg. Any other status leaves
+ * x, lam, rows and out undefined. */
 MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, double *x,
                            double *lam, const double *p_from, const double *p_to,
                            const double *lbg, const double *set, int max_iter, int fresh,
-                           int *iterations, double *moved, double *const *out, double *wr,
-                           mc_int *wi, void **wp) {
+                           int *iterations, double *moved, int *rows, int *n_rows,
+                           double *const *out, double *wr, mc_int *wi, void **wp) {
     mc_state s;
     *iterations = 0;
     *moved = INFINITY;
@@ -692,7 +697,8 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
 
     /* the solution's KKT matrix: its certificate, and the next leg's start */
     if (mc_kkt(&s, x, lam, gknz)) return MC_LEG_BAD;
-    if (!mc_certify(&s, set, m, ata, a, lu)) return MC_LEG_UNCERTIFIED;
+    int certify = set[MC_S_CERTIFY] != 0.0;
+    if (certify && !mc_certify(&s, set, m, ata, a, lu)) return MC_LEG_UNCERTIFIED;
 
     /* the distance from the prediction, and the solution's shape */
     if (mc_shape(&s, x_pred, shnz)) return MC_LEG_BAD;
@@ -714,5 +720,12 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     }
     *moved = far;
     if (!(far <= set[MC_S_JUMP])) return MC_LEG_JUMP;
+    if (!certify) {
+        mc_dense(s.o.kkt.sparsity_out(0), s.hnz, out[5]);
+        mc_dense(s.o.kkt.sparsity_out(1), s.jnz, out[6]);
+        mc_scatter_vector(s.o.kkt.sparsity_out(2), gknz, out[7]);
+    }
+    for (int k = 0; k < na; ++k) rows[k] = idx[k];
+    *n_rows = na;
     return MC_LEG_DONE;
 }

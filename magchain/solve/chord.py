@@ -51,8 +51,10 @@ LEG_SETTINGS = (
     "certify_margin",
     "penalty_1",
     "penalty_2",
+    "certify",
 )
 """The settings of ``magchain_leg``, in the order it reads them (``chord.c``)."""
+_CERTIFY = LEG_SETTINGS.index("certify")
 LEG_DONE = 0
 """``magchain_leg``'s status of a leg converged, accepted and certified stable."""
 LEG_REASONS = {
@@ -68,15 +70,18 @@ LEG_REASONS = {
 @dataclass(frozen=True)
 class LegOutcome:
     """A leg :meth:`ChordKernel.leg` took: x and λ (scaled) of the solution, its Newton
-    iterations, the largest distance of a sphere from where the prediction put it (m), and the
-    outputs of the model's ``shape`` function there (as :class:`~magchain.solve.fastcall.
-    DenseCall` returns them)."""
+    iterations, the largest distance of a sphere from where the prediction put it (m), the
+    active rows Newton solved on, the outputs of the model's ``shape`` function there, and
+    without the certificate those of its ``kkt`` function (Hessian, Jacobian, g; else None),
+    all as :class:`~magchain.solve.fastcall.DenseCall` returns them."""
 
     x: NDArray[np.float64]
     lam: NDArray[np.float64]
     iterations: int
     moved: float
+    rows: NDArray[np.intp]
     shape: tuple[NDArray[np.float64], ...]
+    kkt: tuple[NDArray[np.float64], ...] | None
 
 
 class ChordUnavailable(RuntimeError):
@@ -117,12 +122,15 @@ class _LegBuffers:
         self, nx: int, ng: int, sizes: tuple[int, int, int], shapes: tuple[tuple[int, int], ...]
     ) -> None:
         n_real, n_int, n_ptr = sizes
+        shapes = (*shapes, (nx, nx), (ng, nx), (ng, 1))  # and the KKT function's
         self.x = np.zeros(nx)
         self.lam = np.zeros(ng)
         self.p = [np.zeros(0), np.zeros(0)]
         self.settings = np.zeros(len(LEG_SETTINGS))
         self.iterations = np.zeros(1, dtype=np.intc)
         self.moved = np.zeros(1)
+        self.rows = np.zeros(ng, dtype=np.intc)
+        self.n_rows = np.zeros(1, dtype=np.intc)
         self.wr = np.zeros(n_real)
         self.wi = np.zeros(n_int, dtype=np.int64)
         self.wp = np.zeros(n_ptr, dtype=np.uintp)
@@ -130,7 +138,8 @@ class _LegBuffers:
         self.matrix = [c > 1 for _, c in shapes]
         self.out_at = np.array([o.ctypes.data for o in self.outs], dtype=np.uintp)
         self.at: tuple[bytes, ...] | None = None
-        names = ("x", "lam", "settings", "iterations", "moved", "wr", "wi", "wp", "out_at")
+        names = ("x", "lam", "settings", "iterations", "moved", "rows", "n_rows")
+        names += ("wr", "wi", "wp", "out_at")
         self.addr = {k: getattr(self, k).ctypes.data for k in names}
 
     def params(self, p: NDArray[np.float64], which: int) -> int:
@@ -231,7 +240,7 @@ class ChordKernel:
         self._predict.restype = i
         self._predict.argtypes = [vp, i, i, i] + [vp] * 14
         self._leg.restype = i
-        self._leg.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, i, i] + [vp] * 6
+        self._leg.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, i, i] + [vp] * 8
         self._sizes = _work_sizes(work, self._pointers_at, self.nx, self.ng)
         self._leg_sizes = _work_sizes(leg_work, self._pointers_at, self.nx, self.ng)
         shape_sparsity.restype = ctypes.POINTER(ctypes.c_longlong)
@@ -405,6 +414,8 @@ class ChordKernel:
             int(fresh),
             a["iterations"],
             a["moved"],
+            a["rows"],
+            a["n_rows"],
             a["out_at"],
             a["wr"],
             a["wi"],
@@ -414,8 +425,11 @@ class ChordKernel:
             return int(status)
         buf.at = (buf.x.tobytes(), buf.lam.tobytes(), buf.p[1].tobytes())
         x_new, lam_new = buf.x.copy(), buf.lam.copy()
-        shape = tuple(
+        outs = [
             o.T.copy() if mat else o.ravel().copy()
-            for o, mat in zip(buf.outs, buf.matrix, strict=True)
-        )
-        return LegOutcome(x_new, lam_new, int(buf.iterations[0]), float(buf.moved[0]), shape)
+            for o, mat in zip(buf.outs[: 5 if settings[_CERTIFY] else 8], buf.matrix, strict=False)
+        ]
+        rows = buf.rows[: int(buf.n_rows[0])].astype(np.intp)
+        kkt = tuple(outs[5:]) if len(outs) == 8 else None
+        iterations, moved = int(buf.iterations[0]), float(buf.moved[0])
+        return LegOutcome(x_new, lam_new, iterations, moved, rows, tuple(outs[:5]), kkt)

@@ -52,8 +52,8 @@ class ContinuationOptions:
         min_eigenvalue``); False: a step whose stability the Cholesky certificate proved keeps
         that verdict with the eigenvalue NaN (:mod:`magchain.solve.stability`; a study that
         needs only the verdicts saves the full test, a null space and an eigensolver), and a
-        method with a compiled leg (:meth:`magchain.solve.newton.NewtonSolver.certified_leg`)
-        takes each leg it can in one call: the same shapes, bit for bit.
+        method with a compiled leg (:meth:`magchain.solve.newton.NewtonSolver.compiled_leg`)
+        proves it in the same call as the leg: the same shapes, bit for bit.
     """
 
     jump_tol: float = 0.25
@@ -155,8 +155,8 @@ def continue_to(
     # positions it aims at); a leg the method's own solve gives up on from a prediction is
     # subdivided (the prediction is poor), not handed to IPOPT
     predict = opts.predict and callable(getattr(solver, "predict", None))
-    # verdicts only: a leg accepted at once, in one compiled call where the method has one
-    certified = None if opts.eigenvalue or not predict else getattr(solver, "certified_leg", None)
+    # a leg accepted at once, in one compiled call where the method has one
+    compiled = getattr(solver, "compiled_leg", None) if predict else None
     newton_first = bool(getattr(getattr(solver, "options", None), "newton_subdivide", False))
 
     def loads(s):
@@ -176,8 +176,8 @@ def continue_to(
         """The leg's solve, its move from ``eq`` and its distance from the prediction (the
         move, without one), both inf when it failed."""
         pb = loads(sb)
-        if use and certified is not None:
-            sol = certified(loads(sa), eq, pb, opts.jump_tol)
+        if use and compiled is not None:
+            sol = compiled(loads(sa), eq, pb, opts.jump_tol, not opts.eigenvalue)
             if sol is not None:  # accepted: its move from eq is not needed
                 state["solves"] += 1
                 return sol, np.nan, 0.0

@@ -356,22 +356,24 @@ class NewtonSolver(ForwardSolver):
             lam[idx] += step[nx:]
         return "no convergence", x, lam, g, o.newton_max_iter
 
-    def certified_leg(
+    def compiled_leg(
         self,
         p_from: NDArray[np.float64],
         start: Equilibrium,
         p_to: NDArray[np.float64],
         jump_tol: float,
+        certify: bool,
     ) -> Equilibrium | None:
         """The continuation leg from ``start`` (an equilibrium at ``p_from``) to ``p_to`` in
         one compiled call (:meth:`~magchain.solve.chord.ChordKernel.leg`), where it is the leg
-        :func:`~magchain.solve.continuation.continue_to` accepts at once: the same prediction
-        and Newton iterates, bit for bit, with the stability verdict of the Cholesky
-        certificate (:func:`~magchain.solve.stability.certify_stable`) and ``min_eigenvalue``
-        NaN. None where there is no compiled kernel or the leg is not one of those (a changing
-        active set, a jump of more than ``jump_tol`` model lengths from the prediction, a
-        verdict the certificate does not prove, Newton giving up): the caller then takes it
-        the default way.
+        :func:`~magchain.solve.continuation.continue_to` accepts at once: the same prediction,
+        Newton iterates and result, bit for bit. The second-order test is the default one
+        (:meth:`verdict`, on the KKT matrices the call returns), or with ``certify`` the
+        Cholesky certificate (:func:`~magchain.solve.stability.certify_stable`, in the call)
+        with ``min_eigenvalue`` NaN. None where there is no compiled kernel or the leg is not
+        one of those (a changing active set, a jump of more than ``jump_tol`` model lengths
+        from the prediction, a test that does not find a minimum or a certificate that proves
+        nothing, Newton giving up): the caller then takes it the default way.
 
         The certificate is taken without the rotation about the base axis that loads
         symmetric about it leave free (:meth:`symmetry_generator`): there it fails, and the
@@ -387,11 +389,23 @@ class NewtonSolver(ForwardSolver):
             p_from,
             p_to,
             self.model.n_eq,
-            self._leg_settings(jump_tol),
+            self._leg_settings(jump_tol, certify),
             self.options.newton_max_iter,
         )
         if not isinstance(done, LegOutcome):
             return None
+        stable, eigenvalue = True, float("nan")
+        if done.kkt is not None:  # the default test, as NewtonSolver._newton_on makes it
+            hess, jac, g = done.kkt
+            p = np.array(p_to, dtype=float)
+            self._last_kkt = (done.x.copy(), p, done.lam.copy(), hess, jac, g)  # as kkt_at
+            active = np.zeros(g.shape[0], dtype=bool)
+            active[done.rows] = True
+            sym = self.symmetry_generator(done.x, p)
+            verdict = self.verdict(hess, jac, done.rows, sym, active, True)
+            if not verdict.stable:
+                return None
+            stable, eigenvalue = verdict.stable, verdict.min_eigenvalue
         pos, dip, tip, terms, _ = done.shape
         e = self.model.energy_scale * terms
         energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
@@ -405,8 +419,8 @@ class NewtonSolver(ForwardSolver):
             status=NEWTON_STATUS,
             iterations=done.iterations,
             solve_time_s=time.perf_counter() - t0,
-            stable=True,
-            min_eigenvalue=float("nan"),
+            stable=stable,
+            min_eigenvalue=eigenvalue,
             x=done.x,
             lam_g=done.lam,
             method=self.method,
@@ -415,12 +429,13 @@ class NewtonSolver(ForwardSolver):
             extra=dict(self.result_extra),
         )
 
-    def _leg_settings(self, jump_tol: float) -> NDArray[np.float64]:
-        """The settings of :meth:`certified_leg` (:data:`~magchain.solve.chord.LEG_SETTINGS`),
-        made once per jump tolerance."""
+    def _leg_settings(self, jump_tol: float, certify: bool) -> NDArray[np.float64]:
+        """The settings of :meth:`compiled_leg` (:data:`~magchain.solve.chord.LEG_SETTINGS`),
+        made once per jump tolerance and test."""
         made = self.__dict__.setdefault("_legs", {})
-        if jump_tol in made:
-            return made[jump_tol]
+        key = (jump_tol, certify)
+        if key in made:
+            return made[key]
         o = self.options
         values = {
             "tol": o.newton_tol,
@@ -434,9 +449,10 @@ class NewtonSolver(ForwardSolver):
             "certify_margin": CERTIFY_MARGIN,
             "penalty_1": CERTIFY_PENALTIES[0],
             "penalty_2": CERTIFY_PENALTIES[1],
+            "certify": float(certify),
         }
-        made[jump_tol] = np.array([values[k] for k in LEG_SETTINGS])
-        return made[jump_tol]
+        made[key] = np.array([values[k] for k in LEG_SETTINGS])
+        return made[key]
 
     def _fresh_factor(
         self,

@@ -1,6 +1,7 @@
-"""A continuation leg in one compiled call (magchain.solve.chord.ChordKernel.leg): for a study
-that needs only the stability verdicts, the default method's leg accepted at once, bit for bit,
-with the verdict of the Cholesky certificate; every other leg left to the default way."""
+"""A continuation leg in one compiled call (magchain.solve.chord.ChordKernel.leg): the default
+method's leg accepted at once, bit for bit, with the default second-order test on the KKT matrices
+it returns, or for a study that needs only the stability verdicts the Cholesky certificate; every
+other leg left to the default way."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from magchain.solve.chord import LEG_REASONS, LEG_SETTINGS, ChordKernel, LegOutc
 from magchain.solve.continuation import ContinuationOptions, continue_to
 from magchain.solve.methods import make_method
 from magchain.solve.newton import NEWTON_STATUS
-from magchain.solve.stability import STABLE_EIGENVALUE
+from magchain.solve.stability import STABLE_EIGENVALUE, active_set
 
 pytestmark = pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
 
@@ -48,14 +49,14 @@ def _walk(solver, path, angles, options):
     return out
 
 
-def _leg(solver, eq, pa, pb, jump_tol=0.25):
+def _leg(solver, eq, pa, pb, jump_tol=0.25, certify=True):
     return solver.chord_kernel.leg(
         eq.x,
         eq.lam_g,
         pa,
         pb,
         solver.model.n_eq,
-        solver._leg_settings(jump_tol),
+        solver._leg_settings(jump_tol, certify),
         solver.options.newton_max_iter,
     )
 
@@ -165,7 +166,8 @@ def test_refused_calls_and_no_kernel_take_the_default_way(solver, path):
     default = continue_to(solver, pa, eq, pb)
     try:
         solver.chord_kernel = None
-        assert solver.certified_leg(pa, eq, pb, 0.25) is None
+        assert solver.compiled_leg(pa, eq, pb, 0.25, True) is None
+        assert solver.compiled_leg(pa, eq, pb, 0.25, False) is None
         python = continue_to(solver, pa, eq, pb, VERDICTS)
     finally:
         solver.chord_kernel = k
@@ -201,3 +203,25 @@ def test_solve_with_the_verdicts_only_gives_the_same_shapes(problems_dir, monkey
     assert [s["min_eigenvalue"] is None for s in steps] == [
         bool(np.isnan(s.min_eigenvalue)) for s in lean.steps
     ]
+
+
+def test_the_default_leg_returns_the_kkt_matrices_the_python_step_evaluates(solver, path):
+    """Without the certificate, the call returns the KKT function's Hessian, Jacobian and g at
+    the solution, and the active rows: the values the Python step evaluates there, bit for bit,
+    and the ones the solver keeps for the next step's prediction."""
+    pa, pb = path.params(50.0), path.params(51.0)
+    eq = solver.solve(pa)
+    done = _leg(solver, eq, pa, pb, certify=False)
+    assert isinstance(done, LegOutcome) and done.kkt is not None
+    hess, jac, g, _ = solver.kkt(done.x, pb, done.lam)
+    for got, want in zip(done.kkt, (hess, jac, g), strict=True):
+        np.testing.assert_array_equal(got, want)
+    rows = np.flatnonzero(active_set(g, solver.model.lbg, done.lam, solver.model.n_eq))
+    np.testing.assert_array_equal(done.rows, rows)
+    step = continue_to(solver, pa, eq, pb)
+    assert step.status == NEWTON_STATUS and np.isfinite(step.min_eigenvalue)
+    kept = solver.kept_kkt(step.x, pb, step.lam_g)
+    assert kept is not None
+    for got, want in zip(kept, (hess, jac, g), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert solver.stability(step.x, pb, step.lam_g).min_eigenvalue == step.min_eigenvalue
