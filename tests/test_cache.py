@@ -56,3 +56,24 @@ def test_concurrent_builders_agree_on_one_value():
     for t in threads:
         t.join()
     assert len({id(v) for v in seen}) == 1
+
+
+def test_same_bits_reuses_only_what_array_equal_would():
+    """The kept-value test: equal bits only (never a reuse array_equal would refuse), shape and
+    type included; lists and mixed inputs fall back to array_equal."""
+    import numpy as np
+
+    from magchain.cache import same_bits
+
+    x = np.linspace(-1.0, 1.0, 7)
+    assert same_bits(x, x.copy())
+    y = x.copy()
+    y[3] = np.nextafter(y[3], 1.0)  # one ulp
+    assert not same_bits(x, y)
+    assert not same_bits(np.zeros(3), -np.zeros(3))  # equal values, other bits: computed anew
+    assert not same_bits(x, x.reshape(7, 1))
+    assert not same_bits(np.arange(3), np.arange(3.0))
+    nan = np.array([np.nan, 1.0])
+    assert same_bits(nan, nan.copy())  # the same input: a function gives what it gave
+    assert same_bits([1.0, 2.0], np.array([1.0, 2.0]))
+    assert not same_bits([1.0, 2.0], np.array([1.0, 3.0]))

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..cache import BuildCache
+from ..cache import BuildCache, same_bits
 from ..designs.registry import design_of
 from ..models.ball_chain import ChainRung, ExactField, chain_state
 from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel
@@ -262,7 +262,7 @@ class RungSolver:
         sampling the field at ``x`` once more (the two differ by what the resampling left,
         :data:`RESAMPLE_TOL`)."""
         last = self._solved
-        if last is None or not (np.array_equal(last[0], p) and np.array_equal(last[1], x)):
+        if last is None or not (same_bits(last[0], p) and same_bits(last[1], x)):
             return None
         return last[2]
 

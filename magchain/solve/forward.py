@@ -26,6 +26,7 @@ box is never active at a physical solution; if a solution comes within half the 
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
@@ -35,8 +36,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..cache import BuildCache
-from ..models.base import PARAM_SLICES, SymbolicModel
+from ..cache import BuildCache, same_bits
+from ..models.base import N_PARAMS, PARAM_SLICES, SymbolicModel
 from ..results import ENERGY_TERMS, Equilibrium
 from .fastcall import DenseCall
 from .ipopt import MAX_WALL_TIME_S, ipopt_options, nlp_status
@@ -216,18 +217,26 @@ def axisymmetric_loads(p: NDArray[np.float64], gravity: bool = True) -> bool:
     """Whether the loads of ``p`` are symmetric about the base axis: the uniform field, the
     magnet's offset from the base and its moment, and gravity (unless ``gravity`` is False) all
     parallel to the base direction (or zero)."""
-    u = p[PARAM_SLICES["base_dir"]]
-    vecs = [p[PARAM_SLICES["field"]], p[PARAM_SLICES["mag_mom"]]]
-    if np.linalg.norm(p[PARAM_SLICES["mag_mom"]]) > 0.0:
-        vecs.append(p[PARAM_SLICES["mag_pos"]] - p[PARAM_SLICES["base_pos"]])
+    # in Python floats: a few µs less than NumPy's scalars, and it runs on every verdict
+    q = np.asarray(p, dtype=float)[:N_PARAMS].tolist()
+    u = q[_BASE_DIR]
+    mom = q[_MAG_MOM]
+    vecs = [q[_FIELD], mom]
+    if any(mom):
+        vecs.append([a - b for a, b in zip(q[_MAG_POS], q[_BASE_POS], strict=True)])
     if gravity:
-        vecs.append(p[PARAM_SLICES["gravity"]])
+        vecs.append(q[_GRAVITY])
     for v in vecs:
-        nv = float(np.sqrt(v @ v))
+        nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-        if nv > 0.0 and float(np.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2)) > 1e-9 * nv:
+        if nv > 0.0 and math.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2) > 1e-9 * nv:
             return False
     return True
+
+
+_BASE_DIR, _FIELD, _MAG_MOM, _MAG_POS, _BASE_POS, _GRAVITY = (
+    PARAM_SLICES[k] for k in ("base_dir", "field", "mag_mom", "mag_pos", "base_pos", "gravity")
+)
 
 
 def axial_generator(
@@ -537,7 +546,7 @@ class ForwardSolver:
         (the stability test of the last solve), else None; evaluates nothing."""
         c = self._last_kkt
         at = (x, p, lam_g)
-        if c is not None and all(np.array_equal(u, v) for u, v in zip(c[:3], at, strict=True)):
+        if c is not None and all(same_bits(u, v) for u, v in zip(c[:3], at, strict=True)):
             return c[3:]
         return None
 

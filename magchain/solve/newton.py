@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import same_bits
 from ..results import ENERGY_TERMS, Equilibrium
 from .chord import LEG_SETTINGS, LegOutcome
 from .descent import descend, descent_pays
@@ -243,9 +244,9 @@ class NewtonSolver(ForwardSolver):
         x = x.copy()
         lam = lam.copy()
         cached, chord = self._last_kkt, self._chord
-        if cached is not None and np.array_equal(cached[0], x):  # the previous step's end
+        if cached is not None and same_bits(cached[0], x):  # the previous step's end
             hess, jac, g = cached[3:]
-        elif chord is not None and np.array_equal(chord[0], x):  # predicted from it
+        elif chord is not None and same_bits(chord[0], x):  # predicted from it
             hess, jac, g = chord[1:4]
         else:
             hess, jac, g, _ = self.kkt(x, p, lam)
@@ -473,7 +474,7 @@ class NewtonSolver(ForwardSolver):
         singular): the factorization :meth:`~ForwardSolver.predict` made, when these are the
         matrix and rows it predicted with."""
         chord = self._chord
-        if chord is not None and chord[1] is hess and np.array_equal(chord[4], idx):
+        if chord is not None and chord[1] is hess and same_bits(chord[4], idx):
             return chord[5]
         return self.factor_kkt(hess, jac, idx)
 
