@@ -225,3 +225,56 @@ def test_the_default_leg_returns_the_kkt_matrices_the_python_step_evaluates(solv
     for got, want in zip(kept, (hess, jac, g), strict=True):
         np.testing.assert_array_equal(got, want)
     assert solver.stability(step.x, pb, step.lam_g).min_eigenvalue == step.min_eigenvalue
+
+
+def _newton_on_both_ways(solver, p, x, lam, active, hess, jac):
+    """``NewtonSolver._newton_on`` with the rest of the step in one compiled call
+    (``magchain_newton``) and with it refused (the chord iteration alone in C, the checks,
+    evaluations and test in Python), and what each left kept."""
+    out = []
+    for compiled in (True, False):
+        with pytest.MonkeyPatch.context() as mp:
+            if not compiled:
+                mp.setattr(type(solver.chord_kernel), "newton", lambda *a, **k: None)
+            found = solver._newton_on(p, x.copy(), lam.copy(), active, hess, jac, False)
+            out.append((found, solver._last_kkt))
+    return out
+
+
+@pytest.mark.parametrize("case", ["converges", "no convergence", "an open pair held shut"])
+def test_the_compiled_newton_step_is_the_python_one_bit_for_bit(solver, path, case):
+    """From 1e-4 off an equilibrium: the same solution, eigenvalue, kept KKT matrices and
+    shape; the same reason to give up when the iterations run out, and when an open pair is
+    forced into the active set (its contact is far: the steps are too long)."""
+    p = path.params(30.0)
+    eq = solver.solve(p)
+    hess, jac, g, _ = solver.kkt(eq.x, p, eq.lam_g)
+    active = active_set(g, solver.model.lbg, eq.lam_g, solver.model.n_eq)
+    x = eq.x + 1e-4 * np.cos(np.arange(eq.x.size))
+    if case == "an open pair held shut":
+        gap = np.where(active, np.inf, g - solver.model.lbg)
+        active = active.copy()
+        active[int(np.argmin(gap))] = True  # the nearest open pair, held at contact
+    options = solver.options
+    try:
+        if case == "no convergence":
+            solver.options = replace(options, newton_max_iter=1)
+        (c, c_last), (q, q_last) = _newton_on_both_ways(solver, p, x, eq.lam_g, active, hess, jac)
+    finally:
+        solver.options = options
+    assert c[1] == q[1]
+    if case == "converges":
+        (co, cv, cs), (qo, qv, qs) = c[0], q[0]
+        np.testing.assert_array_equal(co.x, qo.x)
+        np.testing.assert_array_equal(co.lam_g, qo.lam_g)
+        assert (co.f, co.iterations, cv.min_eigenvalue) == (qo.f, qo.iterations, qv.min_eigenvalue)
+        np.testing.assert_array_equal(cv.direction, qv.direction)
+        for k in ("positions", "dipoles", "tip", "g"):
+            np.testing.assert_array_equal(cs[k], qs[k])
+        assert cs["energy"] == qs["energy"]
+        for a, b in zip(c_last, q_last, strict=True):
+            np.testing.assert_array_equal(a, b)
+    elif case == "no convergence":
+        assert c[1] == "no convergence" and c[0] is None and c[2] is None
+    else:
+        assert c[1] == "step too long" and c[0] is None and c[2] is None

@@ -729,3 +729,84 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     *n_rows = na;
     return MC_LEG_DONE;
 }
+
+/* ---- Newton's method from a given start (magchain.solve.chord.ChordKernel.newton) ----------
+ *
+ * NewtonSolver._newton_on on one active set as one call: the chord iteration from (x, lam) on
+ * the rows idx with the factorization lu, piv (1-based) of the chord's KKT matrix, the checks
+ * of the active set, and at the solution the KKT function (for the caller's second-order test
+ * and the next step) and the shape.
+ */
+enum {
+    MC_NEWTON_OPENS = 6,   /* converged with an active inequality pulling: a contact opens */
+    MC_NEWTON_VIOLATED = 7 /* converged with a constraint violated: a contact closes */
+};
+
+/* Returns MC_CONVERGED (0): x and lam the solution, out[0..4] the outputs of shape there and
+ * out[5..7] the Hessian, Jacobian and g of the KKT function, dense column-major; one of the
+ * chord iteration's statuses (1-4) when it gave up, MC_BAD_CALL (5), or MC_NEWTON_OPENS /
+ * MC_NEWTON_VIOLATED with x, lam and g_end (the residual's g) where the iteration converged.
+ * The settings are those of magchain_leg (the tolerances and MC_S_MULT, MC_S_FEAS_TOL). */
+MC_EXPORT int magchain_newton(void *const *pointers, int nx, int ng, int n_eq, int na,
+                              const int *idx, double *x, double *lam, const double *p,
+                              const double *lbg, double *lu, int *piv, const double *set,
+                              int max_iter, int *iterations, double *g_end, double *const *out,
+                              double *wr, mc_int *wi, void **wp) {
+    mc_state s;
+    *iterations = 0;
+    if (nx <= 0 || ng < 0 || n_eq < 0 || n_eq > ng || na < 0 || na > ng || na > nx ||
+        max_iter < 0)
+        return MC_BAD_CALL;
+    mc_load_leg(pointers, &s.o);
+    mc_leg_layout L = mc_leg_plan(&s.o, nx, ng);
+    mc_sizes sz = mc_function_sizes(&s.o);
+    s.nx = nx;
+    s.ng = ng;
+    s.na = na;
+    s.n = nx + na;
+    s.idx = idx;
+    s.p = p;
+    s.arg = (const double **)wp;
+    s.res = (double **)(wp + sz.n_arg);
+    s.iw = wi;
+    s.w = wr;
+    s.hnz = wr + L.hnz;
+    s.jnz = wr + L.jnz;
+    s.gradnz = wr + L.gradnz;
+    s.gnz = wr + L.gnz;
+    s.pos = (int *)(wi + L.pos);
+    for (int i = 0; i < ng; ++i) s.pos[i] = -1;
+    for (int k = 0; k < na; ++k) {
+        if (idx[k] < 0 || idx[k] >= ng) return MC_BAD_CALL;
+        s.pos[idx[k]] = k;
+    }
+    double *gknz = wr + L.gknz, *shnz[MC_SHAPE_OUTPUTS];
+    for (int k = 0; k < MC_SHAPE_OUTPUTS; ++k) shnz[k] = wr + L.shnz[k];
+    mc_int nv = (mc_int)nx + ng;
+    double *v = wr + L.vec;
+    double *r = v, *step = v + nv, *grad = v + 2 * nv, *g = v + 3 * nv;
+
+    int status = mc_chord_loop(&s, x, lam, lbg, lu, piv, set[MC_S_TOL], max_iter,
+                               set[MC_S_MAX_STEP], set[MC_S_RATIO], grad, g, iterations, r, step);
+    if (status != MC_CONVERGED) return status;
+    int opens = 0;
+    for (int k = 0; k < na; ++k) /* an active inequality that pulls */
+        if (idx[k] >= n_eq && lam[idx[k]] > set[MC_S_MULT]) opens = 1;
+    double violation = 0.0; /* ForwardSolver.violation */
+    for (int i = 0; i < ng; ++i) {
+        double d = i < n_eq ? fabs(g[i]) : lbg[i] - g[i];
+        if (d > violation) violation = d;
+    }
+    if (opens || violation > set[MC_S_FEAS_TOL]) {
+        memcpy(g_end, g, (size_t)ng * sizeof(double));
+        return opens ? MC_NEWTON_OPENS : MC_NEWTON_VIOLATED;
+    }
+    if (mc_kkt(&s, x, lam, gknz)) return MC_BAD_CALL;
+    if (mc_shape(&s, x, shnz)) return MC_BAD_CALL;
+    for (int k = 0; k < MC_SHAPE_OUTPUTS; ++k)
+        mc_dense(s.o.shape.sparsity_out(k), shnz[k], out[k]);
+    mc_dense(s.o.kkt.sparsity_out(0), s.hnz, out[5]);
+    mc_dense(s.o.kkt.sparsity_out(1), s.jnz, out[6]);
+    mc_scatter_vector(s.o.kkt.sparsity_out(2), gknz, out[7]);
+    return MC_CONVERGED;
+}

@@ -26,7 +26,14 @@ from numpy.typing import NDArray
 
 from .kkt import DenseLU
 
-__all__ = ["CHORD_SOURCE", "LEG_SETTINGS", "ChordKernel", "ChordUnavailable", "LegOutcome"]
+__all__ = [
+    "CHORD_SOURCE",
+    "LEG_SETTINGS",
+    "ChordKernel",
+    "ChordUnavailable",
+    "LegOutcome",
+    "NewtonOutcome",
+]
 
 CHORD_SOURCE = Path(__file__).with_name("chord.c")
 """The C source of the compiled iteration."""
@@ -38,6 +45,12 @@ _REASONS = {
     4: "step too long",
 }
 """The reasons :meth:`NewtonSolver._newton_on` gives up with, by the C function's status."""
+_OPENS, _VIOLATED = 6, 7
+_NEWTON_REASONS = {
+    _OPENS: "active set changed (a contact opens)",
+    _VIOLATED: "active set changed (a constraint is violated)",
+}
+"""The reasons ``magchain_newton`` converged on an active set that does not hold."""
 _FUNCTION_SYMBOLS = ("", "_work", "_sparsity_out", "_checkout", "_release")
 LEG_SETTINGS = (
     "tol",
@@ -81,6 +94,22 @@ class LegOutcome:
     moved: float
     rows: NDArray[np.intp]
     shape: tuple[NDArray[np.float64], ...]
+    kkt: tuple[NDArray[np.float64], ...] | None
+
+
+@dataclass(frozen=True)
+class NewtonOutcome:
+    """What :meth:`ChordKernel.newton` found: why it gave up (empty when it converged on a
+    set that holds), x, λ and g where it ended when it converged on a set that turned out wrong
+    (else None), the iterations, and at a solution the outputs of the model's ``shape`` and
+    ``kkt`` functions there (as :class:`~magchain.solve.fastcall.DenseCall` returns them)."""
+
+    reason: str
+    x: NDArray[np.float64] | None
+    lam: NDArray[np.float64] | None
+    g: NDArray[np.float64] | None
+    iterations: int
+    shape: tuple[NDArray[np.float64], ...] | None
     kkt: tuple[NDArray[np.float64], ...] | None
 
 
@@ -131,6 +160,9 @@ class _LegBuffers:
         self.moved = np.zeros(1)
         self.rows = np.zeros(ng, dtype=np.intc)
         self.n_rows = np.zeros(1, dtype=np.intc)
+        self.lu = np.zeros((nx + ng) ** 2)
+        self.piv = np.zeros(nx + ng, dtype=np.intc)
+        self.g_end = np.zeros(ng)
         self.wr = np.zeros(n_real)
         self.wi = np.zeros(n_int, dtype=np.int64)
         self.wp = np.zeros(n_ptr, dtype=np.uintp)
@@ -139,7 +171,7 @@ class _LegBuffers:
         self.out_at = np.array([o.ctypes.data for o in self.outs], dtype=np.uintp)
         self.at: tuple[bytes, ...] | None = None
         names = ("x", "lam", "settings", "iterations", "moved", "rows", "n_rows")
-        names += ("wr", "wi", "wp", "out_at")
+        names += ("wr", "wi", "wp", "out_at", "lu", "piv", "g_end")
         self.addr = {k: getattr(self, k).ctypes.data for k in names}
 
     def params(self, p: NDArray[np.float64], which: int) -> int:
@@ -222,6 +254,7 @@ class ChordKernel:
             self._chord = step.magchain_chord
             self._predict = step.magchain_predict
             self._leg = step.magchain_leg
+            self._newton = step.magchain_newton
             work = step.magchain_chord_work
             leg_work = step.magchain_leg_work
             shape_sparsity = lib.shape_sparsity_out
@@ -241,6 +274,8 @@ class ChordKernel:
         self._predict.argtypes = [vp, i, i, i] + [vp] * 14
         self._leg.restype = i
         self._leg.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, i, i] + [vp] * 8
+        self._newton.restype = i
+        self._newton.argtypes = [vp, i, i, i, i] + [vp] * 8 + [i] + [vp] * 6
         self._sizes = _work_sizes(work, self._pointers_at, self.nx, self.ng)
         self._leg_sizes = _work_sizes(leg_work, self._pointers_at, self.nx, self.ng)
         shape_sparsity.restype = ctypes.POINTER(ctypes.c_longlong)
@@ -370,6 +405,13 @@ class ChordKernel:
         reason = _REASONS.get(status, "")
         return reason, buf.x.copy(), buf.lam.copy(), buf.g.copy(), int(buf.iterations[0])
 
+    def _leg_buffers(self) -> _LegBuffers:
+        buf = getattr(self._local, "legs", None)
+        if buf is None:
+            buf = _LegBuffers(self.nx, self.ng, self._leg_sizes, self._shape_sizes)
+            self._local.legs = buf
+        return buf
+
     def leg(
         self,
         x: NDArray[np.float64],
@@ -388,10 +430,7 @@ class ChordKernel:
         nx, ng = self.nx, self.ng
         if x.shape[0] != nx or lam.shape[0] != ng or settings.shape[0] != len(LEG_SETTINGS):
             return 6
-        buf = getattr(self._local, "legs", None)
-        if buf is None:
-            buf = _LegBuffers(nx, ng, self._leg_sizes, self._shape_sizes)
-            self._local.legs = buf
+        buf = self._leg_buffers()
         buf.x[:] = x
         buf.lam[:] = lam
         buf.p[0] = np.array(p_from, dtype=float)  # to compare it by its bytes
@@ -433,3 +472,72 @@ class ChordKernel:
         kkt = tuple(outs[5:]) if len(outs) == 8 else None
         iterations, moved = int(buf.iterations[0]), float(buf.moved[0])
         return LegOutcome(x_new, lam_new, iterations, moved, rows, tuple(outs[:5]), kkt)
+
+    def newton(
+        self,
+        x: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        p: NDArray[np.float64],
+        idx: NDArray[np.intp],
+        lu: DenseLU,
+        n_eq: int,
+        settings: NDArray[np.float64],
+        max_iter: int,
+    ) -> NewtonOutcome | None:
+        """:meth:`~magchain.solve.newton.NewtonSolver._newton_on`'s iteration, checks and
+        evaluations at the solution as one call (``chord.c``, ``magchain_newton``): from
+        (``x``, ``lam``) on the active rows ``idx`` with the chord's factors ``lu``
+        (``settings`` as :meth:`leg`'s, none of the arguments modified). None when the call is
+        refused (as :meth:`__call__`)."""
+        nx, ng, na = self.nx, self.ng, int(idx.shape[0])
+        n = nx + na
+        if x.shape[0] != nx or lam.shape[0] != ng or lu.lu.shape != (n, n) or na > nx:
+            return None
+        if settings.shape[0] != len(LEG_SETTINGS):
+            return None
+        buf = self._leg_buffers()
+        buf.at = None  # the work arrays no longer hold the last leg's KKT matrix
+        buf.x[:] = x
+        buf.lam[:] = lam
+        buf.rows[:na] = idx
+        buf.lu[: n * n] = lu.lu.ravel(order="F")
+        buf.piv[:n] = lu.piv
+        buf.piv[:n] += 1  # LAPACK's 1-based pivots
+        buf.settings[:] = settings
+        a = buf.addr
+        status = self._newton(
+            self._pointers_at,
+            nx,
+            ng,
+            n_eq,
+            na,
+            a["rows"],
+            a["x"],
+            a["lam"],
+            buf.params(p, 0),
+            self._lbg_at,
+            a["lu"],
+            a["piv"],
+            a["settings"],
+            max_iter,
+            a["iterations"],
+            a["g_end"],
+            a["out_at"],
+            a["wr"],
+            a["wi"],
+            a["wp"],
+        )
+        it = int(buf.iterations[0])
+        if status in _REASONS:
+            return NewtonOutcome(_REASONS[status], None, None, None, it, None, None)
+        if status in (_OPENS, _VIOLATED):
+            ended = (buf.x.copy(), buf.lam.copy(), buf.g_end.copy())
+            return NewtonOutcome(_NEWTON_REASONS[status], *ended, it, None, None)
+        if status != 0:
+            return None
+        outs = [
+            o.T.copy() if mat else o.ravel().copy()
+            for o, mat in zip(buf.outs, buf.matrix, strict=True)
+        ]
+        x_new, lam_new = buf.x.copy(), buf.lam.copy()
+        return NewtonOutcome("", x_new, lam_new, None, it, tuple(outs[:5]), tuple(outs[5:]))

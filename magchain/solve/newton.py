@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from ..cache import same_bits
 from ..results import ENERGY_TERMS, Equilibrium
-from .chord import LEG_SETTINGS, LegOutcome
+from .chord import LEG_SETTINGS, LegOutcome, NewtonOutcome
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
@@ -298,12 +298,12 @@ class NewtonSolver(ForwardSolver):
         if lu is None:
             return None, "singular KKT matrix", None
         kernel = self.chord_kernel
-        ran = None
-        if kernel is not None and isinstance(lu, DenseLU):
-            ran = kernel(
-                x, lam, p, idx, lu, o.newton_tol, o.newton_max_iter, o.newton_max_step, CHORD_RATIO
-            )
-        reason, x, lam, g, it = self._chord_iteration(p, x, lam, idx, lu) if ran is None else ran
+        if kernel is not None and isinstance(lu, DenseLU):  # the rest in one compiled call
+            settings = self._leg_settings(np.inf, False)
+            done = kernel.newton(x, lam, p, idx, lu, n_eq, settings, o.newton_max_iter)
+            if done is not None:
+                return self._newton_done(p, done, idx, active, certify)
+        reason, x, lam, g, it = self._chord_iteration(p, x, lam, idx, lu)
         if reason:
             return None, reason, None
         ineq = idx[idx >= n_eq]
@@ -316,6 +316,34 @@ class NewtonSolver(ForwardSolver):
         if not verdict.stable:
             return None, "not a minimum", None
         return self._found(x, lam, p, verdict, NEWTON_STATUS, it), "", None
+
+    def _newton_done(
+        self,
+        p: NDArray[np.float64],
+        done: NewtonOutcome,
+        idx: NDArray[np.intp],
+        active: NDArray[np.bool_],
+        certify: bool,
+    ) -> tuple[Found | None, str, tuple[NDArray[np.float64], ...] | None]:
+        """What :meth:`_newton_on` returns for the compiled call's outcome ``done``: the same
+        reasons, and at a solution the same test on the KKT matrices it evaluated there (kept
+        as :meth:`kkt_at` keeps them) and the shape it evaluated."""
+        if done.shape is None or done.kkt is None or done.x is None or done.lam is None:
+            ended = None if done.x is None else (done.x, done.lam, done.g)
+            return None, done.reason, ended
+        x, lam = done.x, done.lam
+        hess, jac, g = done.kkt
+        p = np.array(p, dtype=float)
+        self._last_kkt = (x.copy(), p, lam.copy(), hess, jac, g)
+        verdict = self.verdict(hess, jac, idx, self.symmetry_generator(x, p), active, certify)
+        if not verdict.stable:
+            return None, "not a minimum", None
+        pos, dip, tip, terms, g_shape = done.shape
+        e = self.model.energy_scale * terms
+        energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
+        energy["total"] = float(sum(energy.values()))
+        shape = {"positions": pos, "dipoles": dip, "tip": tip, "energy": energy, "g": g_shape}
+        return self._found(x, lam, p, verdict, NEWTON_STATUS, done.iterations, shape), "", None
 
     def _chord_iteration(
         self,
