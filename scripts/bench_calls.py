@@ -17,7 +17,8 @@ alternating in one process:
   null space of the active rows, the reduced Hessian's lowest eigenpair), one way only;
 - the tangent prediction and the chord iteration of a Newton step compiled
   (:mod:`magchain.solve.chord`) against the same operations in Python (their results checked
-  identical);
+  identical), and a whole Newton solve and a whole continuation leg with their second-order
+  tests as one C call each against Python around the C iteration;
 - entering one-BLAS-thread solves (:func:`magchain.solve.threads.single_threaded_blas`) against
   ``threadpoolctl``'s own limit of a controller found once (which queries every library again
   on each entry).
@@ -28,7 +29,9 @@ Writes ``bench/calls.md`` (``--out``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -38,12 +41,24 @@ from magchain.bench.timing import per_call
 from magchain.models.factory import build_model
 from magchain.outputs import write_text
 from magchain.plan.blocks import qp_for
+from magchain.solve.continuation import continue_to
 from magchain.solve.methods import make_method
 from magchain.solve.stability import _lowest_eigenpair, active_set, null_space
 from magchain.solve.threads import single_threaded_blas
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "problems" / "validation_down.toml"
+
+
+@contextlib.contextmanager
+def patched(owner: object, name: str, value: object) -> Iterator[None]:
+    """``owner.name`` set to ``value`` for the block."""
+    old = getattr(owner, name)
+    setattr(owner, name, value)
+    try:
+        yield
+    finally:
+        setattr(owner, name, old)
 
 
 def main() -> None:
@@ -86,6 +101,7 @@ def main() -> None:
     hess, jac, g = solver.kkt_at(x, p, lam)
     idx = np.flatnonzero(active_set(g, model.lbg, lam, model.n_eq))
     sym = solver.symmetry_generator(x, p)
+    act = np.isin(np.arange(g.size), idx)
     a = jac[idx]
     z = null_space(a, model.nx)
     hz = np.asfortranarray(z.T @ (0.5 * (hess + hess.T)) @ z)
@@ -98,7 +114,7 @@ def main() -> None:
             lambda: _lowest_eigenpair(hz.copy(order="F"))
         ),
         "whole second-order test (null space, reduced Hessian, eigenpair)": (
-            lambda: solver.verdict(hess, jac, idx, sym, np.isin(np.arange(g.size), idx), False)
+            lambda: solver.verdict(hess, jac, idx, sym, act, False)
         ),
     }
     with single_threaded_blas():  # as in a solve
@@ -159,6 +175,56 @@ def main() -> None:
                 t["cc"],
                 "Python",
                 t["cp"],
+            )
+        )
+
+        # a whole Newton solve and a whole continuation leg, with their second-order tests:
+        # one C call (magchain_newton, magchain_leg) against the Python around the C chord
+        # iteration (the same results, checked)
+        def newton_solve():
+            return solver.newton(p, x_off, lam)[0]
+
+        def newton_python():
+            with patched(type(kernel), "newton", lambda *a, **k: None):
+                return newton_solve()
+
+        def leg(compiled):
+            def go():
+                if not compiled:
+                    solver.compiled_leg = None
+                try:
+                    return continue_to(solver, p, eq, p_to)
+                finally:
+                    solver.__dict__.pop("compiled_leg", None)
+
+            return go
+
+        a_n, b_n = newton_solve(), newton_python()
+        assert np.array_equal(a_n[0].x, b_n[0].x) and a_n[1].min_eigenvalue == b_n[1].min_eigenvalue
+        a_l, b_l = leg(True)(), leg(False)()
+        assert np.array_equal(a_l.x, b_l.x) and a_l.min_eigenvalue == b_l.min_eigenvalue
+        with single_threaded_blas():
+            t = per_call(
+                {"nc": newton_solve, "np": newton_python, "lc": leg(True), "lp": leg(False)},
+                max(args.calls // 8, 25),
+                args.rounds,
+            )
+        rows.append(
+            (
+                f"Newton solve from 0.1 mm off ({a_n[0].iterations} iterations), with its test",
+                "compiled (magchain_newton)",
+                t["nc"],
+                "Python around the C iteration",
+                t["np"],
+            )
+        )
+        rows.append(
+            (
+                "continuation leg (1° of ψ), with its test",
+                "compiled (magchain_leg)",
+                t["lc"],
+                "Python around the C pieces",
+                t["lp"],
             )
         )
     # the Hessian's scatter, both ways
