@@ -11,6 +11,17 @@ same LAPACK routines (SciPy's, through the pointers :mod:`scipy.linalg.cython_la
 and the same order of arithmetic, so its iterates are the Python loop's bit for bit
 (``tests/test_chord.py``). It applies where the KKT matrix is factorized dense
 (:class:`~magchain.solve.kkt.DenseLU`); band and sparse factorizations stay in Python.
+
+Two larger calls are built on it. :meth:`ChordKernel.newton` is the whole of ``_newton_on`` on
+one active set: the iteration, the checks of the active set, and the KKT function and the
+shape at the solution, whose second-order test the caller makes. :meth:`ChordKernel.leg` is a
+whole continuation leg of :func:`~magchain.solve.continuation.continue_to` that is accepted at
+once: the tangent prediction from the start's KKT matrix (kept from the previous leg), the
+iteration, the checks and the jump test, and either the same outputs for the caller's test or
+the Cholesky certificate of :func:`~magchain.solve.stability.certify_stable` as the verdict.
+Both return anything else (a changing active set, a jump, a failed test) to the Python code,
+which then takes the same decision it would have taken; their results are the Python code's
+bit for bit (``tests/test_compiled_leg.py``).
 """
 
 from __future__ import annotations
