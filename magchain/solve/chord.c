@@ -473,6 +473,27 @@ static mc_leg_layout mc_leg_plan(const mc_ops *o, int nx, int ng) {
     return L;
 }
 
+/* The state of a magchain_leg or magchain_newton call: the functions, the sizes and the work
+ * arrays laid out by mc_leg_plan (the active rows are the caller's to set). */
+static mc_leg_layout mc_leg_setup(mc_state *s, void *const *pointers, int nx, int ng,
+                                  double *wr, mc_int *wi, void **wp) {
+    mc_load_leg(pointers, &s->o);
+    mc_leg_layout L = mc_leg_plan(&s->o, nx, ng);
+    mc_sizes sz = mc_function_sizes(&s->o);
+    s->nx = nx;
+    s->ng = ng;
+    s->arg = (const double **)wp;
+    s->res = (double **)(wp + sz.n_arg);
+    s->iw = wi;
+    s->w = wr;
+    s->hnz = wr + L.hnz;
+    s->jnz = wr + L.jnz;
+    s->gradnz = wr + L.gradnz;
+    s->gnz = wr + L.gnz;
+    s->pos = (int *)(wi + L.pos);
+    return L;
+}
+
 /* The work arrays magchain_leg needs: reals, integers (casadi_int) and pointers. */
 MC_EXPORT int magchain_leg_work(void *const *pointers, int nx, int ng, mc_int *n_real,
                                 mc_int *n_int, mc_int *n_ptr) {
@@ -602,19 +623,7 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     *iterations = 0;
     *moved = INFINITY;
     if (nx <= 0 || ng < 0 || n_eq < 0 || n_eq > ng || max_iter < 0) return MC_LEG_BAD;
-    mc_load_leg(pointers, &s.o);
-    mc_leg_layout L = mc_leg_plan(&s.o, nx, ng);
-    mc_sizes sz = mc_function_sizes(&s.o);
-    s.nx = nx;
-    s.ng = ng;
-    s.arg = (const double **)wp;
-    s.res = (double **)(wp + sz.n_arg);
-    s.iw = wi;
-    s.w = wr;
-    s.hnz = wr + L.hnz;
-    s.jnz = wr + L.jnz;
-    s.gradnz = wr + L.gradnz;
-    s.gnz = wr + L.gnz;
+    mc_leg_layout L = mc_leg_setup(&s, pointers, nx, ng, wr, wi, wp);
     double *gknz = wr + L.gknz, *shnz[MC_SHAPE_OUTPUTS];
     for (int k = 0; k < MC_SHAPE_OUTPUTS; ++k) shnz[k] = wr + L.shnz[k];
     mc_int nv = (mc_int)nx + ng;
@@ -625,7 +634,6 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     double *pos_pred = v + 12 * nv;
     double *lu = wr + L.lu, *m = wr + L.m, *ata = m + (size_t)nx * nx, *a = wr + L.a;
     int *piv = (int *)(wi + L.piv), *idx = (int *)(wi + L.idx);
-    s.pos = (int *)(wi + L.pos);
 
     /* the start's KKT matrix, its active rows (ForwardSolver.predict), factorized */
     s.p = p_from;
@@ -757,24 +765,11 @@ MC_EXPORT int magchain_newton(void *const *pointers, int nx, int ng, int n_eq, i
     if (nx <= 0 || ng < 0 || n_eq < 0 || n_eq > ng || na < 0 || na > ng || na > nx ||
         max_iter < 0)
         return MC_BAD_CALL;
-    mc_load_leg(pointers, &s.o);
-    mc_leg_layout L = mc_leg_plan(&s.o, nx, ng);
-    mc_sizes sz = mc_function_sizes(&s.o);
-    s.nx = nx;
-    s.ng = ng;
+    mc_leg_layout L = mc_leg_setup(&s, pointers, nx, ng, wr, wi, wp);
     s.na = na;
     s.n = nx + na;
     s.idx = idx;
     s.p = p;
-    s.arg = (const double **)wp;
-    s.res = (double **)(wp + sz.n_arg);
-    s.iw = wi;
-    s.w = wr;
-    s.hnz = wr + L.hnz;
-    s.jnz = wr + L.jnz;
-    s.gradnz = wr + L.gradnz;
-    s.gnz = wr + L.gnz;
-    s.pos = (int *)(wi + L.pos);
     for (int i = 0; i < ng; ++i) s.pos[i] = -1;
     for (int k = 0; k < na; ++k) {
         if (idx[k] < 0 || idx[k] >= ng) return MC_BAD_CALL;

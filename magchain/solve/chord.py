@@ -371,8 +371,10 @@ class ChordKernel:
         max_step: float,
         ratio: float,
     ) -> tuple[str, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int] | None:
-        """The iteration from (``x``, ``lam``) on the active rows ``idx`` with the chord's
-        factors ``lu`` (the arguments of the Python loop; none is modified): (why it gave up,
+        """The iteration alone (the solver calls :meth:`newton`, which runs it and more;
+        ``scripts/bench_calls.py`` and the tests compare it with the Python loop) from (``x``,
+        ``lam``) on the active rows ``idx`` with the chord's factors ``lu`` (the arguments of
+        the Python loop; none is modified): (why it gave up,
         empty when it converged; x, λ and g where it ended; the iterations), or None when the
         call is refused (an argument out of range, a function that failed to evaluate: the
         Python loop then runs and says why)."""

@@ -681,7 +681,12 @@ class ForwardSolver:
 
     def evaluate(self, x: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
         """Positions (m), dipoles, tip (m), energy terms (J) and constraint values g at ``x``."""
-        pos, dip, tip, terms, g = self._shape_call(x, p)
+        return self.shape_of(self._shape_call(x, p))
+
+    def shape_of(self, outputs: tuple[NDArray[np.float64], ...]) -> dict[str, Any]:
+        """What :meth:`evaluate` returns, from the outputs of the model's ``shape`` function
+        (positions, dipoles, tip, energy terms in E0, g)."""
+        pos, dip, tip, terms, g = outputs
         e = self.model.energy_scale * terms
         energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
         energy["total"] = float(sum(energy.values()))

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..cache import same_bits
-from ..results import ENERGY_TERMS, Equilibrium
+from ..results import Equilibrium
 from .chord import LEG_SETTINGS, LegOutcome, NewtonOutcome
 from .descent import descend, descent_pays
 from .fastcall import DenseCall
@@ -331,19 +331,29 @@ class NewtonSolver(ForwardSolver):
         if done.shape is None or done.kkt is None or done.x is None or done.lam is None:
             ended = None if done.x is None else (done.x, done.lam, done.g)
             return None, done.reason, ended
-        x, lam = done.x, done.lam
-        hess, jac, g = done.kkt
-        p = np.array(p, dtype=float)
-        self._last_kkt = (x.copy(), p, lam.copy(), hess, jac, g)
-        verdict = self.verdict(hess, jac, idx, self.symmetry_generator(x, p), active, certify)
+        x, lam, p = done.x, done.lam, np.array(p, dtype=float)
+        verdict = self._judge(x, p, lam, done.kkt, idx, active, certify)
         if not verdict.stable:
             return None, "not a minimum", None
-        pos, dip, tip, terms, g_shape = done.shape
-        e = self.model.energy_scale * terms
-        energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
-        energy["total"] = float(sum(energy.values()))
-        shape = {"positions": pos, "dipoles": dip, "tip": tip, "energy": energy, "g": g_shape}
+        shape = self.shape_of(done.shape)
         return self._found(x, lam, p, verdict, NEWTON_STATUS, done.iterations, shape), "", None
+
+    def _judge(
+        self,
+        x: NDArray[np.float64],
+        p: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        kkt: tuple[NDArray[np.float64], ...],
+        idx: NDArray[np.intp],
+        active: NDArray[np.bool_],
+        certify: bool,
+    ) -> StabilityVerdict:
+        """The second-order test of :meth:`_newton_on` at the solution (``x``, ``lam``) of a
+        compiled call, on the KKT matrices ``kkt`` (Hessian, Jacobian, g) it evaluated there,
+        which the solver keeps as :meth:`kkt_at` keeps them."""
+        hess, jac, g = kkt
+        self._last_kkt = (x.copy(), p, lam.copy(), hess, jac, g)
+        return self.verdict(hess, jac, idx, self.symmetry_generator(x, p), active, certify)
 
     def _chord_iteration(
         self,
@@ -425,25 +435,19 @@ class NewtonSolver(ForwardSolver):
             return None
         stable, eigenvalue = True, float("nan")
         if done.kkt is not None:  # the default test, as NewtonSolver._newton_on makes it
-            hess, jac, g = done.kkt
-            p = np.array(p_to, dtype=float)
-            self._last_kkt = (done.x.copy(), p, done.lam.copy(), hess, jac, g)  # as kkt_at
-            active = np.zeros(g.shape[0], dtype=bool)
+            active = np.zeros(self.model.lbg.shape[0], dtype=bool)
             active[done.rows] = True
-            sym = self.symmetry_generator(done.x, p)
-            verdict = self.verdict(hess, jac, done.rows, sym, active, True)
+            p = np.array(p_to, dtype=float)
+            verdict = self._judge(done.x, p, done.lam, done.kkt, done.rows, active, True)
             if not verdict.stable:
                 return None
             stable, eigenvalue = verdict.stable, verdict.min_eigenvalue
-        pos, dip, tip, terms, _ = done.shape
-        e = self.model.energy_scale * terms
-        energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
-        energy["total"] = float(sum(energy.values()))
+        shape = self.shape_of(done.shape)
         return Equilibrium(
-            positions=pos,
-            dipoles=dip,
-            tip=tip,
-            energy=energy,
+            positions=shape["positions"],
+            dipoles=shape["dipoles"],
+            tip=shape["tip"],
+            energy=shape["energy"],
             success=True,
             status=NEWTON_STATUS,
             iterations=done.iterations,
