@@ -161,6 +161,32 @@ def test_the_compiled_cylinder_field_is_numpys_to_the_last_bit(rng, monkeypatch)
     assert all(np.array_equal(c, w) for c, w in zip(compiled[1], numpy[1], strict=True))
 
 
+def test_the_compiled_dipole_field_and_gradient_are_numpys_to_the_last_bit(rng, monkeypatch):
+    """axial.c's point dipole against the NumPy expressions: field and gradient equal to the
+    last bit at observers near and far (1 mm to 1 m), for moments of 0.1 to 1e3 A m², and for
+    one observer; with the compile policy off NumPy evaluates."""
+    cases = []
+    for k in range(40):
+        n = 1 if k == 0 else 25
+        pts = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3.0, 0.0)
+        cases.append((pts, rng.normal(size=3) * 0.1, rng.normal(size=3) * 10.0 ** (k % 5 - 1)))
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
+    assert native_field() is not None
+    compiled = [dipole_field_and_gradient(*c) for c in cases]
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
+    assert native_field() is None
+    for c, (b, g) in zip(cases, compiled, strict=True):
+        b_np, g_np = dipole_field_and_gradient(*c)
+        assert b.shape == b_np.shape and g.shape == g_np.shape == (c[0].shape[0], 3, 3)
+        assert np.array_equal(b, b_np) and np.array_equal(g, g_np)
+    pts, pos, m = cases[1]  # and the gradient is the field's: central differences
+    h = 1e-6 * float(np.min(np.linalg.norm(pts - pos, axis=1)))
+    for j, e in enumerate(np.eye(3)):
+        fd = (dipole_field(pts + h * e - pos, m) - dipole_field(pts - h * e - pos, m)) / (2 * h)
+        scale = np.max(np.abs(compiled[1][1][:, :, j]))
+        np.testing.assert_allclose(compiled[1][1][:, :, j], fd, atol=1e-6 * scale)
+
+
 def test_bulirsch_cel_against_closed_forms_and_carlson():
     """cel against K and E (SciPy), and for p < 0 (a principal value) against Carlson's forms:
     cel(kc, p, a, b) = a R_F(0, kc², 1) + (b − p a)/3 R_J(0, kc², 1, p)."""

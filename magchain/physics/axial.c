@@ -139,3 +139,28 @@ MC_EXPORT int magchain_cylinder_field(int n, const double *q, const double *z, c
     }
     return 0;
 }
+
+/* magchain.physics.cylinder.dipole_field_and_gradient after its observers' vectors r (k, 3,
+ * row-major, from the dipole) and r @ m (its one matrix product, left to NumPy): the field b
+ * (k, 3) and its gradient g (k, 3, 3), g[k][a][b] = dB_a/dx_b, of the point dipole m, with km
+ * = mu_0 / (4 pi). The sums over three components are NumPy's reductions ((a0 + a1) + a2). */
+MC_EXPORT int magchain_dipole_field_gradient(int n, const double *r, const double *m,
+                                             const double *mr, double km, double *b,
+                                             double *g) {
+    for (int k = 0; k < n; ++k) {
+        const double *rk = r + 3 * k;
+        double r2 = (rk[0] * rk[0] + rk[1] * rk[1]) + rk[2] * rk[2];
+        double dist = sqrt(r2); /* dipole_field: norm, r_hat, m . r_hat */
+        double rh[3] = {rk[0] / dist, rk[1] / dist, rk[2] / dist};
+        double mrh = (m[0] * rh[0] + m[1] * rh[1]) + m[2] * rh[2];
+        double f = km / pow(dist, 3.0);
+        for (int a = 0; a < 3; ++a) b[3 * k + a] = f * (3.0 * mrh * rh[a] - m[a]);
+        double c = 3.0 * km / pow(r2, 2.5), q = 5.0 * (mr[k] / r2);
+        for (int a = 0; a < 3; ++a)
+            for (int j = 0; j < 3; ++j) {
+                double t = m[a] * rk[j] + rk[a] * m[j] + mr[k] * (a == j ? 1.0 : 0.0);
+                g[9 * k + 3 * a + j] = c * (t - q * rk[a] * rk[j]);
+            }
+    }
+    return 0;
+}

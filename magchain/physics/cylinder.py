@@ -208,9 +208,12 @@ def dipole_field_and_gradient(
     """
     r = np.atleast_2d(np.asarray(points, dtype=float)) - np.asarray(position, dtype=float)
     m = np.asarray(moment, dtype=float)
+    mr = r @ m
+    native = native_field()
+    if native is not None:  # the rest compiled, NumPy's operations (module native)
+        return native.dipole_field_and_gradient(r, m, mr, KM)
     b = dipole_field(r, m)
     r2 = np.sum(r * r, axis=1)
-    mr = r @ m
     c = 3.0 * KM / r2**2.5
     grad = c[:, None, None] * (
         m[None, :, None] * r[:, None, :]

@@ -1,4 +1,4 @@
-"""The cylinder's field compiled (``axial.c``), where magchain compiles.
+"""The cylinder's field and the point dipole's compiled (``axial.c``), where magchain compiles.
 
 :func:`magchain.physics.cylinder.cylinder_field` evaluates the closed form of every observer
 in a few dozen NumPy operations on arrays of a few hundred numbers, where each operation costs
@@ -6,7 +6,9 @@ more in NumPy's dispatch than in arithmetic. ``axial.c`` does the same operation
 order on each element (Bulirsch's iteration run on all elements in lockstep, as the vectorized
 one is), compiled without fused multiply-adds, so its results are NumPy's to the last bit
 (``tests/test_model_ladder.py``); the one matrix product, the observers' axial coordinates,
-stays NumPy's (its BLAS rounds in its own way). It is compiled once per machine into
+stays NumPy's (its BLAS rounds in its own way). The point dipole's field and gradient, which
+the exact-field rungs subtract from the cylinder's at every sample, are compiled the same way
+(their one product, r @ m, NumPy's). It is compiled once per machine into
 magchain's compile cache (:func:`magchain.compiling.compile_source`) under the compile policy
 (``$MAGCHAIN_COMPILE``: ``off`` keeps NumPy); without a compiler NumPy evaluates.
 """
@@ -46,6 +48,9 @@ class NativeField:
         self._field = library.magchain_cylinder_field
         self._field.restype = i
         self._field.argtypes = [i, vp, vp, vp, d, d, d, d, vp, vp]
+        self._dipole = library.magchain_dipole_field_gradient
+        self._dipole.restype = i
+        self._dipole.argtypes = [i, vp, vp, vp, d, vp, vp]
 
     def unit_axial(
         self, z0: NDArray[np.float64], r: NDArray[np.float64], z: NDArray[np.float64], tol: float
@@ -88,6 +93,20 @@ class NativeField:
             work.ctypes.data,
         )
         return b
+
+    def dipole_field_and_gradient(
+        self, r: NDArray[np.float64], m: NDArray[np.float64], mr: NDArray[np.float64], km: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:func:`~magchain.physics.cylinder.dipole_field_and_gradient` from the observers'
+        vectors ``r`` (k, 3, m, from the dipole) and ``mr`` = r @ m on: B (k, 3) in T and its
+        gradient (k, 3, 3) in T/m of the dipole ``m`` (A m²), ``km`` = μ0/4π."""
+        r, m, mr = _flat(r), _flat(m), _flat(mr)
+        n = mr.shape[0]
+        b, g = np.empty((n, 3)), np.empty((n, 3, 3))
+        self._dipole(
+            n, r.ctypes.data, m.ctypes.data, mr.ctypes.data, km, b.ctypes.data, g.ctypes.data
+        )
+        return b, g
 
 
 _LOADED: list[NativeField | None] = []
