@@ -154,7 +154,7 @@ def main() -> None:
     ap.add_argument(
         "--passes",
         type=int,
-        default=3,
+        default=8,
         help="passes over the trajectories, the methods taking turns (each: its fastest)",
     )
     ap.add_argument("--out", default=str(ROOT / "bench" / "plan"), help="output stem")
