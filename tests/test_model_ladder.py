@@ -161,6 +161,7 @@ def test_the_compiled_cylinder_field_is_numpys_to_the_last_bit(rng, monkeypatch)
     assert all(np.array_equal(c, w) for c, w in zip(compiled[1], numpy[1], strict=True))
 
 
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def test_the_compiled_dipole_field_and_gradient_are_numpys_to_the_last_bit(rng, monkeypatch):
     """axial.c's point dipole against the NumPy expressions: field and gradient equal to the
     last bit at observers near and far (1 mm to 1 m), for moments of 0.1 to 1e3 A m², and for
