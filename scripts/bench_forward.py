@@ -39,7 +39,7 @@ from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
 from magchain.solve.codegen import COMPILE_ENV, NEWTON_FUNCTIONS, cache_dir, graph_size
 from magchain.solve.continuation import ContinuationOptions
-from magchain.solve.forward import model_functions
+from magchain.solve.forward import SolverOptions, model_functions
 from magchain.solve.methods import METHODS, make_method
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,13 +47,16 @@ SLOW = {"scipy-slsqp", "scipy-trust-constr", "ipopt-lbfgs"}
 EXPLICIT = {"ipopt-codegen", "newton-codegen"}
 COMPILED = "newton (compiled)"
 VERDICTS = "newton (compiled, verdicts only)"
+DESCENT = "newton (compiled, C descent)"
 
 
 @dataclass(frozen=True)
 class Case:
     """What to measure for one method on one path (``compiled``: the default method's compiled
     path, :data:`COMPILED`; otherwise interpreted; ``verdicts``: continuation steps that need
-    only the stability verdicts, ``ContinuationOptions(eigenvalue=False)``, :data:`VERDICTS`)."""
+    only the stability verdicts, ``ContinuationOptions(eigenvalue=False)``, :data:`VERDICTS`;
+    ``descent``: cold solves by the compiled descent, ``SolverOptions(compiled_descent=True)``,
+    :data:`DESCENT`)."""
 
     method: str
     cold: tuple[float, ...]
@@ -61,12 +64,15 @@ class Case:
     repeats: int = 3
     compiled: bool = False
     verdicts: bool = False
+    descent: bool = False
 
     @property
     def label(self) -> str:
         """The row's name."""
         if self.verdicts:
             return VERDICTS
+        if self.descent:
+            return DESCENT
         return COMPILED if self.compiled else self.method
 
 
@@ -82,6 +88,7 @@ def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list
             Case("newton", cold4, _steps(90)),
             Case("newton", cold4, _steps(90), compiled=True),
             Case("newton", (), _steps(90), compiled=True, verdicts=True),
+            Case("newton", cold4, (), compiled=True, descent=True),
             Case("ipopt", cold4, _steps(90)),
             Case("sqp", cold4, _steps(30)),
             Case("ipopt-lbfgs", cold4, ()),
@@ -91,6 +98,7 @@ def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list
     v10 = [Case(m, cold4, _steps(90)) for m in METHODS if m not in SLOW | EXPLICIT]
     v10.insert(1, Case("newton", cold4, _steps(90), compiled=True))
     v10.insert(2, Case("newton", (), _steps(90), compiled=True, verdicts=True))
+    v10.insert(3, Case("newton", cold4, (), compiled=True, descent=True))
     v10 += [Case(m, cold4, _steps(90)) for m in sorted(EXPLICIT & (only or set()))]
     v10 += [
         Case("ipopt-lbfgs", cold4, _steps(10)),
@@ -185,12 +193,14 @@ def run(
                 t = time.perf_counter()
                 repeats = 1 if c.method in SLOW or n > 20 else c.repeats
                 os.environ[COMPILE_ENV] = "auto" if c.compiled else "off"
-                if c.compiled and k == 0 and not c.verdicts:  # first compile in an empty cache
+                variant = c.verdicts or c.descent
+                if c.compiled and k == 0 and not variant:  # first compile in an empty cache
                     compiles[(family, n)] = first_compile(model)
                 continuation = ContinuationOptions(eigenvalue=False) if c.verdicts else None
+                options = SolverOptions(compiled_descent=True) if c.descent else None
                 row = measure(
-                    c.method, model, path, ref, c.cold, c.warm, repeats=repeats,
-                    continuation=continuation,
+                    c.method, model, path, ref, c.cold, c.warm, options=options,
+                    repeats=repeats, continuation=continuation,
                 )  # fmt: skip
                 os.environ[COMPILE_ENV] = "off"
                 row = replace(row, method=c.label)

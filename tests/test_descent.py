@@ -157,3 +157,73 @@ def test_cold_solve_onto_a_contact_is_handed_to_ipopt():
     want = ipopt.solve(p)
     np.testing.assert_allclose(eq.positions, want.positions, atol=1e-9)
     assert abs(newton.evaluate(eq.x, p)["g"][-1]) < 1e-7  # on the catheter
+
+
+@pytest.fixture
+def compiled_pair(monkeypatch):
+    """The default method compiled, with the Python descent and with the compiled one."""
+    from magchain.solve import codegen
+
+    if codegen.compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
+
+    def pair(robot):
+        from magchain.models.factory import build_model
+
+        model = build_model(robot)
+        python = make_method("newton", model)
+        compiled = make_method("newton", model, SolverOptions(compiled_descent=True))
+        assert python.descent_kernel is None and compiled.descent_kernel is not None
+        return python, compiled
+
+    return pair
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 60.0, 90.0])
+def test_the_compiled_descent_takes_the_python_steps(compiled_pair, angle):
+    """SolverOptions(compiled_descent=True): the same iterations and verdicts as the Python
+    descent, shapes within rounding (its products are not NumPy's BLAS), eigenvalues within
+    1e-12 relative."""
+    path = validation_path(Path(__file__).parents[1] / "problems" / "validation_down.toml")
+    python, compiled = compiled_pair(path.robot)
+    p = path.params(angle)
+    a, b = python.solve(p), compiled.solve(p)
+    assert a.status == b.status == DESCENT_STATUS
+    assert a.iterations == b.iterations and a.stable == b.stable
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-14)
+    assert abs(b.min_eigenvalue - a.min_eigenvalue) <= 1e-12 * abs(a.min_eigenvalue)
+
+
+def test_the_compiled_descent_gives_up_for_the_python_reasons(compiled_pair):
+    """The same reason to hand a solve to IPOPT: the iteration limit, and an inequality the
+    descent runs into (three spheres pushed onto the catheter)."""
+    path = validation_path(Path(__file__).parents[1] / "problems" / "validation_down.toml")
+    python, compiled = compiled_pair(path.robot)
+    p = path.params(60.0)
+    x0 = python.initial(p)
+    for solver in (python, compiled):
+        found, reason = solver.descend(p, x0, max_iter=2)
+        assert found is None and reason == "descent: no convergence"
+    python, compiled = compiled_pair(BallChain.from_remanence(3, D, BR))
+    a = math.radians(170.0)
+    p = pack_params(Base(), Environment(field=UniformField(0.05, (math.cos(a), math.sin(a), 0.0))))
+    reasons = {s.descend(p, s.initial(p))[1] for s in (python, compiled)}
+    assert reasons == {"descent: an inequality becomes active"}
+
+
+def test_the_compiled_descent_option_without_compiled_functions_runs_the_python_one(
+    monkeypatch,
+):
+    """Interpreted (compile policy off, or no compiler): the option has nothing to call and the
+    Python descent solves, the same result as without the option."""
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
+    path = validation_path(Path(__file__).parents[1] / "problems" / "validation_down.toml")
+    from magchain.models.factory import build_model
+
+    model = build_model(path.robot)
+    opted = make_method("newton", model, SolverOptions(compiled_descent=True))
+    plain = make_method("newton", model)
+    assert opted.descent_kernel is None
+    p = path.params(30.0)
+    np.testing.assert_array_equal(opted.solve(p).x, plain.solve(p).x)

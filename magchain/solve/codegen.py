@@ -514,6 +514,10 @@ class AutoNewton(NewtonSolver):
             setattr(self, f"_{n}", funcs[n])
             setattr(self, f"_{n}_call", DenseCall(funcs[n]))
         self.chord_kernel = chord_kernel(self.model, funcs)
+        if self.options.compiled_descent:
+            from .descent_kernel import descent_kernel  # an option: built only when asked
+
+            self.descent_kernel = descent_kernel(self.model, funcs, _library_of(funcs["kkt"]))
         return "compiled"
 
 

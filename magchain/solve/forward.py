@@ -121,6 +121,12 @@ class SolverOptions:
         (default False: IPOPT solves the leg at once). Solves in a lumen set it: there a leg
         Newton cannot take is usually one where contacts change, which half the load change
         takes Newton through for a fraction of an IPOPT solve.
+    compiled_descent : bool
+        Newton method, solves without multipliers, where its functions are compiled: take the
+        projected Newton descent as one C call (:mod:`magchain.solve.descent_kernel`), a few
+        times faster. Its matrix products are not NumPy's BLAS, so the cold shapes differ
+        from the default ones at the rounding level (default False: the Python descent, the
+        same results bit for bit on every machine with the same BLAS).
     """
 
     tol: float = 1e-10
@@ -140,6 +146,7 @@ class SolverOptions:
     descent_max_iter: int = 60
     descent_max_step: float = 4.0
     newton_subdivide: bool = False
+    compiled_descent: bool = False
 
     def ipopt(self, warm: bool) -> dict[str, Any]:
         """The nlpsol options dictionary."""

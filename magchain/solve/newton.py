@@ -75,6 +75,10 @@ class NewtonSolver(ForwardSolver):
     """
 
     method = "newton"
+    descent_kernel: Any = None
+    """The projected Newton descent compiled (:class:`~magchain.solve.descent_kernel.
+    DescentKernel`), built where ``SolverOptions.compiled_descent`` asks for it and the model's
+    functions are compiled; None: the descent in Python."""
 
     def _own_solve(
         self,
@@ -181,16 +185,16 @@ class NewtonSolver(ForwardSolver):
             lam[:n_eq] = lam_eq
             return self.kkt(x, p, lam)[0]
 
-        d = descend(
-            x0,
-            constraints,
-            objective,
-            hessian,
-            tol=o.newton_tol,
-            max_iter=o.descent_max_iter if max_iter is None else max_iter,
-            max_step=o.descent_max_step,
-            slack_tol=o.feasibility_tol,
-        )
+        settings = {
+            "tol": o.newton_tol,
+            "max_iter": o.descent_max_iter if max_iter is None else max_iter,
+            "max_step": o.descent_max_step,
+            "slack_tol": o.feasibility_tol,
+        }
+        kernel = self.descent_kernel if o.compiled_descent else None
+        d = None if kernel is None else kernel(np.asarray(x0, dtype=float), p, **settings)
+        if d is None:
+            d = descend(x0, constraints, objective, hessian, **settings)
         if not d.converged:
             return None, f"descent: {d.reason}"
         lam = np.zeros(lbg.shape[0])
