@@ -227,3 +227,16 @@ def test_the_compiled_descent_option_without_compiled_functions_runs_the_python_
     assert opted.descent_kernel is None
     p = path.params(30.0)
     np.testing.assert_array_equal(opted.solve(p).x, plain.solve(p).x)
+
+
+def test_the_compiled_descent_on_a_chain_with_more_pairs_than_variables(compiled_pair):
+    """16 spheres: 120 inequalities against 90 variables (the work arrays are laid out
+    by constraints as well as by variables): the same iterations, shapes within rounding."""
+    path = uniform_path(Path(__file__).parents[1] / "problems" / "validation_down.toml", 16)
+    python, compiled = compiled_pair(path.robot)
+    model = python.model
+    assert model.lbg.shape[0] - model.n_eq > model.nx
+    p = path.params(30.0)
+    a, b = python.solve(p), compiled.solve(p)
+    assert a.status == b.status == DESCENT_STATUS and a.iterations == b.iterations
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-14)

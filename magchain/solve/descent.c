@@ -143,10 +143,11 @@ static mc_dsizes mc_dplan(const mc_dstate *s, int nx, int ng, int ne) {
            mc_dnnz(s->obj.sparsity_out(0)) + mc_dnnz(s->obj.sparsity_out(1)) +
            mc_dnnz(s->kkt.sparsity_out(0));
     mc_int n = nx, m = ne;
-    /* x, trial, dx, gf, gf_t, grad_l, lam, y, c, slack (ng), A (m n), A_t (m n), AAt (m m),
-     * H (n n), M (n n), chol (n n), rhs (n (1 + m)), AW (m m), mu (m), lam_full (ng) */
-    z.n_real = z.n_w + z.nz + 8 * n + 3 * m + 2 * (mc_int)ng + 2 * m * n + 2 * m * m +
-               3 * n * n + n * (1 + m) + 16;
+    /* as magchain_descend lays them out: seven vectors of n (trial, dx, gf, gf_t, grad_l,
+     * y, spare), g, c and mu, lam_full, the slacks, A and the trial's A, A A' and A W, H, M
+     * and its factor, the right-hand sides */
+    z.n_real = z.n_w + z.nz + 7 * n + (mc_int)ng + 2 * m + (mc_int)ng + (mc_int)ng + 2 * m * n +
+               2 * m * m + 3 * n * n + n * (1 + m);
     z.n_int = z.n_iw + (mc_int)ne * nx + ne; /* and each row's nonzero columns */
     z.n_ptr = z.n_arg + z.n_res;
     return z;
