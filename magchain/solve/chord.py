@@ -44,6 +44,7 @@ __all__ = [
     "ChordUnavailable",
     "LegOutcome",
     "NewtonOutcome",
+    "lapack_pointer",
 ]
 
 CHORD_SOURCE = Path(__file__).with_name("chord.c")
@@ -128,7 +129,7 @@ class ChordUnavailable(RuntimeError):
     """The compiled iteration cannot be set up (the message says why)."""
 
 
-def _lapack_pointer(name: str) -> int:
+def lapack_pointer(name: str) -> int:
     """The address of SciPy's LAPACK routine ``name`` (what its own wrappers call)."""
     from scipy.linalg import cython_lapack
 
@@ -259,9 +260,9 @@ class ChordKernel:
             symbols = [f"{f}{s}" for f in functions for s in _FUNCTION_SYMBOLS]
             at = {s: ctypes.cast(getattr(lib, s), ctypes.c_void_p).value for s in symbols}
             addresses = [at[f"{f}{s}"] for f in functions[:2] for s in _FUNCTION_SYMBOLS]
-            addresses += [_lapack_pointer("dgetrf"), _lapack_pointer("dgetrs")]
+            addresses += [lapack_pointer("dgetrf"), lapack_pointer("dgetrs")]
             addresses += [at[f"shape{s}"] for s in _FUNCTION_SYMBOLS]
-            addresses += [_lapack_pointer("dpotrf")]
+            addresses += [lapack_pointer("dpotrf")]
             self._chord = step.magchain_chord
             self._predict = step.magchain_predict
             self._leg = step.magchain_leg

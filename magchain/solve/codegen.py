@@ -517,7 +517,7 @@ class AutoNewton(NewtonSolver):
         if self.options.compiled_descent:
             from .descent_kernel import descent_kernel  # an option: built only when asked
 
-            self.descent_kernel = descent_kernel(self.model, funcs, _library_of(funcs["kkt"]))
+            self.descent_kernel = descent_kernel(self.model, _library_of(funcs["kkt"]))
         return "compiled"
 
 

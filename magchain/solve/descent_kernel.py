@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .chord import ChordUnavailable, _lapack_pointer
+from ..models.base import SymbolicModel
+from .chord import ChordUnavailable, lapack_pointer
 from .descent import (
     ARMIJO,
     DELTA_MIN,
@@ -30,7 +31,7 @@ from .descent import (
 )
 from .stability import CERTIFY_PENALTIES
 
-__all__ = ["DESCENT_SOURCE", "DescentKernel"]
+__all__ = ["DESCENT_SOURCE", "DescentKernel", "descent_kernel"]
 
 DESCENT_SOURCE = Path(__file__).with_name("descent.c")
 """The C source of the compiled descent."""
@@ -83,7 +84,7 @@ class DescentKernel:
             lib = ctypes.CDLL(str(model_library))
             names = [f"{f}{s}" for f in ("constraints", "objective", "kkt") for s in _SYMBOLS]
             addresses = [ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in names]
-            addresses += [_lapack_pointer(n) for n in ("dposv", "dpotrf", "dpotrs")]
+            addresses += [lapack_pointer(n) for n in ("dposv", "dpotrf", "dpotrs")]
             self._descend = step.magchain_descend
             work = step.magchain_descent_work
         except (OSError, AttributeError, KeyError) as exc:
@@ -166,16 +167,17 @@ class DescentKernel:
         return Descent(x, lam, float(f[0]), int(it[0]), _REASONS[status])
 
 
-def descent_kernel(model: object, funcs: dict, library: Path | None) -> DescentKernel | None:
-    """The compiled descent of ``model`` on the compiled functions of ``library``, or None
-    where ``descent.c`` does not compile or a library does not load."""
+def descent_kernel(model: SymbolicModel, library: Path | None) -> DescentKernel | None:
+    """The compiled descent of ``model`` on the compiled functions of ``library`` (None: they
+    are not compiled), or None where ``descent.c`` does not compile or a library does not
+    load."""
     from ..compiling import CodegenUnavailable, compile_source
 
     if library is None:
         return None
     try:
         step = compile_source("magchain_descent", DESCENT_SOURCE)
-        m = model
-        return DescentKernel(step, library, m.nx, int(m.lbg.shape[0]), m.n_eq, m.lbg)  # type: ignore[attr-defined]
+        ng = int(model.lbg.shape[0])
+        return DescentKernel(step, library, model.nx, ng, model.n_eq, model.lbg)
     except (OSError, CodegenUnavailable, ChordUnavailable):
         return None
