@@ -44,7 +44,9 @@ __all__ = [
     "ChordUnavailable",
     "LegOutcome",
     "NewtonOutcome",
+    "function_pointers",
     "lapack_pointer",
+    "work_sizes",
 ]
 
 CHORD_SOURCE = Path(__file__).with_name("chord.c")
@@ -145,84 +147,104 @@ def lapack_pointer(name: str) -> int:
     return int(address)
 
 
-def _work_sizes(work: Any, pointers: int, nx: int, ng: int) -> tuple[int, int, int]:
+def function_pointers(library: ctypes.CDLL, *names: str) -> list[int]:
+    """The addresses of each CasADi-generated function ``name`` in ``library``: its evaluation,
+    work sizes, output sparsity, checkout and release, in that order (what ``chord.c`` and
+    ``descent.c`` call it through). Raises AttributeError for a missing symbol."""
+    return [
+        int(ctypes.cast(getattr(library, f"{n}{s}"), ctypes.c_void_p).value or 0)
+        for n in names
+        for s in _FUNCTION_SYMBOLS
+    ]
+
+
+def work_sizes(work: Any, pointers: int, *dims: int) -> tuple[int, int, int]:
     """The sizes of the work arrays (reals, integers, pointers) the C function ``work``
-    reports."""
+    reports for the problem dimensions ``dims`` (its integer arguments after the pointers)."""
     work.restype = ctypes.c_int
-    work.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3
+    work.argtypes = [ctypes.c_void_p] + [ctypes.c_int] * len(dims) + [ctypes.c_void_p] * 3
     sizes = (ctypes.c_longlong(), ctypes.c_longlong(), ctypes.c_longlong())
-    work(pointers, nx, ng, *(ctypes.byref(s) for s in sizes))
+    work(pointers, *dims, *(ctypes.byref(s) for s in sizes))
     return int(sizes[0].value), int(sizes[1].value), int(sizes[2].value)
 
 
-class _LegBuffers:
-    """One thread's arrays for ``magchain_leg``; they hold the KKT matrix of the last leg's
-    solution between calls (``at``: the bytes of its x, λ and loads)."""
+class _Arrays:
+    """One thread's arrays for a C call of ``chord.c`` and their addresses: the point (x, λ),
+    two parameter vectors, the chord's LU factors, the iteration count and the work arrays
+    (``sizes``: reals, integers, pointers, as the C function's ``*_work`` reports them)."""
 
-    def __init__(
-        self, nx: int, ng: int, sizes: tuple[int, int, int], shapes: tuple[tuple[int, int], ...]
-    ) -> None:
+    def __init__(self, nx: int, ng: int, sizes: tuple[int, int, int]) -> None:
         n_real, n_int, n_ptr = sizes
-        shapes = (*shapes, (nx, nx), (ng, nx), (ng, 1))  # and the KKT function's
         self.x = np.zeros(nx)
         self.lam = np.zeros(ng)
         self.p = [np.zeros(0), np.zeros(0)]
-        self.settings = np.zeros(len(LEG_SETTINGS))
-        self.iterations = np.zeros(1, dtype=np.intc)
-        self.moved = np.zeros(1)
-        self.rows = np.zeros(ng, dtype=np.intc)
-        self.n_rows = np.zeros(1, dtype=np.intc)
         self.lu = np.zeros((nx + ng) ** 2)
         self.piv = np.zeros(nx + ng, dtype=np.intc)
-        self.g_end = np.zeros(ng)
+        self.iterations = np.zeros(1, dtype=np.intc)
         self.wr = np.zeros(n_real)
         self.wi = np.zeros(n_int, dtype=np.int64)
         self.wp = np.zeros(n_ptr, dtype=np.uintp)
-        self.outs = [np.zeros((c, r)) for r, c in shapes]  # column-major, as CasADi's
-        self.matrix = [c > 1 for _, c in shapes]
-        self.out_at = np.array([o.ctypes.data for o in self.outs], dtype=np.uintp)
-        self.at: tuple[bytes, ...] | None = None
-        names = ("x", "lam", "settings", "iterations", "moved", "rows", "n_rows")
-        names += ("wr", "wi", "wp", "out_at", "lu", "piv", "g_end")
-        self.addr = {k: getattr(self, k).ctypes.data for k in names}
+        self.addr: dict[str, int] = {}
 
-    def params(self, p: NDArray[np.float64], which: int) -> int:
+    def _address(self, *names: str) -> None:
+        """Record the addresses of these arrays and of the common ones."""
+        common = ("x", "lam", "lu", "piv", "iterations", "wr", "wi", "wp")
+        self.addr = {k: getattr(self, k).ctypes.data for k in (*common, *names)}
+
+    def params(self, p: NDArray[np.float64], which: int = 0) -> int:
         """``p`` copied into the parameter array ``which`` (0 or 1); its address."""
         if p.shape[0] != self.p[which].shape[0]:
             self.p[which] = np.zeros(p.shape[0])
         self.p[which][:] = p
         return self.p[which].ctypes.data
 
+    def factors(self, lu: DenseLU) -> None:
+        """The chord's LU factors ``lu`` copied in, column-major with LAPACK's 1-based
+        pivots."""
+        n = lu.lu.shape[0]
+        self.lu[: n * n] = lu.lu.ravel(order="F")
+        self.piv[:n] = lu.piv
+        self.piv[:n] += 1
 
-class _Buffers:
-    """One thread's arrays for the C call and their addresses."""
+
+class _LegBuffers(_Arrays):
+    """The arrays of ``magchain_leg`` and ``magchain_newton``; between calls they hold the KKT
+    matrix of the last leg's solution (``at``: the bytes of its x, λ and loads)."""
+
+    def __init__(
+        self, nx: int, ng: int, sizes: tuple[int, int, int], shapes: tuple[tuple[int, int], ...]
+    ) -> None:
+        super().__init__(nx, ng, sizes)
+        shapes = (*shapes, (nx, nx), (ng, nx), (ng, 1))  # and the KKT function's
+        self.settings = np.zeros(len(LEG_SETTINGS))
+        self.moved = np.zeros(1)
+        self.rows = np.zeros(ng, dtype=np.intc)
+        self.n_rows = np.zeros(1, dtype=np.intc)
+        self.g_end = np.zeros(ng)
+        self.outs = [np.zeros((c, r)) for r, c in shapes]  # column-major, as CasADi's
+        self.matrix = [c > 1 for _, c in shapes]
+        self.out_at = np.array([o.ctypes.data for o in self.outs], dtype=np.uintp)
+        self.at: tuple[bytes, ...] | None = None
+        self._address("settings", "moved", "rows", "n_rows", "g_end", "out_at")
+
+    def outputs(self, count: int) -> list[NDArray[np.float64]]:
+        """The first ``count`` outputs the call wrote (the shape function's five, then the KKT
+        function's three), as :class:`~magchain.solve.fastcall.DenseCall` returns them."""
+        pairs = zip(self.outs[:count], self.matrix[:count], strict=True)
+        return [o.T.copy() if mat else o.ravel().copy() for o, mat in pairs]
+
+
+class _Buffers(_Arrays):
+    """The arrays of ``magchain_chord`` and ``magchain_predict``."""
 
     def __init__(self, nx: int, ng: int, sizes: tuple[int, int, int]) -> None:
-        n_real, n_int, n_ptr = sizes
-        n = nx + ng
-        self.x = np.zeros(nx)
-        self.lam = np.zeros(ng)
-        self.p = [np.zeros(0), np.zeros(0)]
+        super().__init__(nx, ng, sizes)
         self.idx = np.zeros(ng, dtype=np.intc)
-        self.lu = np.zeros(n * n)
-        self.piv = np.zeros(n, dtype=np.intc)
         self.grad = np.zeros(nx)
         self.g = np.zeros(ng)
-        self.iterations = np.zeros(1, dtype=np.intc)
-        self.wr = np.zeros(n_real)
-        self.wi = np.zeros(n_int, dtype=np.int64)
-        self.wp = np.zeros(n_ptr, dtype=np.uintp)
-        self.step = np.zeros(n)
+        self.step = np.zeros(nx + ng)
         self.g_to = np.zeros(ng)
-        names = ("x", "lam", "idx", "lu", "piv", "grad", "g", "iterations", "wr", "wi", "wp")
-        self.addr = {k: getattr(self, k).ctypes.data for k in (*names, "step", "g_to")}
-
-    def params(self, p: NDArray[np.float64], which: int = 0) -> int:
-        """``p`` copied into this thread's parameter array ``which`` (0 or 1); its address."""
-        if p.shape[0] != self.p[which].shape[0]:
-            self.p[which] = np.zeros(p.shape[0])
-        self.p[which][:] = p
-        return self.p[which].ctypes.data
+        self._address("idx", "grad", "g", "step", "g_to")
 
 
 class ChordKernel:
@@ -256,12 +278,9 @@ class ChordKernel:
         try:
             step = ctypes.CDLL(str(step_library))
             lib = ctypes.CDLL(str(model_library))
-            functions = ("kkt", "residual", "shape")
-            symbols = [f"{f}{s}" for f in functions for s in _FUNCTION_SYMBOLS]
-            at = {s: ctypes.cast(getattr(lib, s), ctypes.c_void_p).value for s in symbols}
-            addresses = [at[f"{f}{s}"] for f in functions[:2] for s in _FUNCTION_SYMBOLS]
+            addresses = function_pointers(lib, "kkt", "residual")
             addresses += [lapack_pointer("dgetrf"), lapack_pointer("dgetrs")]
-            addresses += [at[f"shape{s}"] for s in _FUNCTION_SYMBOLS]
+            addresses += function_pointers(lib, "shape")
             addresses += [lapack_pointer("dpotrf")]
             self._chord = step.magchain_chord
             self._predict = step.magchain_predict
@@ -288,8 +307,8 @@ class ChordKernel:
         self._leg.argtypes = [vp, i, i, i, vp, vp, vp, vp, vp, vp, i, i] + [vp] * 8
         self._newton.restype = i
         self._newton.argtypes = [vp, i, i, i, i] + [vp] * 8 + [i] + [vp] * 6
-        self._sizes = _work_sizes(work, self._pointers_at, self.nx, self.ng)
-        self._leg_sizes = _work_sizes(leg_work, self._pointers_at, self.nx, self.ng)
+        self._sizes = work_sizes(work, self._pointers_at, self.nx, self.ng)
+        self._leg_sizes = work_sizes(leg_work, self._pointers_at, self.nx, self.ng)
         shape_sparsity.restype = ctypes.POINTER(ctypes.c_longlong)
         shape_sparsity.argtypes = [ctypes.c_longlong]
         self._shape_sizes = tuple(
@@ -298,10 +317,10 @@ class ChordKernel:
         self._local = threading.local()
 
     def _buffers(self) -> _Buffers:
+        """This thread's arrays of the iteration and the prediction."""
         buf = getattr(self._local, "buffers", None)
         if buf is None:
-            buf = _Buffers(self.nx, self.ng, self._sizes)  # type: ignore[arg-type]
-            self._local.buffers = buf
+            buf = self._local.buffers = _Buffers(self.nx, self.ng, self._sizes)
         return buf
 
     def predict(
@@ -387,9 +406,7 @@ class ChordKernel:
         buf.x[:] = x
         buf.lam[:] = lam
         buf.idx[:na] = idx
-        buf.lu[: n * n] = lu.lu.ravel(order="F")
-        buf.piv[:n] = lu.piv
-        buf.piv[:n] += 1  # LAPACK's 1-based pivots
+        buf.factors(lu)
         a = buf.addr
         status = self._chord(
             self._pointers_at,
@@ -420,10 +437,11 @@ class ChordKernel:
         return reason, buf.x.copy(), buf.lam.copy(), buf.g.copy(), int(buf.iterations[0])
 
     def _leg_buffers(self) -> _LegBuffers:
+        """This thread's arrays of the leg and the Newton solve."""
         buf = getattr(self._local, "legs", None)
         if buf is None:
-            buf = _LegBuffers(self.nx, self.ng, self._leg_sizes, self._shape_sizes)
-            self._local.legs = buf
+            sizes, shapes = self._leg_sizes, self._shape_sizes
+            buf = self._local.legs = _LegBuffers(self.nx, self.ng, sizes, shapes)
         return buf
 
     def leg(
@@ -478,10 +496,7 @@ class ChordKernel:
             return int(status)
         buf.at = (buf.x.tobytes(), buf.lam.tobytes(), buf.p[1].tobytes())
         x_new, lam_new = buf.x.copy(), buf.lam.copy()
-        outs = [
-            o.T.copy() if mat else o.ravel().copy()
-            for o, mat in zip(buf.outs[: 5 if settings[_CERTIFY] else 8], buf.matrix, strict=False)
-        ]
+        outs = buf.outputs(5 if settings[_CERTIFY] else 8)
         rows = buf.rows[: int(buf.n_rows[0])].astype(np.intp)
         kkt = tuple(outs[5:]) if len(outs) == 8 else None
         iterations, moved = int(buf.iterations[0]), float(buf.moved[0])
@@ -514,9 +529,7 @@ class ChordKernel:
         buf.x[:] = x
         buf.lam[:] = lam
         buf.rows[:na] = idx
-        buf.lu[: n * n] = lu.lu.ravel(order="F")
-        buf.piv[:n] = lu.piv
-        buf.piv[:n] += 1  # LAPACK's 1-based pivots
+        buf.factors(lu)
         buf.settings[:] = settings
         a = buf.addr
         status = self._newton(
@@ -549,9 +562,6 @@ class ChordKernel:
             return NewtonOutcome(_NEWTON_REASONS[status], *ended, it, None, None)
         if status != 0:
             return None
-        outs = [
-            o.T.copy() if mat else o.ravel().copy()
-            for o, mat in zip(buf.outs, buf.matrix, strict=True)
-        ]
+        outs = buf.outputs(8)
         x_new, lam_new = buf.x.copy(), buf.lam.copy()
         return NewtonOutcome("", x_new, lam_new, None, it, tuple(outs[:5]), tuple(outs[5:]))

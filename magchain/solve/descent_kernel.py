@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..models.base import SymbolicModel
-from .chord import ChordUnavailable, lapack_pointer
+from .chord import ChordUnavailable, function_pointers, lapack_pointer, work_sizes
 from .descent import (
     ARMIJO,
     DELTA_MIN,
@@ -47,7 +47,6 @@ _REASONS = {
     7: "no convergence",
 }
 """The reasons of :func:`~magchain.solve.descent.descend`, by the C function's status."""
-_SYMBOLS = ("", "_work", "_sparsity_out", "_checkout", "_release")
 
 
 class DescentKernel:
@@ -82,8 +81,7 @@ class DescentKernel:
         try:
             step = ctypes.CDLL(str(library))
             lib = ctypes.CDLL(str(model_library))
-            names = [f"{f}{s}" for f in ("constraints", "objective", "kkt") for s in _SYMBOLS]
-            addresses = [ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in names]
+            addresses = function_pointers(lib, "constraints", "objective", "kkt")
             addresses += [lapack_pointer(n) for n in ("dposv", "dpotrf", "dpotrs")]
             self._descend = step.magchain_descend
             work = step.magchain_descent_work
@@ -97,11 +95,7 @@ class DescentKernel:
         vp, i = ctypes.c_void_p, ctypes.c_int
         self._descend.restype = i
         self._descend.argtypes = [vp, i, i, i, vp, vp, vp, vp, i, vp, vp, vp, vp, vp, vp]
-        work.restype = i
-        work.argtypes = [vp, i, i, i, vp, vp, vp]
-        sizes = (ctypes.c_longlong(), ctypes.c_longlong(), ctypes.c_longlong())
-        work(self._at, self.nx, self.ng, self.n_eq, *(ctypes.byref(s) for s in sizes))
-        self._sizes = tuple(int(s.value) for s in sizes)
+        self._sizes = work_sizes(work, self._at, self.nx, self.ng, self.n_eq)
         self._local = threading.local()
 
     def __call__(
