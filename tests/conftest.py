@@ -113,3 +113,27 @@ def _reference_energy(robot, base, env, positions, dipoles) -> dict[str, float]:
 def reference_energy():
     """``energy(robot, base, env, positions, dipoles) -> {term: J}``, independent of the model."""
     return _reference_energy
+
+
+@pytest.fixture(scope="module")
+def gimbal_path(problems_dir):
+    """The validation chain's load path (``problems/validation_down.toml``, the magnet on its
+    gimbal), for one test module."""
+    from magchain.bench.loads import validation_path
+
+    return validation_path(problems_dir / "validation_down.toml")
+
+
+@pytest.fixture(scope="module")
+def compiled_solver(gimbal_path):
+    """The default method on the validation chain with its functions and the C kernels of
+    :mod:`magchain.solve.chord` compiled, one per test module (tests change its attributes)."""
+    from magchain.models.factory import build_model
+    from magchain.solve.chord import ChordKernel
+    from magchain.solve.methods import make_method
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAGCHAIN_COMPILE", "on")
+        s = make_method("newton", build_model(gimbal_path.robot))
+    assert s.codegen == "compiled" and isinstance(s.chord_kernel, ChordKernel)
+    return s
