@@ -507,20 +507,40 @@ MC_EXPORT int magchain_leg_work(void *const *pointers, int nx, int ng, mc_int *n
 }
 
 /* magchain.solve.stability.active_set: every equality, and each inequality whose gap is below
- * the gap setting, or whose multiplier exceeds both the multiplier setting and its gap; the
- * active rows into idx, their count returned. */
+ * the gap setting, or whose multiplier exceeds both the multiplier setting and its gap
+ * (mc_is_active: constraint i; mc_active_set: the active rows into idx, their count returned). */
+static int mc_is_active(int i, int n_eq, double g, double lbg, double lam, const double *set) {
+    if (i < n_eq) return 1;
+    double gap = g - lbg, l = fabs(lam);
+    return gap < set[MC_S_GAP] || (l > set[MC_S_MULT] && l >= gap);
+}
+
 static int mc_active_set(const double *g, const double *lbg, const double *lam, int ng, int n_eq,
-                         double gap_tol, double mult_tol, int *idx) {
+                         const double *set, int *idx) {
     int na = 0;
-    for (int i = 0; i < ng; ++i) {
-        int active = 1;
-        if (i >= n_eq) {
-            double gap = g[i] - lbg[i], l = fabs(lam[i]);
-            active = gap < gap_tol || (l > mult_tol && l >= gap);
-        }
-        if (active) idx[na++] = i;
-    }
+    for (int i = 0; i < ng; ++i)
+        if (mc_is_active(i, n_eq, g[i], lbg[i], lam[i], set)) idx[na++] = i;
     return na;
+}
+
+enum {
+    MC_NEWTON_OPENS = 6,   /* converged with an active inequality pulling: a contact opens */
+    MC_NEWTON_VIOLATED = 7 /* converged with a constraint violated: a contact closes */
+};
+
+/* Whether the active rows hold at a converged point with multipliers lam and constraint values
+ * g (NewtonSolver._newton_on): 0, or MC_NEWTON_OPENS when an active inequality pulls, or
+ * MC_NEWTON_VIOLATED when a constraint is violated (ForwardSolver.violation). */
+static int mc_set_holds(const mc_state *s, const double *lam, const double *g, const double *lbg,
+                        int n_eq, const double *set) {
+    for (int k = 0; k < s->na; ++k)
+        if (s->idx[k] >= n_eq && lam[s->idx[k]] > set[MC_S_MULT]) return MC_NEWTON_OPENS;
+    double violation = 0.0;
+    for (int i = 0; i < s->ng; ++i) {
+        double d = i < n_eq ? fabs(g[i]) : lbg[i] - g[i];
+        if (d > violation) violation = d;
+    }
+    return violation > set[MC_S_FEAS_TOL] ? MC_NEWTON_VIOLATED : 0;
 }
 
 /* Every output of shape at (x, s->p) as nonzeros into nz[k]. */
@@ -639,7 +659,7 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     s.p = p_from;
     if (fresh && mc_kkt(&s, x, lam, gknz)) return MC_LEG_BAD;
     mc_scatter_vector(s.o.kkt.sparsity_out(2), gknz, gk);
-    int na = mc_active_set(gk, lbg, lam, ng, n_eq, set[MC_S_GAP], set[MC_S_MULT], idx);
+    int na = mc_active_set(gk, lbg, lam, ng, n_eq, set, idx);
     if (na > nx) return MC_LEG_ACTIVE;
     s.na = na;
     s.n = nx + na;
@@ -679,11 +699,7 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
         }
     }
     for (int i = 0; i < ng; ++i) {
-        int active = 1;
-        if (i >= n_eq) {
-            double gap = glin[i] - lbg[i], l = fabs(lam[i]);
-            active = gap < set[MC_S_GAP] || (l > set[MC_S_MULT] && l >= gap);
-        }
+        int active = mc_is_active(i, n_eq, glin[i], lbg[i], lam[i], set);
         if (active != (s.pos[i] >= 0)) return MC_LEG_ACTIVE;
         if (!active) lam[i] = 0.0; /* NewtonSolver._newton_on */
     }
@@ -694,14 +710,7 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
                                set[MC_S_MAX_STEP], set[MC_S_RATIO], grad, g, iterations, r, step);
     if (status == MC_BAD_CALL) return MC_LEG_BAD;
     if (status != MC_CONVERGED) return MC_LEG_NEWTON;
-    for (int k = 0; k < na; ++k) /* an active inequality that pulls: a contact opens */
-        if (idx[k] >= n_eq && lam[idx[k]] > set[MC_S_MULT]) return MC_LEG_ACTIVE;
-    double violation = 0.0; /* ForwardSolver.violation */
-    for (int i = 0; i < ng; ++i) {
-        double d = i < n_eq ? fabs(g[i]) : lbg[i] - g[i];
-        if (d > violation) violation = d;
-    }
-    if (violation > set[MC_S_FEAS_TOL]) return MC_LEG_ACTIVE;
+    if (mc_set_holds(&s, lam, g, lbg, n_eq, set)) return MC_LEG_ACTIVE;
 
     /* the solution's KKT matrix: its certificate, and the next leg's start */
     if (mc_kkt(&s, x, lam, gknz)) return MC_LEG_BAD;
@@ -744,13 +753,8 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
  * the rows idx with the factorization lu, piv (1-based) of the chord's KKT matrix, the checks
  * of the active set, and at the solution the KKT function (for the caller's second-order test
  * and the next step) and the shape.
- */
-enum {
-    MC_NEWTON_OPENS = 6,   /* converged with an active inequality pulling: a contact opens */
-    MC_NEWTON_VIOLATED = 7 /* converged with a constraint violated: a contact closes */
-};
-
-/* Returns MC_CONVERGED (0): x and lam the solution, out[0..4] the outputs of shape there and
+ *
+ * Returns MC_CONVERGED (0): x and lam the solution, out[0..4] the outputs of shape there and
  * out[5..7] the Hessian, Jacobian and g of the KKT function, dense column-major; one of the
  * chord iteration's statuses (1-4) when it gave up, MC_BAD_CALL (5), or MC_NEWTON_OPENS /
  * MC_NEWTON_VIOLATED with x, lam and g_end (the residual's g) where the iteration converged.
@@ -784,17 +788,10 @@ MC_EXPORT int magchain_newton(void *const *pointers, int nx, int ng, int n_eq, i
     int status = mc_chord_loop(&s, x, lam, lbg, lu, piv, set[MC_S_TOL], max_iter,
                                set[MC_S_MAX_STEP], set[MC_S_RATIO], grad, g, iterations, r, step);
     if (status != MC_CONVERGED) return status;
-    int opens = 0;
-    for (int k = 0; k < na; ++k) /* an active inequality that pulls */
-        if (idx[k] >= n_eq && lam[idx[k]] > set[MC_S_MULT]) opens = 1;
-    double violation = 0.0; /* ForwardSolver.violation */
-    for (int i = 0; i < ng; ++i) {
-        double d = i < n_eq ? fabs(g[i]) : lbg[i] - g[i];
-        if (d > violation) violation = d;
-    }
-    if (opens || violation > set[MC_S_FEAS_TOL]) {
+    int held = mc_set_holds(&s, lam, g, lbg, n_eq, set);
+    if (held) {
         memcpy(g_end, g, (size_t)ng * sizeof(double));
-        return opens ? MC_NEWTON_OPENS : MC_NEWTON_VIOLATED;
+        return held;
     }
     if (mc_kkt(&s, x, lam, gknz)) return MC_BAD_CALL;
     if (mc_shape(&s, x, shnz)) return MC_BAD_CALL;
