@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -35,6 +36,7 @@ __all__ = [
     "compile_source",
     "compiler",
     "recipe",
+    "source_text",
     "writable_cache",
     "write_job",
 ]
@@ -201,9 +203,22 @@ def compile_parts(parts: list[Part], name: str, salt: str = "") -> tuple[Path, b
     return target, cached
 
 
+_LOCAL_INCLUDE = re.compile(r'^#include "([\w.]+)"[ \t]*$', re.MULTILINE)
+"""An include of a header beside the source (``#include "name.h"``)."""
+
+
+def source_text(source: Path) -> str:
+    """``source``'s text with each header it includes from its own folder written in its
+    place: what :func:`compile_source` compiles and keys the cache by, so that a change to a
+    shared header rebuilds every library that includes it."""
+    text = source.read_text()
+    return _LOCAL_INCLUDE.sub(lambda m: (source.parent / m.group(1)).read_text(), text)
+
+
 def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
-    """A C file magchain ships (``source``) compiled with ``flags`` into the cache
-    (:func:`compile_parts`, built once per machine), its path.
+    """A C file magchain ships (``source``, its local headers written in by
+    :func:`source_text`) compiled with ``flags`` into the cache (:func:`compile_parts`, built
+    once per machine), its path.
 
     Raises
     ------
@@ -212,4 +227,4 @@ def compile_source(name: str, source: Path, flags: str = "-O2") -> Path:
     OSError
         The source cannot be read.
     """
-    return compile_parts([Part(f"{name}_0", source.read_text(), flags, 0)], name)[0]
+    return compile_parts([Part(f"{name}_0", source_text(source), flags, 0)], name)[0]

@@ -254,3 +254,22 @@ def test_one_object_per_function_at_its_level_and_a_failing_part_reported(tmp_pa
     with pytest.raises(codegen.CodegenUnavailable, match="compiler failed"):
         codegen._build(broken, target)
     assert not target.exists()
+
+
+def test_a_shipped_source_is_keyed_and_compiled_with_its_local_headers(tmp_path):
+    """compile_source writes a header included from the source's own folder into the text it
+    compiles and keys the cache by: a change to the header is a new library. The shipped
+    kernels include the CasADi-call header and no other local one."""
+    from magchain.compiling import source_text
+
+    (tmp_path / "k.h").write_text("static int k(void) { return 1; }\n")
+    body = "int f(void) { return k(); }\n"
+    (tmp_path / "k.c").write_text('#include <math.h>\n#include "k.h"\n' + body)
+    text = source_text(tmp_path / "k.c")
+    assert "static int k(void)" in text and '#include "k.h"' not in text
+    assert "#include <math.h>" in text  # system headers stay includes
+    (tmp_path / "k.h").write_text("static int k(void) { return 2; }\n")
+    assert source_text(tmp_path / "k.c") != text
+    for shipped in (codegen.CHORD_SOURCE, codegen.CHORD_SOURCE.with_name("descent.c")):
+        got = source_text(shipped)
+        assert "mc_function_load" in got and '#include "' not in got

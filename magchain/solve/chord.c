@@ -17,18 +17,8 @@
 #include <math.h>
 #include <string.h>
 
-#if defined(_WIN32)
-#define MC_EXPORT __declspec(dllexport)
-#else
-#define MC_EXPORT __attribute__((visibility("default")))
-#endif
+#include "casadi_call.h"
 
-typedef long long int mc_int; /* casadi_int of the generated code */
-typedef int (*mc_eval)(const double **arg, double **res, mc_int *iw, double *w, int mem);
-typedef int (*mc_work)(mc_int *sz_arg, mc_int *sz_res, mc_int *sz_iw, mc_int *sz_w);
-typedef const mc_int *(*mc_sparsity)(mc_int i);
-typedef int (*mc_checkout)(void);
-typedef void (*mc_release)(int mem);
 typedef void (*mc_getrf)(int *m, int *n, double *a, int *lda, int *ipiv, int *info);
 typedef void (*mc_getrs)(char *trans, int *n, int *nrhs, double *a, int *lda, int *ipiv,
                          double *b, int *ldb, int *info);
@@ -48,14 +38,6 @@ enum {
 };
 
 typedef struct {
-    mc_eval eval;
-    mc_work work;
-    mc_sparsity sparsity_out;
-    mc_checkout checkout;
-    mc_release release;
-} mc_function;
-
-typedef struct {
     mc_function kkt, residual, shape; /* shape: magchain_leg only (eval 0 otherwise) */
     mc_getrf getrf;
     mc_getrs getrs;
@@ -63,16 +45,8 @@ typedef struct {
 } mc_ops;
 
 static void mc_load(void *const *p, mc_ops *o) {
-    o->kkt.eval = (mc_eval)p[0];
-    o->kkt.work = (mc_work)p[1];
-    o->kkt.sparsity_out = (mc_sparsity)p[2];
-    o->kkt.checkout = (mc_checkout)p[3];
-    o->kkt.release = (mc_release)p[4];
-    o->residual.eval = (mc_eval)p[5];
-    o->residual.work = (mc_work)p[6];
-    o->residual.sparsity_out = (mc_sparsity)p[7];
-    o->residual.checkout = (mc_checkout)p[8];
-    o->residual.release = (mc_release)p[9];
+    mc_function_load(p, &o->kkt);
+    mc_function_load(p + 5, &o->residual);
     o->getrf = (mc_getrf)p[10];
     o->getrs = (mc_getrs)p[11];
     o->shape.eval = 0;
@@ -81,20 +55,9 @@ static void mc_load(void *const *p, mc_ops *o) {
 
 static void mc_load_leg(void *const *p, mc_ops *o) {
     mc_load(p, o);
-    o->shape.eval = (mc_eval)p[12];
-    o->shape.work = (mc_work)p[13];
-    o->shape.sparsity_out = (mc_sparsity)p[14];
-    o->shape.checkout = (mc_checkout)p[15];
-    o->shape.release = (mc_release)p[16];
+    mc_function_load(p + 12, &o->shape);
     o->potrf = (mc_potrf)p[17];
 }
-
-static mc_int mc_nnz(const mc_int *sp) {
-    if (sp[2] == 1) return sp[0] * sp[1]; /* dense */
-    return sp[2 + sp[1]];
-}
-
-static mc_int mc_max(mc_int a, mc_int b) { return a > b ? a : b; }
 
 /* Work space of the functions: pointers (args and results), integers and reals. */
 typedef struct {
@@ -157,10 +120,7 @@ static void mc_scatter_vector(const mc_int *sp, const double *nz, double *dense)
 }
 
 static int mc_call(const mc_function *f, mc_state *s) {
-    int mem = f->checkout();
-    int flag = f->eval(s->arg, s->res, s->iw, s->w, mem);
-    f->release(mem);
-    return flag;
+    return mc_evaluate(f, s->arg, s->res, s->iw, s->w);
 }
 
 /* ∇L (nx) and g (ng) at (x, p, lam) */
@@ -549,12 +509,6 @@ static int mc_shape(mc_state *s, const double *x, double *const *nz) {
     s->arg[1] = s->p;
     for (int k = 0; k < MC_SHAPE_OUTPUTS; ++k) s->res[k] = nz[k];
     return mc_call(&s->o.shape, s);
-}
-
-/* Dense column-major of an output (nrow, ncol) from its nonzeros. */
-static void mc_dense(const mc_int *sp, const double *nz, double *dense) {
-    memset(dense, 0, (size_t)(sp[0] * sp[1]) * sizeof(double));
-    mc_scatter_matrix(sp, nz, dense, sp[0], 0, 0, 0);
 }
 
 /* The Cholesky certificate of magchain.solve.stability.certify_stable on the KKT nonzeros in

@@ -11,31 +11,13 @@
 #include <math.h>
 #include <string.h>
 
-#if defined(_WIN32)
-#define MC_EXPORT __declspec(dllexport)
-#else
-#define MC_EXPORT __attribute__((visibility("default")))
-#endif
+#include "casadi_call.h"
 
-typedef long long int mc_int;
-typedef int (*mc_eval)(const double **arg, double **res, mc_int *iw, double *w, int mem);
-typedef int (*mc_work)(mc_int *sz_arg, mc_int *sz_res, mc_int *sz_iw, mc_int *sz_w);
-typedef const mc_int *(*mc_sparsity)(mc_int i);
-typedef int (*mc_checkout)(void);
-typedef void (*mc_release)(int mem);
 typedef void (*mc_posv)(char *uplo, int *n, int *nrhs, double *a, int *lda, double *b, int *ldb,
                         int *info);
 typedef void (*mc_potrf)(char *uplo, int *n, double *a, int *lda, int *info);
 typedef void (*mc_potrs)(char *uplo, int *n, int *nrhs, double *a, int *lda, double *b, int *ldb,
                          int *info);
-
-typedef struct {
-    mc_eval eval;
-    mc_work work;
-    mc_sparsity sparsity_out;
-    mc_checkout checkout;
-    mc_release release;
-} mc_fn;
 
 /* pointers: constraints, objective, kkt (five each: eval, work, sparsity_out, checkout,
  * release), then dposv, dpotrf, dpotrs */
@@ -67,7 +49,7 @@ enum { /* settings, in this order */
 };
 
 typedef struct {
-    mc_fn con, obj, kkt;
+    mc_function con, obj, kkt;
     mc_posv posv;
     mc_potrf potrf;
     mc_potrs potrs;
@@ -80,45 +62,14 @@ typedef struct {
     double *gnz, *anz, *fnz, *gfnz, *hnz; /* outputs' nonzeros */
 } mc_dstate;
 
-static void mc_fn_load(void *const *p, mc_fn *f) {
-    f->eval = (mc_eval)p[0];
-    f->work = (mc_work)p[1];
-    f->sparsity_out = (mc_sparsity)p[2];
-    f->checkout = (mc_checkout)p[3];
-    f->release = (mc_release)p[4];
-}
-
-static mc_int mc_dnnz(const mc_int *sp) {
-    if (sp[2] == 1) return sp[0] * sp[1];
-    return sp[2 + sp[1]];
-}
-
-static mc_int mc_dmax(mc_int a, mc_int b) { return a > b ? a : b; }
-
-static int mc_dcall(const mc_fn *f, mc_dstate *s) {
-    int mem = f->checkout();
-    int flag = f->eval(s->arg, s->res, s->iw, s->w, mem);
-    f->release(mem);
-    return flag;
-}
-
-/* dense column-major (nrow, ncol) of an output from its nonzeros */
-static void mc_ddense(const mc_int *sp, const double *nz, double *dense) {
-    mc_int nrow = sp[0], ncol = sp[1];
-    if (sp[2] == 1) {
-        memcpy(dense, nz, (size_t)(nrow * ncol) * sizeof(double));
-        return;
-    }
-    memset(dense, 0, (size_t)(nrow * ncol) * sizeof(double));
-    const mc_int *colind = sp + 2, *row = sp + 3 + ncol;
-    for (mc_int j = 0; j < ncol; ++j)
-        for (mc_int k = colind[j]; k < colind[j + 1]; ++k) dense[row[k] + j * nrow] = nz[k];
+static int mc_dcall(const mc_function *f, mc_dstate *s) {
+    return mc_evaluate(f, s->arg, s->res, s->iw, s->w);
 }
 
 static void mc_dload(void *const *p, mc_dstate *s) {
-    mc_fn_load(p, &s->con);
-    mc_fn_load(p + 5, &s->obj);
-    mc_fn_load(p + 10, &s->kkt);
+    mc_function_load(p, &s->con);
+    mc_function_load(p + 5, &s->obj);
+    mc_function_load(p + 10, &s->kkt);
     s->posv = (mc_posv)p[15];
     s->potrf = (mc_potrf)p[16];
     s->potrs = (mc_potrs)p[17];
@@ -130,18 +81,18 @@ typedef struct {
 
 static mc_dsizes mc_dplan(const mc_dstate *s, int nx, int ng, int ne) {
     mc_dsizes z = {0, 0, 0, 0, 0, 0, 0, 0};
-    const mc_fn *fs[3] = {&s->con, &s->obj, &s->kkt};
+    const mc_function *fs[3] = {&s->con, &s->obj, &s->kkt};
     for (int k = 0; k < 3; ++k) {
         mc_int a, r, i, w;
         fs[k]->work(&a, &r, &i, &w);
-        z.n_arg = mc_dmax(z.n_arg, a);
-        z.n_res = mc_dmax(z.n_res, r);
-        z.n_iw = mc_dmax(z.n_iw, i);
-        z.n_w = mc_dmax(z.n_w, w);
+        z.n_arg = mc_max(z.n_arg, a);
+        z.n_res = mc_max(z.n_res, r);
+        z.n_iw = mc_max(z.n_iw, i);
+        z.n_w = mc_max(z.n_w, w);
     }
-    z.nz = mc_dnnz(s->con.sparsity_out(0)) + mc_dnnz(s->con.sparsity_out(1)) +
-           mc_dnnz(s->obj.sparsity_out(0)) + mc_dnnz(s->obj.sparsity_out(1)) +
-           mc_dnnz(s->kkt.sparsity_out(0));
+    z.nz = mc_nnz(s->con.sparsity_out(0)) + mc_nnz(s->con.sparsity_out(1)) +
+           mc_nnz(s->obj.sparsity_out(0)) + mc_nnz(s->obj.sparsity_out(1)) +
+           mc_nnz(s->kkt.sparsity_out(0));
     mc_int n = nx, m = ne;
     /* as magchain_descend lays them out: seven vectors of n (trial, dx, gf, gf_t, grad_l,
      * y, spare), g, c and mu, lam_full, the slacks, A and the trial's A, A A' and A W, H, M
@@ -175,10 +126,10 @@ static int mc_dcon(mc_dstate *s, const double *x, double *c, double *a, double *
     if (mc_dcall(&s->con, s)) return 1;
     const mc_int *gsp = s->con.sparsity_out(0);
     double *gd = g;
-    mc_ddense(gsp, s->gnz, gd); /* (ng, 1) */
+    mc_dense(gsp, s->gnz, gd); /* (ng, 1) */
     for (int i = 0; i < s->ne; ++i) c[i] = gd[i] - s->lbg[i];
     for (int i = s->ne; i < s->ng; ++i) slack[i - s->ne] = gd[i] - s->lbg[i];
-    mc_ddense(s->con.sparsity_out(1), s->anz, a);
+    mc_dense(s->con.sparsity_out(1), s->anz, a);
     return 0;
 }
 
@@ -189,9 +140,9 @@ static int mc_dobj(mc_dstate *s, const double *x, double *f, double *gf) {
     s->res[1] = s->gfnz;
     if (mc_dcall(&s->obj, s)) return 1;
     double fv[1];
-    mc_ddense(s->obj.sparsity_out(0), s->fnz, fv);
+    mc_dense(s->obj.sparsity_out(0), s->fnz, fv);
     *f = fv[0];
-    mc_ddense(s->obj.sparsity_out(1), s->gfnz, gf);
+    mc_dense(s->obj.sparsity_out(1), s->gfnz, gf);
     return 0;
 }
 
@@ -273,15 +224,15 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
     s.w = wr;
     double *q = wr + z.n_w;
     s.gnz = q;
-    q += mc_dnnz(s.con.sparsity_out(0));
+    q += mc_nnz(s.con.sparsity_out(0));
     s.anz = q;
-    q += mc_dnnz(s.con.sparsity_out(1));
+    q += mc_nnz(s.con.sparsity_out(1));
     s.fnz = q;
-    q += mc_dnnz(s.obj.sparsity_out(0));
+    q += mc_nnz(s.obj.sparsity_out(0));
     s.gfnz = q;
-    q += mc_dnnz(s.obj.sparsity_out(1));
+    q += mc_nnz(s.obj.sparsity_out(1));
     s.hnz = q;
-    q += mc_dnnz(s.kkt.sparsity_out(0));
+    q += mc_nnz(s.kkt.sparsity_out(0));
     int n = nx, m = ne;
     double *trial = q, *dx = q + n, *gf = q + 2 * n, *gf_t = q + 3 * n, *grad_l = q + 4 * n;
     double *y = q + 5 * n, *g = q + 6 * n; /* g: ng <= ... see below */
@@ -355,7 +306,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         s.res[0] = s.hnz;
         for (int k = 1; k < 4; ++k) s.res[k] = 0;
         if (mc_dcall(&s.kkt, &s)) return MC_D_BAD_CALL;
-        mc_ddense(s.kkt.sparsity_out(0), s.hnz, h);
+        mc_dense(s.kkt.sparsity_out(0), s.hnz, h);
         for (int j = 0; j < n; ++j)
             for (int i = j + 1; i < n; ++i) {
                 double v = 0.5 * (h[i + (size_t)j * n] + h[j + (size_t)i * n]);
