@@ -175,13 +175,13 @@ def continue_to(
     def attempt(sa, eq, sb, use, fallback):
         """The leg's solve, its move from ``eq`` and its distance from the prediction (the
         move, without one), both inf when it failed."""
-        pb = loads(sb)
+        pa, pb = loads(sa), loads(sb)
         if use and compiled is not None:
-            sol = compiled(loads(sa), eq, pb, opts.jump_tol, not opts.eigenvalue)
+            sol = compiled(pa, eq, pb, opts.jump_tol, not opts.eigenvalue)
             if sol is not None:  # accepted: its move from eq is not needed
                 state["solves"] += 1
                 return sol, np.nan, 0.0
-        pred = solver.predict(eq.x, eq.lam_g, loads(sa), pb) if use else None
+        pred = solver.predict(eq.x, eq.lam_g, pa, pb) if use else None
         x0, lam0 = (eq.x, eq.lam_g) if pred is None else pred
         sol = solve(sb, x0, lam0, False, fallback)
         if not sol.success:
