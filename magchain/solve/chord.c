@@ -25,8 +25,8 @@ typedef void (*mc_getrs)(char *trans, int *n, int *nrhs, double *a, int *lda, in
 typedef void (*mc_potrf)(char *uplo, int *n, double *a, int *lda, int *info);
 
 /* pointers, in this order: kkt's eval, work, sparsity_out, checkout, release; the same of
- * residual; dgetrf; dgetrs; for magchain_leg also the five of shape and dpotrf */
-enum { MC_POINTERS = 12, MC_LEG_POINTERS = 18 };
+ * residual; dgetrf; dgetrs; the five of shape; dpotrf */
+enum { MC_POINTERS = 18 };
 
 enum {
     MC_CONVERGED = 0,
@@ -38,7 +38,7 @@ enum {
 };
 
 typedef struct {
-    mc_function kkt, residual, shape; /* shape: magchain_leg only (eval 0 otherwise) */
+    mc_function kkt, residual, shape;
     mc_getrf getrf;
     mc_getrs getrs;
     mc_potrf potrf;
@@ -49,12 +49,6 @@ static void mc_load(void *const *p, mc_ops *o) {
     mc_function_load(p + 5, &o->residual);
     o->getrf = (mc_getrf)p[10];
     o->getrs = (mc_getrs)p[11];
-    o->shape.eval = 0;
-    o->potrf = 0;
-}
-
-static void mc_load_leg(void *const *p, mc_ops *o) {
-    mc_load(p, o);
     mc_function_load(p + 12, &o->shape);
     o->potrf = (mc_potrf)p[17];
 }
@@ -65,34 +59,17 @@ typedef struct {
 } mc_sizes;
 
 static mc_sizes mc_function_sizes(const mc_ops *o) {
-    mc_int a1, r1, i1, w1, a2, r2, i2, w2;
-    o->kkt.work(&a1, &r1, &i1, &w1);
-    o->residual.work(&a2, &r2, &i2, &w2);
-    mc_sizes s = {mc_max(a1, a2), mc_max(r1, r2), mc_max(i1, i2), mc_max(w1, w2)};
-    if (o->shape.eval) {
-        o->shape.work(&a1, &r1, &i1, &w1);
-        s.n_arg = mc_max(s.n_arg, a1);
-        s.n_res = mc_max(s.n_res, r1);
-        s.n_iw = mc_max(s.n_iw, i1);
-        s.n_w = mc_max(s.n_w, w1);
+    mc_sizes s = {0, 0, 0, 0};
+    const mc_function *fs[3] = {&o->kkt, &o->residual, &o->shape};
+    for (int k = 0; k < 3; ++k) {
+        mc_int a, r, i, w;
+        fs[k]->work(&a, &r, &i, &w);
+        s.n_arg = mc_max(s.n_arg, a);
+        s.n_res = mc_max(s.n_res, r);
+        s.n_iw = mc_max(s.n_iw, i);
+        s.n_w = mc_max(s.n_w, w);
     }
     return s;
-}
-
-/* The work arrays magchain_chord needs for a model of nx variables and ng constraints: reals,
- * integers (casadi_int) and pointers. */
-MC_EXPORT int magchain_chord_work(void *const *pointers, int nx, int ng, mc_int *n_real,
-                                  mc_int *n_int, mc_int *n_ptr) {
-    mc_ops o;
-    mc_load(pointers, &o);
-    mc_sizes s = mc_function_sizes(&o);
-    mc_int n = (mc_int)nx + ng;
-    mc_int nz = mc_nnz(o.kkt.sparsity_out(0)) + mc_nnz(o.kkt.sparsity_out(1)) +
-                mc_nnz(o.residual.sparsity_out(0)) + mc_nnz(o.residual.sparsity_out(1));
-    *n_real = s.n_w + nz + 4 * n; /* CasADi's w, nonzeros, four vectors */
-    *n_int = s.n_iw + ng + n; /* CasADi's iw, active positions, pivots */
-    *n_ptr = s.n_arg + s.n_res;
-    return 0;
 }
 
 typedef struct {
@@ -225,29 +202,89 @@ static int mc_short(const double *step, int n, int nx, double max_step) {
     return longest <= max_step;
 }
 
-/* The state of a call: the functions, the sizes, the work arrays laid out (CasADi's, the
- * outputs' nonzeros, then *vectors: four of nx + ng), the active rows' positions; nonzero when
- * the sizes or rows are out of range. */
-static int mc_setup(mc_state *s, void *const *pointers, int nx, int ng, int na, const int *idx,
-                    const double *p, double *wr, mc_int *wi, void **wp, double **vectors) {
+enum { MC_SHAPE_OUTPUTS = 5 }; /* positions, dipoles, tip, energy terms, g */
+enum { MC_LEG_OUTPUTS = 8 };   /* those, then the solution's Hessian, Jacobian and g */
+
+/* Where the work arrays of every call of this file go: offsets into the reals and the
+ * integers (the leg's layout; the chord iteration and the prediction use part of it). */
+typedef struct {
+    mc_int w, hnz, jnz, gknz, gradnz, gnz, shnz[MC_SHAPE_OUTPUTS], vec, lu, m, a, n_real;
+    mc_int iw, pos, piv, idx, n_int, n_ptr;
+} mc_leg_layout;
+
+static mc_leg_layout mc_leg_plan(const mc_ops *o, int nx, int ng) {
+    mc_sizes sz = mc_function_sizes(o);
+    mc_int n = (mc_int)nx + ng;
+    mc_leg_layout L;
+    L.w = 0;
+    L.hnz = sz.n_w;
+    L.jnz = L.hnz + mc_nnz(o->kkt.sparsity_out(0));
+    L.gknz = L.jnz + mc_nnz(o->kkt.sparsity_out(1));
+    L.gradnz = L.gknz + mc_nnz(o->kkt.sparsity_out(2));
+    L.gnz = L.gradnz + mc_nnz(o->residual.sparsity_out(0));
+    mc_int at = L.gnz + mc_nnz(o->residual.sparsity_out(1));
+    for (int k = 0; k < MC_SHAPE_OUTPUTS; ++k) {
+        L.shnz[k] = at;
+        at += mc_nnz(o->shape.sparsity_out(k));
+    }
+    L.vec = at;                    /* twelve vectors of n, and the predicted positions */
+    L.lu = L.vec + 12 * n + mc_nnz(o->shape.sparsity_out(0));
+    L.m = L.lu + n * n;            /* the certificate's matrix, and A'A */
+    L.a = L.m + 2 * (mc_int)nx * nx; /* the active rows, dense */
+    L.n_real = L.a + (mc_int)ng * nx;
+    L.iw = 0;
+    L.pos = sz.n_iw;
+    L.piv = L.pos + ng;
+    L.idx = L.piv + n;
+    L.n_int = L.idx + ng;
+    L.n_ptr = sz.n_arg + sz.n_res;
+    return L;
+}
+
+/* The state of a call: the functions, the sizes and the work arrays laid out by mc_leg_plan
+ * (the active rows are the caller's to set). */
+static mc_leg_layout mc_leg_setup(mc_state *s, void *const *pointers, int nx, int ng,
+                                  double *wr, mc_int *wi, void **wp) {
     mc_load(pointers, &s->o);
+    mc_leg_layout L = mc_leg_plan(&s->o, nx, ng);
     mc_sizes sz = mc_function_sizes(&s->o);
     s->nx = nx;
     s->ng = ng;
-    s->na = na;
-    s->n = nx + na;
-    s->idx = idx;
-    s->p = p;
     s->arg = (const double **)wp;
     s->res = (double **)(wp + sz.n_arg);
     s->iw = wi;
     s->w = wr;
-    s->hnz = wr + sz.n_w;
-    s->jnz = s->hnz + mc_nnz(s->o.kkt.sparsity_out(0));
-    s->gradnz = s->jnz + mc_nnz(s->o.kkt.sparsity_out(1));
-    s->gnz = s->gradnz + mc_nnz(s->o.residual.sparsity_out(0));
-    *vectors = s->gnz + mc_nnz(s->o.residual.sparsity_out(1));
-    s->pos = (int *)(wi + sz.n_iw); /* after CasADi's iw */
+    s->hnz = wr + L.hnz;
+    s->jnz = wr + L.jnz;
+    s->gradnz = wr + L.gradnz;
+    s->gnz = wr + L.gnz;
+    s->pos = (int *)(wi + L.pos);
+    return L;
+}
+
+/* The work arrays every call of this file needs for a model of nx variables and ng
+ * constraints: reals, integers (casadi_int) and pointers. */
+MC_EXPORT int magchain_work(void *const *pointers, int nx, int ng, mc_int *n_real,
+                                mc_int *n_int, mc_int *n_ptr) {
+    mc_ops o;
+    mc_load(pointers, &o);
+    mc_leg_layout L = mc_leg_plan(&o, nx, ng);
+    *n_real = L.n_real;
+    *n_int = L.n_int;
+    *n_ptr = L.n_ptr;
+    return 0;
+}
+
+/* The state of a chord iteration or prediction on the active rows idx (na of them), at the
+ * loads p; *vectors: work vectors of nx + ng. Nonzero when the sizes or rows are out of range. */
+static int mc_setup(mc_state *s, void *const *pointers, int nx, int ng, int na, const int *idx,
+                    const double *p, double *wr, mc_int *wi, void **wp, double **vectors) {
+    mc_leg_layout L = mc_leg_setup(s, pointers, nx, ng, wr, wi, wp);
+    s->na = na;
+    s->n = nx + na;
+    s->idx = idx;
+    s->p = p;
+    *vectors = wr + L.vec;
     if (na < 0 || na > ng || nx <= 0) return 1;
     for (int i = 0; i < ng; ++i) s->pos[i] = -1;
     for (int k = 0; k < na; ++k) {
@@ -394,77 +431,6 @@ enum {
     MC_S_CERTIFY,    /* 1: the certificate is the verdict; 0: the caller tests (outputs 5-7) */
     MC_N_SETTINGS
 };
-
-enum { MC_SHAPE_OUTPUTS = 5 }; /* positions, dipoles, tip, energy terms, g */
-enum { MC_LEG_OUTPUTS = 8 };   /* those, then the solution's Hessian, Jacobian and g */
-
-/* Where the leg's work arrays go: offsets into the reals and the integers. */
-typedef struct {
-    mc_int w, hnz, jnz, gknz, gradnz, gnz, shnz[MC_SHAPE_OUTPUTS], vec, lu, m, a, n_real;
-    mc_int iw, pos, piv, idx, n_int, n_ptr;
-} mc_leg_layout;
-
-static mc_leg_layout mc_leg_plan(const mc_ops *o, int nx, int ng) {
-    mc_sizes sz = mc_function_sizes(o);
-    mc_int n = (mc_int)nx + ng;
-    mc_leg_layout L;
-    L.w = 0;
-    L.hnz = sz.n_w;
-    L.jnz = L.hnz + mc_nnz(o->kkt.sparsity_out(0));
-    L.gknz = L.jnz + mc_nnz(o->kkt.sparsity_out(1));
-    L.gradnz = L.gknz + mc_nnz(o->kkt.sparsity_out(2));
-    L.gnz = L.gradnz + mc_nnz(o->residual.sparsity_out(0));
-    mc_int at = L.gnz + mc_nnz(o->residual.sparsity_out(1));
-    for (int k = 0; k < MC_SHAPE_OUTPUTS; ++k) {
-        L.shnz[k] = at;
-        at += mc_nnz(o->shape.sparsity_out(k));
-    }
-    L.vec = at;                    /* twelve vectors of n, and the predicted positions */
-    L.lu = L.vec + 12 * n + mc_nnz(o->shape.sparsity_out(0));
-    L.m = L.lu + n * n;            /* the certificate's matrix, and A'A */
-    L.a = L.m + 2 * (mc_int)nx * nx; /* the active rows, dense */
-    L.n_real = L.a + (mc_int)ng * nx;
-    L.iw = 0;
-    L.pos = sz.n_iw;
-    L.piv = L.pos + ng;
-    L.idx = L.piv + n;
-    L.n_int = L.idx + ng;
-    L.n_ptr = sz.n_arg + sz.n_res;
-    return L;
-}
-
-/* The state of a magchain_leg or magchain_newton call: the functions, the sizes and the work
- * arrays laid out by mc_leg_plan (the active rows are the caller's to set). */
-static mc_leg_layout mc_leg_setup(mc_state *s, void *const *pointers, int nx, int ng,
-                                  double *wr, mc_int *wi, void **wp) {
-    mc_load_leg(pointers, &s->o);
-    mc_leg_layout L = mc_leg_plan(&s->o, nx, ng);
-    mc_sizes sz = mc_function_sizes(&s->o);
-    s->nx = nx;
-    s->ng = ng;
-    s->arg = (const double **)wp;
-    s->res = (double **)(wp + sz.n_arg);
-    s->iw = wi;
-    s->w = wr;
-    s->hnz = wr + L.hnz;
-    s->jnz = wr + L.jnz;
-    s->gradnz = wr + L.gradnz;
-    s->gnz = wr + L.gnz;
-    s->pos = (int *)(wi + L.pos);
-    return L;
-}
-
-/* The work arrays magchain_leg needs: reals, integers (casadi_int) and pointers. */
-MC_EXPORT int magchain_leg_work(void *const *pointers, int nx, int ng, mc_int *n_real,
-                                mc_int *n_int, mc_int *n_ptr) {
-    mc_ops o;
-    mc_load_leg(pointers, &o);
-    mc_leg_layout L = mc_leg_plan(&o, nx, ng);
-    *n_real = L.n_real;
-    *n_int = L.n_int;
-    *n_ptr = L.n_ptr;
-    return 0;
-}
 
 /* magchain.solve.stability.active_set: every equality, and each inequality whose gap is below
  * the gap setting, or whose multiplier exceeds both the multiplier setting and its gap

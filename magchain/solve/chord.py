@@ -286,8 +286,7 @@ class ChordKernel:
             self._predict = step.magchain_predict
             self._leg = step.magchain_leg
             self._newton = step.magchain_newton
-            work = step.magchain_chord_work
-            leg_work = step.magchain_leg_work
+            work = step.magchain_work
             shape_sparsity = lib.shape_sparsity_out
         except (OSError, AttributeError, KeyError) as exc:
             raise ChordUnavailable(str(exc)) from None
@@ -308,7 +307,6 @@ class ChordKernel:
         self._newton.restype = i
         self._newton.argtypes = [vp, i, i, i, i] + [vp] * 8 + [i] + [vp] * 6
         self._sizes = work_sizes(work, self._pointers_at, self.nx, self.ng)
-        self._leg_sizes = work_sizes(leg_work, self._pointers_at, self.nx, self.ng)
         shape_sparsity.restype = ctypes.POINTER(ctypes.c_longlong)
         shape_sparsity.argtypes = [ctypes.c_longlong]
         self._shape_sizes = tuple(
@@ -440,7 +438,7 @@ class ChordKernel:
         """This thread's arrays of the leg and the Newton solve."""
         buf = getattr(self._local, "legs", None)
         if buf is None:
-            sizes, shapes = self._leg_sizes, self._shape_sizes
+            sizes, shapes = self._sizes, self._shape_sizes
             buf = self._local.legs = _LegBuffers(self.nx, self.ng, sizes, shapes)
         return buf
 
