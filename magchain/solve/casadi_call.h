@@ -60,6 +60,26 @@ static mc_int mc_nnz(const mc_int *sp) {
 
 static mc_int mc_max(mc_int a, mc_int b) { return a > b ? a : b; }
 
+/* Work space of functions called in turn on shared arrays: pointers (arguments and results),
+ * integers and reals. */
+typedef struct {
+    mc_int n_arg, n_res, n_iw, n_w;
+} mc_sizes;
+
+/* The largest work space of the n functions fs. */
+static mc_sizes mc_largest_work(const mc_function *const *fs, int n) {
+    mc_sizes s = {0, 0, 0, 0};
+    for (int k = 0; k < n; ++k) {
+        mc_int a, r, i, w;
+        fs[k]->work(&a, &r, &i, &w);
+        s.n_arg = mc_max(s.n_arg, a);
+        s.n_res = mc_max(s.n_res, r);
+        s.n_iw = mc_max(s.n_iw, i);
+        s.n_w = mc_max(s.n_w, w);
+    }
+    return s;
+}
+
 /* An output (nrow, ncol) dense column-major from its nonzeros nz. */
 static void mc_dense(const mc_int *sp, const double *nz, double *dense) {
     mc_int nrow = sp[0], ncol = sp[1];

@@ -53,23 +53,9 @@ static void mc_load(void *const *p, mc_ops *o) {
     o->potrf = (mc_potrf)p[17];
 }
 
-/* Work space of the functions: pointers (args and results), integers and reals. */
-typedef struct {
-    mc_int n_arg, n_res, n_iw, n_w;
-} mc_sizes;
-
 static mc_sizes mc_function_sizes(const mc_ops *o) {
-    mc_sizes s = {0, 0, 0, 0};
     const mc_function *fs[3] = {&o->kkt, &o->residual, &o->shape};
-    for (int k = 0; k < 3; ++k) {
-        mc_int a, r, i, w;
-        fs[k]->work(&a, &r, &i, &w);
-        s.n_arg = mc_max(s.n_arg, a);
-        s.n_res = mc_max(s.n_res, r);
-        s.n_iw = mc_max(s.n_iw, i);
-        s.n_w = mc_max(s.n_w, w);
-    }
-    return s;
+    return mc_largest_work(fs, 3);
 }
 
 typedef struct {

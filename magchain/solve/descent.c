@@ -80,16 +80,9 @@ typedef struct {
 } mc_dsizes;
 
 static mc_dsizes mc_dplan(const mc_dstate *s, int nx, int ng, int ne) {
-    mc_dsizes z = {0, 0, 0, 0, 0, 0, 0, 0};
     const mc_function *fs[3] = {&s->con, &s->obj, &s->kkt};
-    for (int k = 0; k < 3; ++k) {
-        mc_int a, r, i, w;
-        fs[k]->work(&a, &r, &i, &w);
-        z.n_arg = mc_max(z.n_arg, a);
-        z.n_res = mc_max(z.n_res, r);
-        z.n_iw = mc_max(z.n_iw, i);
-        z.n_w = mc_max(z.n_w, w);
-    }
+    mc_sizes w = mc_largest_work(fs, 3);
+    mc_dsizes z = {w.n_arg, w.n_res, w.n_iw, w.n_w, 0, 0, 0, 0};
     z.nz = mc_nnz(s->con.sparsity_out(0)) + mc_nnz(s->con.sparsity_out(1)) +
            mc_nnz(s->obj.sparsity_out(0)) + mc_nnz(s->obj.sparsity_out(1)) +
            mc_nnz(s->kkt.sparsity_out(0));
