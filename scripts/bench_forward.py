@@ -47,7 +47,7 @@ SLOW = {"scipy-slsqp", "scipy-trust-constr", "ipopt-lbfgs"}
 EXPLICIT = {"ipopt-codegen", "newton-codegen"}
 COMPILED = "newton (compiled)"
 VERDICTS = "newton (compiled, verdicts only)"
-DESCENT = "newton (compiled, C descent)"
+DESCENT = "newton (compiled, Python descent)"
 
 
 @dataclass(frozen=True)
@@ -55,8 +55,9 @@ class Case:
     """What to measure for one method on one path (``compiled``: the default method's compiled
     path, :data:`COMPILED`; otherwise interpreted; ``verdicts``: continuation steps that need
     only the stability verdicts, ``ContinuationOptions(eigenvalue=False)``, :data:`VERDICTS`;
-    ``descent``: cold solves by the compiled descent, ``SolverOptions(compiled_descent=True)``,
-    :data:`DESCENT`)."""
+    ``descent``: cold solves by the Python descent around the compiled functions,
+    ``SolverOptions(compiled_descent=False)``, :data:`DESCENT`, the same results as the
+    default compiled descent)."""
 
     method: str
     cold: tuple[float, ...]
@@ -197,7 +198,7 @@ def run(
                 if c.compiled and k == 0 and not variant:  # first compile in an empty cache
                     compiles[(family, n)] = first_compile(model)
                 continuation = ContinuationOptions(eigenvalue=False) if c.verdicts else None
-                options = SolverOptions(compiled_descent=True) if c.descent else None
+                options = SolverOptions(compiled_descent=False) if c.descent else None
                 row = measure(
                     c.method, model, path, ref, c.cold, c.warm, options=options,
                     repeats=repeats, continuation=continuation,

@@ -83,9 +83,8 @@ def goals() -> str:
     warm, cold = float(comp["warm_ms"]), float(comp["cold_ms"])
     verdicts = fw.get("newton (compiled, verdicts only)")
     lean = float(verdicts["warm_ms"]) if verdicts else float("nan")
-    c_descent = fw.get("newton (compiled, C descent)")
-    cold_c = float(c_descent["cold_ms"]) if c_descent else float("nan")
-    ratio_c = float(slsqp["cold_ms"]) / cold_c
+    py_descent = fw.get("newton (compiled, Python descent)")
+    cold_py = float(py_descent["cold_ms"]) if py_descent else float("nan")
     ratio = float(slsqp["cold_ms"]) / cold
     ratio_i = float(slsqp["cold_ms"]) / float(interp["cold_ms"])
     first, cached = _compile_line()
@@ -119,13 +118,9 @@ def goals() -> str:
         _row(
             "compiled cold ≤ 0.8 ms and ≥ 100× SciPy SLSQP",
             f"{cold:.2f} ms, {ratio:.1f}× SLSQP"
-            + (
-                f"; {cold_c:.2f} ms, {ratio_c:.0f}× with the compiled descent (an option)"
-                if c_descent
-                else ""
-            ),
+            + (f" ({cold_py:.2f} ms with the descent in Python)" if py_descent else ""),
             "bench/forward.csv",
-            (cold <= 0.8 and ratio >= 100) or (cold_c <= 0.8 and ratio_c >= 100),
+            cold <= 0.8 and ratio >= 100,
         ),
         _row(
             "interpreted cold ≥ 30× SLSQP",

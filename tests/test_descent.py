@@ -3,6 +3,7 @@ closed-form problems and on the chain, and hands every case it does not model to
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -161,7 +162,8 @@ def test_cold_solve_onto_a_contact_is_handed_to_ipopt():
 
 @pytest.fixture
 def compiled_pair(monkeypatch):
-    """The default method compiled, with the Python descent and with the compiled one."""
+    """The default method compiled, with the Python descent (``compiled_descent=False``) and
+    with the compiled one (the default)."""
     from magchain.solve import codegen
 
     if codegen.compiler() is None:
@@ -172,71 +174,112 @@ def compiled_pair(monkeypatch):
         from magchain.models.factory import build_model
 
         model = build_model(robot)
-        python = make_method("newton", model)
-        compiled = make_method("newton", model, SolverOptions(compiled_descent=True))
+        python = make_method("newton", model, SolverOptions(compiled_descent=False))
+        compiled = make_method("newton", model)
         assert python.descent_kernel is None and compiled.descent_kernel is not None
         return python, compiled
 
     return pair
 
 
-@pytest.mark.parametrize("angle", [0.0, 30.0, 60.0, 90.0])
-def test_the_compiled_descent_takes_the_python_steps(compiled_pair, angle):
-    """SolverOptions(compiled_descent=True): the same iterations and verdicts as the Python
-    descent, shapes within rounding (its products are not NumPy's BLAS), eigenvalues within
-    1e-12 relative."""
-    path = validation_path(Path(__file__).parents[1] / "problems" / "validation_down.toml")
-    python, compiled = compiled_pair(path.robot)
-    p = path.params(angle)
-    a, b = python.solve(p), compiled.solve(p)
+def _same(a, b):
+    """Two cold solves' results the same bit for bit."""
     assert a.status == b.status == DESCENT_STATUS
     assert a.iterations == b.iterations and a.stable == b.stable
-    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-14)
-    assert abs(b.min_eigenvalue - a.min_eigenvalue) <= 1e-12 * abs(a.min_eigenvalue)
+    np.testing.assert_array_equal(b.x, a.x)
+    np.testing.assert_array_equal(b.lam_g, a.lam_g)
+    np.testing.assert_array_equal(b.positions, a.positions)
+    assert b.min_eigenvalue == a.min_eigenvalue
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 60.0, 90.0, 120.0])
+def test_the_compiled_descent_is_the_python_one_bit_for_bit(compiled_pair, angle):
+    """The compiled descent (the default) takes the Python descent's steps to the last bit:
+    iterates, multipliers, eigenvalue; its first solve is the check that they agree."""
+    path = validation_path(VALIDATION)
+    python, compiled = compiled_pair(path.robot)
+    kernel = compiled.descent_kernel
+    assert kernel.verified is None
+    p = path.params(angle)
+    a, b = python.solve(p), compiled.solve(p)
+    assert kernel.verified is True
+    _same(a, b)
+    _same(python.solve(path.params(angle + 5.0)), compiled.solve(path.params(angle + 5.0)))
+
+
+def test_a_compiled_descent_that_disagrees_is_not_used_again(compiled_pair, monkeypatch):
+    """Where the compiled descent's first result is not the Python one's (here: made so), the
+    Python result is returned and the kernel is never called again."""
+    path = validation_path(VALIDATION)
+    python, compiled = compiled_pair(path.robot)
+    kernel = compiled.descent_kernel
+    calls = []
+    real = type(kernel).__call__
+
+    def off_by_one_bit(self, x0, p, **kw):
+        calls.append(1)
+        d = real(self, x0, p, **kw)
+        return dataclasses.replace(d, x=np.nextafter(d.x, np.inf))
+
+    monkeypatch.setattr(type(kernel), "__call__", off_by_one_bit)
+    p = path.params(30.0)
+    _same(python.solve(p), compiled.solve(p))
+    assert kernel.verified is False and len(calls) == 1
+    _same(python.solve(path.params(50.0)), compiled.solve(path.params(50.0)))
+    assert len(calls) == 1
+
+
+def test_numpy_blas_is_found():
+    """The compiled descent's products need NumPy's own CBLAS routines (its wheels bundle an
+    ILP64 OpenBLAS); without them it would silently fall back to the Python descent."""
+    from magchain.solve.descent_kernel import numpy_blas_pointers
+
+    pointers = numpy_blas_pointers()
+    assert len(pointers) == 4 and all(pointers) and len(set(pointers)) == 4
 
 
 def test_the_compiled_descent_gives_up_for_the_python_reasons(compiled_pair):
     """The same reason to hand a solve to IPOPT: the iteration limit, and an inequality the
     descent runs into (three spheres pushed onto the catheter)."""
-    path = validation_path(Path(__file__).parents[1] / "problems" / "validation_down.toml")
+    path = validation_path(VALIDATION)
     python, compiled = compiled_pair(path.robot)
+    compiled.descent_kernel.verified = True  # the kernel's own result, not the Python check's
     p = path.params(60.0)
     x0 = python.initial(p)
     for solver in (python, compiled):
         found, reason = solver.descend(p, x0, max_iter=2)
         assert found is None and reason == "descent: no convergence"
     python, compiled = compiled_pair(BallChain.from_remanence(3, D, BR))
+    compiled.descent_kernel.verified = True
     a = math.radians(170.0)
     p = pack_params(Base(), Environment(field=UniformField(0.05, (math.cos(a), math.sin(a), 0.0))))
     reasons = {s.descend(p, s.initial(p))[1] for s in (python, compiled)}
     assert reasons == {"descent: an inequality becomes active"}
 
 
-def test_the_compiled_descent_option_without_compiled_functions_runs_the_python_one(
-    monkeypatch,
-):
-    """Interpreted (compile policy off, or no compiler): the option has nothing to call and the
-    Python descent solves, the same result as without the option."""
+def test_the_compiled_descent_without_compiled_functions_is_the_python_one(monkeypatch):
+    """Interpreted (compile policy off, or no compiler): there is no kernel and the Python
+    descent solves, the same result as with ``compiled_descent=False``."""
     monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
-    path = validation_path(Path(__file__).parents[1] / "problems" / "validation_down.toml")
+    path = validation_path(VALIDATION)
     from magchain.models.factory import build_model
 
     model = build_model(path.robot)
-    opted = make_method("newton", model, SolverOptions(compiled_descent=True))
-    plain = make_method("newton", model)
-    assert opted.descent_kernel is None
+    default = make_method("newton", model)
+    python = make_method("newton", model, SolverOptions(compiled_descent=False))
+    assert default.descent_kernel is None
     p = path.params(30.0)
-    np.testing.assert_array_equal(opted.solve(p).x, plain.solve(p).x)
+    np.testing.assert_array_equal(default.solve(p).x, python.solve(p).x)
 
 
 def test_the_compiled_descent_on_a_chain_with_more_pairs_than_variables(compiled_pair):
     """16 spheres: 120 inequalities against 90 variables (the work arrays are laid out
-    by constraints as well as by variables): the same iterations, shapes within rounding."""
-    path = uniform_path(Path(__file__).parents[1] / "problems" / "validation_down.toml", 16)
+    by constraints as well as by variables): the Python results bit for bit."""
+    path = uniform_path(VALIDATION, 16)
     python, compiled = compiled_pair(path.robot)
     model = python.model
     assert model.lbg.shape[0] - model.n_eq > model.nx
-    p = path.params(30.0)
-    a, b = python.solve(p), compiled.solve(p)
-    assert a.status == b.status == DESCENT_STATUS and a.iterations == b.iterations
-    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-14)
+    for angle in (30.0, 90.0):
+        p = path.params(angle)
+        _same(python.solve(p), compiled.solve(p))
+    assert compiled.descent_kernel.verified is True

@@ -93,4 +93,18 @@ static void mc_dense(const mc_int *sp, const double *nz, double *dense) {
         for (mc_int k = colind[j]; k < colind[j + 1]; ++k) dense[row[k] + j * nrow] = nz[k];
 }
 
+/* An output (nrow, ncol) dense row-major, as NumPy holds it, from its nonzeros nz. */
+static void mc_dense_rows(const mc_int *sp, const double *nz, double *dense) {
+    mc_int nrow = sp[0], ncol = sp[1];
+    if (sp[2] == 1) {
+        for (mc_int j = 0; j < ncol; ++j)
+            for (mc_int i = 0; i < nrow; ++i) dense[i * ncol + j] = nz[i + j * nrow];
+        return;
+    }
+    memset(dense, 0, (size_t)(nrow * ncol) * sizeof(double));
+    const mc_int *colind = sp + 2, *row = sp + 3 + ncol;
+    for (mc_int j = 0; j < ncol; ++j)
+        for (mc_int k = colind[j]; k < colind[j + 1]; ++k) dense[row[k] * ncol + j] = nz[k];
+}
+
 #endif

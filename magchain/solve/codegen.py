@@ -68,6 +68,7 @@ from ..compiling import Part as _Part
 from ..compiling import build as _build
 from ..compiling import write_job as _write_job
 from .chord import CHORD_SOURCE, ChordKernel, ChordUnavailable
+from .descent import descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
 from .kkt import always_dense
@@ -514,8 +515,8 @@ class AutoNewton(NewtonSolver):
             setattr(self, f"_{n}", funcs[n])
             setattr(self, f"_{n}_call", DenseCall(funcs[n]))
         self.chord_kernel = chord_kernel(self.model, funcs)
-        if self.options.compiled_descent:
-            from .descent_kernel import descent_kernel  # an option: built only when asked
+        if self.options.compiled_descent and descent_pays(self.model.nx, self.model.n_eq):
+            from .descent_kernel import descent_kernel
 
             self.descent_kernel = descent_kernel(self.model, _library_of(funcs["kkt"]))
         return "compiled"

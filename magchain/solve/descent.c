@@ -4,9 +4,11 @@
  * Gauss-Newton steps, the least-squares multipliers, the regularized Newton step along the
  * tangent space (one Cholesky factorization of H + delta I + rho A'A), the backtracking line
  * search on the energy. It calls the model's compiled constraints, objective and kkt functions
- * through the pointers of their library and LAPACK's dposv, dpotrf and dpotrs through SciPy's.
- * Its products are plain loops, not NumPy's BLAS, so its iterates differ from the Python ones at
- * the rounding level: it is an option (SolverOptions.compiled_descent), not the default.
+ * through the pointers of their library, LAPACK's dposv, dpotrf and dpotrs through SciPy's, and
+ * every matrix product through NumPy's own BLAS with the arguments numpy.matmul passes for the
+ * Python descent's arrays (A row-major, the solutions of dpotrs column-major): its iterates are
+ * the Python descent's bit for bit. magchain.solve.descent_kernel checks that on a model's first
+ * solve, and runs the Python descent wherever they would differ.
  */
 #include <math.h>
 #include <string.h>
@@ -18,10 +20,22 @@ typedef void (*mc_posv)(char *uplo, int *n, int *nrhs, double *a, int *lda, doub
 typedef void (*mc_potrf)(char *uplo, int *n, double *a, int *lda, int *info);
 typedef void (*mc_potrs)(char *uplo, int *n, int *nrhs, double *a, int *lda, double *b, int *ldb,
                          int *info);
+/* NumPy's CBLAS with 64-bit integers, what numpy.matmul calls */
+typedef double (*mc_ddot)(mc_int n, const double *x, mc_int incx, const double *y, mc_int incy);
+typedef void (*mc_dgemv)(int order, int trans, mc_int m, mc_int n, double alpha, const double *a,
+                         mc_int lda, const double *x, mc_int incx, double beta, double *y,
+                         mc_int incy);
+typedef void (*mc_dgemm)(int order, int ta, int tb, mc_int m, mc_int n, mc_int k, double alpha,
+                         const double *a, mc_int lda, const double *b, mc_int ldb, double beta,
+                         double *c, mc_int ldc);
+typedef void (*mc_dsyrk)(int order, int uplo, int trans, mc_int n, mc_int k, double alpha,
+                         const double *a, mc_int lda, double beta, double *c, mc_int ldc);
+enum { MC_ROW_MAJOR = 101, MC_COL_MAJOR = 102, MC_NO_TRANS = 111, MC_TRANS = 112, MC_UPPER = 121 };
 
 /* pointers: constraints, objective, kkt (five each: eval, work, sparsity_out, checkout,
- * release), then dposv, dpotrf, dpotrs */
-enum { MC_DESCENT_POINTERS = 18 };
+ * release), then dposv, dpotrf, dpotrs, then NumPy's cblas_ddot, cblas_dgemv, cblas_dgemm,
+ * cblas_dsyrk */
+enum { MC_DESCENT_POINTERS = 22 };
 
 enum {
     MC_D_CONVERGED = 0,
@@ -53,6 +67,10 @@ typedef struct {
     mc_posv posv;
     mc_potrf potrf;
     mc_potrs potrs;
+    mc_ddot dot;
+    mc_dgemv gemv;
+    mc_dgemm gemm;
+    mc_dsyrk syrk;
     int nx, ng, ne;
     const double *p, *lbg;
     const double **arg;
@@ -60,6 +78,7 @@ typedef struct {
     mc_int *iw;
     double *w;
     double *gnz, *anz, *fnz, *gfnz, *hnz; /* outputs' nonzeros */
+    double *an, *am;                      /* products' vectors of n and of m */
 } mc_dstate;
 
 static int mc_dcall(const mc_function *f, mc_dstate *s) {
@@ -73,6 +92,10 @@ static void mc_dload(void *const *p, mc_dstate *s) {
     s->posv = (mc_posv)p[15];
     s->potrf = (mc_potrf)p[16];
     s->potrs = (mc_potrs)p[17];
+    s->dot = (mc_ddot)p[18];
+    s->gemv = (mc_dgemv)p[19];
+    s->gemm = (mc_dgemm)p[20];
+    s->syrk = (mc_dsyrk)p[21];
 }
 
 typedef struct {
@@ -87,12 +110,13 @@ static mc_dsizes mc_dplan(const mc_dstate *s, int nx, int ng, int ne) {
            mc_nnz(s->obj.sparsity_out(0)) + mc_nnz(s->obj.sparsity_out(1)) +
            mc_nnz(s->kkt.sparsity_out(0));
     mc_int n = nx, m = ne;
-    /* as magchain_descend lays them out: seven vectors of n (trial, dx, gf, gf_t, grad_l,
-     * y, spare), g, c and mu, lam_full, the slacks, A and the trial's A, A A' and A W, H, M
-     * and its factor, the right-hand sides */
-    z.n_real = z.n_w + z.nz + 7 * n + (mc_int)ng + 2 * m + (mc_int)ng + (mc_int)ng + 2 * m * n +
-               2 * m * m + 3 * n * n + n * (1 + m);
-    z.n_int = z.n_iw + (mc_int)ne * nx + ne; /* and each row's nonzero columns */
+    /* as magchain_descend lays them out: six vectors of n (trial, dx, gf, gf_t, grad_l, a
+     * product), g, three vectors of m (c, mu, a product), lam_full, the slacks, A and the
+     * trial's A, A A' and A W (row-major and column-major), H, M and its factor, the
+     * right-hand sides */
+    z.n_real = z.n_w + z.nz + 6 * n + (mc_int)ng + 3 * m + (mc_int)ng + (mc_int)ng + 2 * m * n +
+               3 * m * m + 3 * n * n + n * (1 + m);
+    z.n_int = z.n_iw;
     z.n_ptr = z.n_arg + z.n_res;
     return z;
 }
@@ -108,8 +132,59 @@ MC_EXPORT int magchain_descent_work(void *const *pointers, int nx, int ng, int n
     return 0;
 }
 
+/* The products of the Python descent as numpy.matmul computes them on its arrays (A (m, n)
+ * row-major, m and n at least 2: matmul has loops of its own where a dimension is 1): the BLAS
+ * call and arguments it takes for these shapes and layouts. */
+
+/* u @ v of two vectors of n: 0 + ddot, as NumPy's DOUBLE_dot */
+static double np_dot(const mc_dstate *s, int n, const double *u, const double *v) {
+    double sum = 0.0;
+    sum += s->dot(n, u, 1, v, 1);
+    return sum;
+}
+
+/* A @ v (v of n) into out (m) */
+static void np_av(const mc_dstate *s, const double *a, int m, int n, const double *v,
+                  double *out) {
+    s->gemv(MC_COL_MAJOR, MC_TRANS, n, m, 1.0, a, n, v, 1, 0.0, out, 1);
+}
+
+/* B.T @ v (v of m) into out (n): B (m, n) row-major, which is A, or the column-major (n, m)
+ * solutions W of dpotrs for W @ v */
+static void np_btv(const mc_dstate *s, const double *b, int m, int n, const double *v,
+                   double *out) {
+    s->gemv(MC_ROW_MAJOR, MC_TRANS, m, n, 1.0, b, n, v, 1, 0.0, out, 1);
+}
+
+/* The lower triangle of a row-major (n, n) from its upper one, as matmul fills it after syrk */
+static void np_mirror(double *out, int n) {
+    for (int i = 0; i < n; ++i)
+        for (int j = i + 1; j < n; ++j) out[(size_t)j * n + i] = out[(size_t)i * n + j];
+}
+
+/* A @ A.T into out (m, m) row-major */
+static void np_aat(const mc_dstate *s, const double *a, int m, int n, double *out) {
+    memset(out, 0, (size_t)m * m * sizeof(double));
+    s->syrk(MC_ROW_MAJOR, MC_UPPER, MC_NO_TRANS, m, n, 1.0, a, n, 0.0, out, m);
+    np_mirror(out, m);
+}
+
+/* A.T @ A into out (n, n) row-major */
+static void np_ata(const mc_dstate *s, const double *a, int m, int n, double *out) {
+    memset(out, 0, (size_t)n * n * sizeof(double));
+    s->syrk(MC_ROW_MAJOR, MC_UPPER, MC_TRANS, n, m, 1.0, a, n, 0.0, out, n);
+    np_mirror(out, n);
+}
+
+/* A @ W into out (m, m) row-major, W (n, m) column-major */
+static void np_aw(const mc_dstate *s, const double *a, int m, int n, const double *w,
+                  double *out) {
+    memset(out, 0, (size_t)m * m * sizeof(double));
+    s->gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_TRANS, m, m, n, 1.0, a, n, w, n, 0.0, out, m);
+}
+
 /* constraints at x: c = g - lbg of the equalities (ne), their Jacobian A (ne, nx) dense
- * column-major, the slacks g - lbg of the inequalities (ng - ne) */
+ * row-major, the slacks g - lbg of the inequalities (ng - ne) */
 static int mc_dcon(mc_dstate *s, const double *x, double *c, double *a, double *slack,
                    double *g) {
     s->arg[0] = x;
@@ -117,12 +192,10 @@ static int mc_dcon(mc_dstate *s, const double *x, double *c, double *a, double *
     s->res[0] = s->gnz;
     s->res[1] = s->anz;
     if (mc_dcall(&s->con, s)) return 1;
-    const mc_int *gsp = s->con.sparsity_out(0);
-    double *gd = g;
-    mc_dense(gsp, s->gnz, gd); /* (ng, 1) */
-    for (int i = 0; i < s->ne; ++i) c[i] = gd[i] - s->lbg[i];
-    for (int i = s->ne; i < s->ng; ++i) slack[i - s->ne] = gd[i] - s->lbg[i];
-    mc_dense(s->con.sparsity_out(1), s->anz, a);
+    mc_dense(s->con.sparsity_out(0), s->gnz, g); /* (ng, 1) */
+    for (int i = 0; i < s->ne; ++i) c[i] = g[i] - s->lbg[i];
+    for (int i = s->ne; i < s->ng; ++i) slack[i - s->ne] = g[i] - s->lbg[i];
+    mc_dense_rows(s->con.sparsity_out(1), s->anz, a);
     return 0;
 }
 
@@ -139,39 +212,16 @@ static int mc_dobj(mc_dstate *s, const double *x, double *f, double *gf) {
     return 0;
 }
 
-/* Each row's nonzero columns of A (m, n) column-major: cols[i * n ..], count[i]. */
-static void mc_rows(const double *a, int m, int n, int *cols, int *count) {
-    for (int i = 0; i < m; ++i) count[i] = 0;
-    for (int k = 0; k < n; ++k)
-        for (int i = 0; i < m; ++i)
-            if (a[i + (size_t)k * m] != 0.0) cols[(size_t)i * n + count[i]++] = k;
-}
-
-/* A A' (m, m) column-major of A (m, n) column-major, from its rows' nonzeros */
-static void mc_aat(const double *a, int m, int n, const int *cols, const int *count,
-                   double *out) {
-    for (int i = 0; i < m; ++i)
-        for (int j = 0; j <= i; ++j) {
-            double v = 0.0;
-            const int *ci = cols + (size_t)i * n;
-            for (int t = 0; t < count[i]; ++t) {
-                int k = ci[t];
-                v += a[i + (size_t)k * m] * a[j + (size_t)k * m];
-            }
-            out[i + (size_t)j * m] = v;
-            out[j + (size_t)i * m] = v;
-        }
-}
-
-/* descent._project: x moved onto c = 0 in place; 0 when within tol, 1 when not */
+/* descent._project: x moved onto c = 0 in place; 0 when within tol, 1 when not, 2 when a
+ * function fails */
 static int mc_project(mc_dstate *s, double *x, double *c, double *a, double *slack, double *g,
-                      double *aat, double *y, int *cols, int *count, const double *set) {
+                      double *aat, const double *set) {
     int m = s->ne, n = s->nx, one = 1, info = 0;
     char up = 'U';
     int pmax = (int)set[MC_D_PROJ_MAX];
+    double *y = s->am;
     for (int it = 0; it < pmax; ++it) {
         if (mc_dcon(s, x, c, a, slack, g)) return 2;
-        if (m == 0) return 0;
         double viol = 0.0;
         int finite = 1;
         for (int i = 0; i < m; ++i) {
@@ -181,16 +231,12 @@ static int mc_project(mc_dstate *s, double *x, double *c, double *a, double *sla
         }
         if (finite && viol <= set[MC_D_PROJ_TOL]) return 0;
         if (!finite) return 1;
-        mc_rows(a, m, n, cols, count);
-        mc_aat(a, m, n, cols, count, aat);
+        np_aat(s, a, m, n, aat);
         memcpy(y, c, (size_t)m * sizeof(double));
         s->posv(&up, &m, &one, aat, &m, y, &m, &info);
         if (info != 0) return 1;
-        for (int i = 0; i < m; ++i) /* x -= A' y, row by row */
-            for (int t = 0; t < count[i]; ++t) {
-                int k = cols[(size_t)i * n + t];
-                x[k] -= a[i + (size_t)k * m] * y[i];
-            }
+        np_btv(s, a, m, n, y, s->an); /* x - A' y */
+        for (int k = 0; k < n; ++k) x[k] = x[k] - s->an[k];
     }
     return 1;
 }
@@ -203,7 +249,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
                                double *wr, mc_int *wi, void **wp) {
     mc_dstate s;
     *iterations = 0;
-    if (nx <= 0 || ne < 0 || ne > ng || max_iter < 0) return MC_D_BAD_CALL;
+    if (nx < 2 || ne < 2 || ne > ng || max_iter < 0) return MC_D_BAD_CALL;
     mc_dload(pointers, &s);
     mc_dsizes z = mc_dplan(&s, nx, ng, ne);
     s.nx = nx;
@@ -228,28 +274,28 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
     q += mc_nnz(s.kkt.sparsity_out(0));
     int n = nx, m = ne;
     double *trial = q, *dx = q + n, *gf = q + 2 * n, *gf_t = q + 3 * n, *grad_l = q + 4 * n;
-    double *y = q + 5 * n, *g = q + 6 * n; /* g: ng <= ... see below */
-    q += 7 * n;
+    s.an = q + 5 * n;
+    q += 6 * n;
     double *gbuf = q;
     q += ng;
-    double *c = q, *mu = q + m, *lam_full = q + 2 * m;
-    q += 2 * m + ng;
+    double *c = q, *mu = q + m;
+    s.am = q + 2 * m;
+    q += 3 * m;
+    double *lam_full = q;
+    q += ng;
     double *slack = q;
     q += ng;
     double *a = q, *a_t = q + (size_t)m * n;
     q += 2 * (size_t)m * n;
-    double *aat = q, *aw = q + (size_t)m * m;
-    q += 2 * (size_t)m * m;
+    double *aat = q, *aw = q + (size_t)m * m, *awc = q + 2 * (size_t)m * m;
+    q += 3 * (size_t)m * m;
     double *h = q, *mm = q + (size_t)n * n, *chol = q + 2 * (size_t)n * n;
     q += 3 * (size_t)n * n;
     double *rhs = q;
-    (void)g;
-    (void)a_t;
     char up = 'U';
     int one = 1, info = 0;
-    int *cols = (int *)(wi + z.n_iw), *count = cols + (size_t)m * n;
 
-    int pr = mc_project(&s, x, c, a, slack, gbuf, aat, y, cols, count, set);
+    int pr = mc_project(&s, x, c, a, slack, gbuf, aat, set);
     if (pr == 2) return MC_D_BAD_CALL;
     if (pr) return MC_D_INFEASIBLE_START;
     double f;
@@ -258,29 +304,21 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
     for (int it = 0; it <= max_iter; ++it) {
         *iterations = it;
         *f_out = f;
-        /* least-squares multipliers */
-        mc_rows(a, m, n, cols, count); /* a: the current point's */
-        if (m) {
-            mc_aat(a, m, n, cols, count, aat);
-            for (int i = 0; i < m; ++i) {
-                double v = 0.0;
-                for (int t = 0; t < count[i]; ++t) {
-                    int k = cols[(size_t)i * n + t];
-                    v += a[i + (size_t)k * m] * gf[k];
-                }
-                lam[i] = v;
-            }
-            s.posv(&up, &m, &one, aat, &m, lam, &m, &info);
-            for (int i = 0; i < m; ++i) lam[i] = info == 0 ? -lam[i] : NAN;
+        /* _multipliers: lam = -(A A')^-1 A gf, and the smallest squared row norm of A */
+        np_aat(&s, a, m, n, aat);
+        double row_sq = aat[0]; /* NumPy's min: a NaN wins */
+        for (int i = 1; i < m; ++i) {
+            double v = aat[(size_t)i * m + i];
+            if (isnan(v) || v < row_sq) row_sq = v;
         }
+        np_av(&s, a, m, n, gf, lam);
+        s.posv(&up, &m, &one, aat, &m, lam, &m, &info);
+        for (int i = 0; i < m; ++i) lam[i] = info == 0 ? -lam[i] : NAN;
+        /* grad_l = gf + A' lam */
         double res = 0.0;
         int finite = 1;
-        memcpy(grad_l, gf, (size_t)n * sizeof(double));
-        for (int i = 0; i < m; ++i)
-            for (int t = 0; t < count[i]; ++t) {
-                int k = cols[(size_t)i * n + t];
-                grad_l[k] += a[i + (size_t)k * m] * lam[i];
-            }
+        np_btv(&s, a, m, n, lam, s.an);
+        for (int k = 0; k < n; ++k) grad_l[k] = gf[k] + s.an[k];
         for (int k = 0; k < n; ++k) {
             double v = grad_l[k];
             if (!isfinite(v)) finite = 0;
@@ -289,7 +327,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         if (!finite) return MC_D_NON_FINITE_GRADIENT;
         if (res <= set[MC_D_TOL]) return MC_D_CONVERGED;
         if (it == max_iter) break;
-        /* the Hessian of f + lam'c */
+        /* the Hessian of f + lam'c, symmetrized */
         for (int i = 0; i < ng; ++i) lam_full[i] = i < m ? lam[i] : 0.0;
         static const double unit = 1.0;
         s.arg[0] = x;
@@ -306,30 +344,17 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
                 h[i + (size_t)j * n] = v;
                 h[j + (size_t)i * n] = v;
             }
-        /* the tangent step: M = H + rho A'A, the smallest delta making M + delta I definite */
-        double scale = 1.0, row_sq = m ? INFINITY : 1.0;
-        for (int i = 0; i < n; ++i)
-            if (fabs(h[i + (size_t)i * n]) > scale) scale = fabs(h[i + (size_t)i * n]);
-        for (int i = 0; i < m; ++i) {
-            double v = 0.0;
-            for (int t = 0; t < count[i]; ++t) {
-                int k = cols[(size_t)i * n + t];
-                v += a[i + (size_t)k * m] * a[i + (size_t)k * m];
-            }
-            if (v < row_sq) row_sq = v;
-        }
+        /* _tangent_step: M = H + rho A'A, the smallest delta making M + delta I definite */
         if (!(row_sq > 0.0)) return MC_D_NOT_REGULARIZED;
-        double rho = set[MC_D_PENALTY] * scale / row_sq;
-        memcpy(mm, h, (size_t)n * n * sizeof(double)); /* H + rho A'A, row by row */
-        for (int i = 0; i < m; ++i) {
-            const int *ci = cols + (size_t)i * n;
-            for (int t1 = 0; t1 < count[i]; ++t1)
-                for (int t2 = 0; t2 < count[i]; ++t2) {
-                    int k1 = ci[t1], k2 = ci[t2];
-                    mm[k1 + (size_t)k2 * n] +=
-                        rho * (a[i + (size_t)k1 * m] * a[i + (size_t)k2 * m]);
-                }
+        double scale = fabs(h[0]); /* stability.hessian_scale: max(max |H_ii|, 1) */
+        for (int i = 1; i < n; ++i) {
+            double v = fabs(h[i + (size_t)i * n]);
+            if (isnan(v) || v > scale) scale = v;
         }
+        if (1.0 > scale) scale = 1.0;
+        double rho = set[MC_D_PENALTY] * scale / row_sq;
+        np_ata(&s, a, m, n, chol);
+        for (size_t k = 0; k < (size_t)n * n; ++k) mm[k] = h[k] + rho * chol[k];
         double last = delta, d = 0.0;
         int ok = 0;
         while (d <= 1e8 * scale) {
@@ -345,46 +370,33 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         }
         if (!ok) return MC_D_NOT_REGULARIZED;
         delta = d;
+        /* the right-hand sides [-grad_l, A'] column-major */
         int nr = 1 + m;
-        for (int k = 0; k < n; ++k) {
-            rhs[k] = -grad_l[k];
-            for (int i = 0; i < m; ++i) rhs[k + (size_t)(1 + i) * n] = a[i + (size_t)k * m];
-        }
+        for (int k = 0; k < n; ++k) rhs[k] = -grad_l[k];
+        for (int i = 0; i < m; ++i)
+            memcpy(rhs + (size_t)(1 + i) * n, a + (size_t)i * n, (size_t)n * sizeof(double));
         s.potrs(&up, &n, &nr, chol, &n, rhs, &n, &info);
         if (info != 0) return MC_D_NOT_REGULARIZED;
-        if (m) {
-            /* (A W) mu = A y */
-            for (int i = 0; i < m; ++i) {
-                const int *ci = cols + (size_t)i * n;
-                double v = 0.0;
-                for (int t = 0; t < count[i]; ++t) v += a[i + (size_t)ci[t] * m] * rhs[ci[t]];
-                mu[i] = v;
-                for (int j = 0; j < m; ++j) {
-                    double w = 0.0;
-                    const double *col = rhs + (size_t)(1 + j) * n;
-                    for (int t = 0; t < count[i]; ++t) w += a[i + (size_t)ci[t] * m] * col[ci[t]];
-                    aw[i + (size_t)j * m] = w;
-                }
-            }
-            s.posv(&up, &m, &one, aw, &m, mu, &m, &info);
-            if (info != 0) return MC_D_NOT_REGULARIZED;
-            for (int k = 0; k < n; ++k) {
-                double v = rhs[k];
-                for (int j = 0; j < m; ++j) v -= rhs[k + (size_t)(1 + j) * n] * mu[j];
-                dx[k] = v;
-            }
-        } else {
-            memcpy(dx, rhs, (size_t)n * sizeof(double));
-        }
+        /* (A W) mu = A y, then dx = y - W mu */
+        const double *yv = rhs, *w = rhs + n;
+        np_aw(&s, a, m, n, w, aw);
+        for (int i = 0; i < m; ++i) /* column-major, as SciPy's wrapper copies it */
+            for (int j = 0; j < m; ++j) awc[i + (size_t)j * m] = aw[(size_t)i * m + j];
+        np_av(&s, a, m, n, yv, mu);
+        s.posv(&up, &m, &one, awc, &m, mu, &m, &info);
+        if (info != 0) return MC_D_NOT_REGULARIZED;
+        np_btv(&s, w, m, n, mu, s.an);
+        for (int k = 0; k < n; ++k) dx[k] = yv[k] - s.an[k];
         double longest = 0.0;
         for (int k = 0; k < n; ++k) {
             if (!isfinite(dx[k])) return MC_D_NON_FINITE_STEP;
             if (fabs(dx[k]) > longest) longest = fabs(dx[k]);
         }
-        if (longest > set[MC_D_MAX_STEP])
-            for (int k = 0; k < n; ++k) dx[k] *= set[MC_D_MAX_STEP] / longest;
-        double slope = 0.0;
-        for (int k = 0; k < n; ++k) slope += grad_l[k] * dx[k];
+        if (longest > set[MC_D_MAX_STEP]) {
+            double cut = set[MC_D_MAX_STEP] / longest;
+            for (int k = 0; k < n; ++k) dx[k] *= cut;
+        }
+        double slope = np_dot(&s, n, grad_l, dx);
         if (slope > 0.0) slope = 0.0;
         /* the line search */
         double alpha = 1.0;
@@ -392,7 +404,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         for (int t = 0; t < ls_max; ++t) {
             for (int k = 0; k < n; ++k) trial[k] = x[k] + alpha * dx[k];
             /* the trial's projection: its A replaces a only when accepted, so into a_t */
-            int tp = mc_project(&s, trial, c, a_t, slack, gbuf, aat, y, cols, count, set);
+            int tp = mc_project(&s, trial, c, a_t, slack, gbuf, aat, set);
             if (tp == 2) return MC_D_BAD_CALL;
             if (tp == 0) {
                 double smin = INFINITY;

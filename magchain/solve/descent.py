@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-from .stability import penalty_scales
+from .stability import hessian_scale
 
 __all__ = [
     "DELTA_MIN",
@@ -133,12 +133,18 @@ def _project(
     return None
 
 
-def _multipliers(a: NDArray[np.float64], gf: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Least-squares multipliers λ = −(AAᵀ)⁻¹A∇f (NaN when AAᵀ is singular)."""
+def _multipliers(
+    a: NDArray[np.float64], gf: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float]:
+    """Least-squares multipliers λ = −(AAᵀ)⁻¹A∇f (NaN when AAᵀ is singular), and the smallest
+    squared row norm of ``a`` (1 without rows): the diagonal of the same AAᵀ, a BLAS product
+    that ``descent.c`` repeats bit for bit."""
     if a.shape[0] == 0:
-        return np.zeros(0)
-    _, lam, info = lapack.dposv(a @ a.T, a @ gf, lower=0, overwrite_a=1, overwrite_b=1)
-    return -lam if info == 0 else np.full(a.shape[0], np.nan)
+        return np.zeros(0), 1.0
+    gram = a @ a.T
+    row_sq = float(np.diagonal(gram).min())
+    _, lam, info = lapack.dposv(gram, a @ gf, lower=0, overwrite_a=1, overwrite_b=1)
+    return (-lam if info == 0 else np.full(a.shape[0], np.nan)), row_sq
 
 
 def _cholesky_shift(
@@ -160,10 +166,16 @@ def _cholesky_shift(
 
 
 def _tangent_step(
-    h: NDArray[np.float64], a: NDArray[np.float64], grad_l: NDArray[np.float64], last: float
+    h: NDArray[np.float64],
+    a: NDArray[np.float64],
+    grad_l: NDArray[np.float64],
+    last: float,
+    row_sq: float,
 ) -> tuple[NDArray[np.float64], float] | None:
     """Steps 3–4 (module doc): the regularized Newton step along the tangent space of the rows
     ``a`` (n_eq, nx) and its δ; None when H cannot be regularized or the system is singular.
+    ``row_sq`` is the smallest squared row norm of ``a``, which the penalty ρ is measured in
+    (:func:`~magchain.solve.stability.penalty_scales`).
 
     Adding ρAᵀA to H changes no step along the tangent space (A dx = 0), and makes H + ρAᵀA
     positive definite exactly when the reduced Hessian is, for ρ large enough (the first ρ of
@@ -172,10 +184,9 @@ def _tangent_step(
     dx = y − Wμ with My = −∇L, MW = Aᵀ, (AW)μ = Ay.
     """
     nx, na = h.shape[0], a.shape[0]
-    scales = penalty_scales(h, a)
-    if scales is None:
+    if not row_sq > 0.0:
         return None
-    scale, row_sq = scales
+    scale = hessian_scale(h)
     m = h + (10.0 * scale / row_sq) * (a.T @ a) if na else h
     found = _cholesky_shift(m, scale, last)
     if found is None:
@@ -233,7 +244,7 @@ def descend(
     f = float(f_arr[0])
     delta = 0.0
     for it in range(max_iter + 1):
-        lam = _multipliers(a, gf)
+        lam, row_sq = _multipliers(a, gf)
         grad_l = gf + a.T @ lam
         res = float(np.abs(grad_l).max())
         if not np.isfinite(res):
@@ -243,7 +254,7 @@ def descend(
         if it == max_iter:
             break
         h = hessian(x, lam)
-        step = _tangent_step(0.5 * (h + h.T), a, grad_l, delta)
+        step = _tangent_step(0.5 * (h + h.T), a, grad_l, delta, row_sq)
         if step is None:
             return Descent(x, lam, f, it, "Hessian cannot be regularized")
         dx, delta = step

@@ -1,24 +1,33 @@
-"""The projected Newton descent of a cold solve as one compiled call (``descent.c``), an option.
+"""The projected Newton descent of a cold solve as one compiled call (``descent.c``).
 
 :func:`magchain.solve.descent.descend` spends most of a cold solve of the validation chain in
 Python around about sixty compiled calls (the projections' constraint evaluations, the line
-search's energies, the Hessians). ``descent.c`` takes the same steps in C, calling the model's
-compiled functions through their library and LAPACK through SciPy's pointers. Its matrix
-products are plain loops, where the Python descent's are NumPy's BLAS, so its iterates differ
-at the rounding level (``tests/test_descent.py`` compares the two): it runs only where
-``SolverOptions.compiled_descent`` asks for it, and the default results stay the Python ones
-bit for bit.
+search's energies, the Hessians). ``descent.c`` takes the same steps in C: it calls the model's
+compiled functions through their library, LAPACK through SciPy's pointers, and every matrix
+product through NumPy's own BLAS (:func:`numpy_blas_pointers`) with the arguments
+``numpy.matmul`` passes for the Python descent's arrays. Its iterates are then the Python
+descent's bit for bit.
+
+That rests on NumPy's build (a BLAS with ``cblas_*`` symbols and 64-bit integers, as its
+wheels have) and on ``matmul`` choosing the same BLAS call for these shapes. Neither is
+promised, so it is checked: a kernel's first descent also runs in Python
+(:meth:`DescentKernel.agrees`), and where the two differ, or NumPy's BLAS is not found, the
+Python descent runs. ``SolverOptions(compiled_descent=False)`` always runs it.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
+import glob
+import os
 import threading
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import same_bits
 from ..models.base import SymbolicModel
 from .chord import ChordUnavailable, function_pointers, lapack_pointer, work_sizes
 from .descent import (
@@ -31,7 +40,7 @@ from .descent import (
 )
 from .stability import CERTIFY_PENALTIES
 
-__all__ = ["DESCENT_SOURCE", "DescentKernel", "descent_kernel"]
+__all__ = ["DESCENT_SOURCE", "DescentKernel", "descent_kernel", "numpy_blas_pointers"]
 
 DESCENT_SOURCE = Path(__file__).with_name("descent.c")
 """The C source of the compiled descent."""
@@ -48,6 +57,56 @@ _REASONS = {
 }
 """The reasons of :func:`~magchain.solve.descent.descend`, by the C function's status."""
 
+BLAS_ROUTINES = ("ddot", "dgemv", "dgemm", "dsyrk")
+"""The CBLAS routines ``descent.c`` calls, in its order."""
+_BLAS_NAMES = ("scipy_cblas_{}64_", "cblas_{}64_")
+"""The names NumPy's BLAS with 64-bit integers exports them under (the scipy-openblas64 of
+NumPy's wheels, an ILP64 OpenBLAS)."""
+
+
+def _numpy_blas_candidates() -> list[str]:
+    """The shared libraries that may be NumPy's BLAS: the ones its wheels bundle, and the ones
+    this process has mapped (Linux) whose name says BLAS."""
+    root = Path(np.__file__).resolve().parent
+    found = []
+    for pattern in ("numpy.libs/*blas*", "numpy/.dylibs/*blas*", "numpy/.libs/*blas*"):
+        found += sorted(glob.glob(str(root.parent / pattern)))
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                path = line.split()[-1]
+                if "blas" in os.path.basename(path) and path not in found:
+                    found.append(path)
+    except OSError:
+        pass
+    return found
+
+
+@functools.cache
+def numpy_blas_pointers() -> tuple[int, ...]:
+    """The addresses of NumPy's own ``cblas_ddot``, ``cblas_dgemv``, ``cblas_dgemm`` and
+    ``cblas_dsyrk`` (64-bit integers), what ``numpy.matmul`` calls.
+
+    Raises
+    ------
+    ChordUnavailable
+        No library with all four is found.
+    """
+    for path in _numpy_blas_candidates():
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _BLAS_NAMES:
+            try:
+                return tuple(
+                    int(ctypes.cast(getattr(lib, name.format(r)), ctypes.c_void_p).value or 0)
+                    for r in BLAS_ROUTINES
+                )
+            except AttributeError:
+                continue
+    raise ChordUnavailable("NumPy's BLAS (cblas_* with 64-bit integers) is not found")
+
 
 class DescentKernel:
     """The compiled descent on one model's compiled ``constraints``, ``objective`` and ``kkt``.
@@ -63,11 +122,20 @@ class DescentKernel:
     lbg : ndarray, shape (ng,)
         The constraints' lower bounds.
 
+    Attributes
+    ----------
+    verified : bool or None
+        Whether its descent agreed with the Python one bit for bit (:meth:`agrees`); None
+        before the first comparison.
+
     Raises
     ------
     ChordUnavailable
-        A library does not load or lacks a symbol, or LAPACK's routines are not found.
+        A library does not load or lacks a symbol, or LAPACK's or NumPy's BLAS routines are
+        not found.
     """
+
+    verified: bool | None = None
 
     def __init__(
         self,
@@ -83,6 +151,7 @@ class DescentKernel:
             lib = ctypes.CDLL(str(model_library))
             addresses = function_pointers(lib, "constraints", "objective", "kkt")
             addresses += [lapack_pointer(n) for n in ("dposv", "dpotrf", "dpotrs")]
+            addresses += numpy_blas_pointers()
             self._descend = step.magchain_descend
             work = step.magchain_descent_work
         except (OSError, AttributeError, KeyError) as exc:
@@ -160,17 +229,33 @@ class DescentKernel:
             return Descent(np.array(x0, dtype=float), np.zeros(0), float("nan"), 0, _REASONS[1])
         return Descent(x, lam, float(f[0]), int(it[0]), _REASONS[status])
 
+    def agrees(self, compiled: Descent, python: Descent) -> bool:
+        """Whether the descent this kernel took (``compiled``) is the Python one from the same
+        start (``python``) bit for bit, and so :attr:`verified`. What it returns it keeps: a
+        kernel that disagrees once is not used again."""
+        same = (
+            compiled.reason == python.reason
+            and compiled.iterations == python.iterations
+            and same_bits(compiled.x, python.x)
+            and (not python.converged or same_bits(compiled.lam, python.lam))
+            and same_bits(np.array(compiled.f), np.array(python.f))
+        )
+        self.verified = same and self.verified is not False
+        return self.verified
+
 
 def descent_kernel(model: SymbolicModel, library: Path | None) -> DescentKernel | None:
     """The compiled descent of ``model`` on the compiled functions of ``library`` (None: they
-    are not compiled), or None where ``descent.c`` does not compile or a library does not
-    load."""
+    are not compiled), or None where ``descent.c`` does not compile, a library does not load or
+    NumPy's BLAS is not found, or the model has fewer than two equalities (``numpy.matmul``
+    multiplies by a single row in loops of its own, which ``descent.c`` does not repeat)."""
     from ..compiling import CodegenUnavailable, compile_source
 
-    if library is None:
+    if library is None or model.n_eq < 2:  # matmul's own loops where a dimension is 1
         return None
     try:
-        step = compile_source("magchain_descent", DESCENT_SOURCE)
+        # no contraction into fused multiply-adds, which NumPy's elementwise arithmetic has not
+        step = compile_source("magchain_descent", DESCENT_SOURCE, "-O2 -ffp-contract=off")
         ng = int(model.lbg.shape[0])
         return DescentKernel(step, library, model.nx, ng, model.n_eq, model.lbg)
     except (OSError, CodegenUnavailable, ChordUnavailable):

@@ -124,9 +124,9 @@ class SolverOptions:
     compiled_descent : bool
         Newton method, solves without multipliers, where its functions are compiled: take the
         projected Newton descent as one C call (:mod:`magchain.solve.descent_kernel`), a few
-        times faster. Its matrix products are not NumPy's BLAS, so the cold shapes differ
-        from the default ones at the rounding level (default False: the Python descent, the
-        same results bit for bit on every machine with the same BLAS).
+        times faster, with the Python descent's iterates bit for bit (it calls NumPy's BLAS as
+        NumPy does, and its first descent is checked against the Python one). Default True;
+        False: always the Python descent.
     """
 
     tol: float = 1e-10
@@ -146,7 +146,7 @@ class SolverOptions:
     descent_max_iter: int = 60
     descent_max_step: float = 4.0
     newton_subdivide: bool = False
-    compiled_descent: bool = False
+    compiled_descent: bool = True
 
     def ipopt(self, warm: bool) -> dict[str, Any]:
         """The nlpsol options dictionary."""

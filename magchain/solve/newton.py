@@ -77,8 +77,9 @@ class NewtonSolver(ForwardSolver):
     method = "newton"
     descent_kernel: Any = None
     """The projected Newton descent compiled (:class:`~magchain.solve.descent_kernel.
-    DescentKernel`), built where ``SolverOptions.compiled_descent`` asks for it and the model's
-    functions are compiled; None: the descent in Python."""
+    DescentKernel`), built where the model's functions are compiled, the descent pays
+    (:func:`~magchain.solve.descent.descent_pays`) and ``SolverOptions.compiled_descent``
+    does not turn it off; None: the descent in Python."""
 
     def _own_solve(
         self,
@@ -192,9 +193,14 @@ class NewtonSolver(ForwardSolver):
             "slack_tol": o.feasibility_tol,
         }
         kernel = self.descent_kernel if o.compiled_descent else None
-        d = None if kernel is None else kernel(np.asarray(x0, dtype=float), p, **settings)
-        if d is None:
-            d = descend(x0, constraints, objective, hessian, **settings)
+        d = None
+        if kernel is not None and kernel.verified is not False:
+            d = kernel(np.asarray(x0, dtype=float), p, **settings)
+        if d is None or not kernel.verified:  # the Python descent, and the kernel's check
+            python = descend(x0, constraints, objective, hessian, **settings)
+            if d is not None:
+                kernel.agrees(d, python)
+            d = python
         if not d.converged:
             return None, f"descent: {d.reason}"
         lam = np.zeros(lbg.shape[0])
