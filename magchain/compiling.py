@@ -109,7 +109,7 @@ def recipe(parts: list[Part]) -> str:
     for part in sorted(parts, key=lambda q: -q.size):
         k = loads.index(min(loads))
         queues[k].append(part)
-        loads[k] += part.size
+        loads[k] += max(part.size, 1)
     lines = ["cc=$1", "ok=1"]
     for k, queue in enumerate(queues):
         steps = " && ".join(f'"$cc" {q.opt} -fPIC -c {q.stem}.c -o {q.stem}.o' for q in queue)

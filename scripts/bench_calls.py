@@ -14,7 +14,9 @@ alternating in one process:
 - the planners' 5-variable QP through :class:`~magchain.solve.fastcall.NamedCall` against
   CasADi's keyword call (the same solution);
 - the linear algebra of one Newton step and its stability test (the KKT factorization, the
-  null space of the active rows, the reduced Hessian's lowest eigenpair), one way only;
+  null space of the active rows, the reduced Hessian's lowest eigenpair), one way only, and the
+  whole second-order test compiled (:mod:`magchain.solve.second_order`) against Python (the same
+  eigenvalue, checked);
 - the tangent prediction and the chord iteration of a Newton step compiled
   (:mod:`magchain.solve.chord`) against the same operations in Python (their results checked
   identical), and a whole Newton solve and a whole continuation leg with their second-order
@@ -113,14 +115,40 @@ def main() -> None:
         f"lowest eigenpair of the reduced Hessian ({hz.shape[0]}×{hz.shape[0]})": (
             lambda: _lowest_eigenpair(hz.copy(order="F"))
         ),
-        "whole second-order test (null space, reduced Hessian, eigenpair)": (
-            lambda: solver.verdict(hess, jac, idx, sym, act, False)
-        ),
     }
     with single_threaded_blas():  # as in a solve
         t = per_call(pieces, max(args.calls // 4, 50), args.rounds)
     for name, us in t.items():
         rows.append((name, "LAPACK through SciPy", us, "", float("nan")))
+    # the whole test: compiled (second_order.c) against Python, the same eigenvalue (checked)
+    test_kernel = solver.test_kernel
+    if test_kernel is not None:
+
+        def test_with(k):
+            def go():
+                solver.test_kernel = k
+                return solver.verdict(hess, jac, idx, sym, act, False)
+
+            return go
+
+        same = test_with(test_kernel)().min_eigenvalue == test_with(None)().min_eigenvalue
+        assert same and test_kernel.verified, "the compiled second-order test differs"
+        with single_threaded_blas():
+            t = per_call(
+                {"c": test_with(test_kernel), "p": test_with(None)},
+                max(args.calls // 4, 50),
+                args.rounds,
+            )
+        solver.test_kernel = test_kernel
+        rows.append(
+            (
+                "whole second-order test (null space, reduced Hessian, eigenpair)",
+                "compiled (second_order.c)",
+                t["c"],
+                "Python",
+                t["p"],
+            )
+        )
     # the tangent prediction and the chord iteration: compiled (chord.c) against the Python
     # loop, the same operations (identical results, checked)
     kernel = solver.chord_kernel

@@ -13,6 +13,7 @@ from magchain.models.factory import build_model
 from magchain.solve import codegen
 from magchain.solve.continuation import continue_to
 from magchain.solve.kkt import DenseLU
+from magchain.solve.methods import make_method
 from magchain.solve.newton import CHORD_RATIO
 from magchain.solve.stability import active_set
 
@@ -142,15 +143,24 @@ def test_calls_out_of_range_are_refused_and_left_to_python(compiled_solver, kkt_
     assert k.predict(hess, jac, too_many, eq.x, eq.lam_g, p, p) is None
 
 
-def test_without_the_step_library_the_python_loop_runs(gimbal_path, monkeypatch, tmp_path):
+def test_without_the_step_library_the_python_loop_runs(gimbal_path, monkeypatch, tmp_path, request):
     monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("MAGCHAIN_COMPILE", "on")
 
-    def fail(*args, **kwargs):
-        raise codegen.CodegenUnavailable("compiler failed: on purpose")
+    def fail(parts, name, salt=""):
+        if name == "magchain_solver":
+            raise codegen.CodegenUnavailable("compiler failed: on purpose")
+        return real(parts, name, salt)
 
-    monkeypatch.setattr(codegen, "compile_source", fail)
+    real = codegen.compile_parts
+    monkeypatch.setattr(codegen, "compile_parts", fail)
+    codegen.second_order_kernel.cache_clear()  # the process's kernel, rebuilt after the test
+    request.addfinalizer(codegen.second_order_kernel.cache_clear)
     model = build_model(gimbal_path.robot)
     funcs, why, _ = codegen.newton_functions(model)
     assert not why
-    assert codegen.chord_kernel(model, funcs) is None
+    step = codegen.solver_library()
+    assert step is None and codegen.chord_kernel(model, funcs, step) is None
+    solver = make_method("newton", model)
+    assert solver.codegen == "compiled"
+    assert solver.chord_kernel is solver.descent_kernel is solver.test_kernel is None

@@ -270,6 +270,6 @@ def test_a_shipped_source_is_keyed_and_compiled_with_its_local_headers(tmp_path)
     assert "#include <math.h>" in text  # system headers stay includes
     (tmp_path / "k.h").write_text("static int k(void) { return 2; }\n")
     assert source_text(tmp_path / "k.c") != text
-    for shipped in (codegen.CHORD_SOURCE, codegen.CHORD_SOURCE.with_name("descent.c")):
+    for shipped in codegen.SOLVER_SOURCES:
         got = source_text(shipped)
         assert "mc_function_load" in got and '#include "' not in got

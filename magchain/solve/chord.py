@@ -27,6 +27,9 @@ bit for bit (``tests/test_compiled_leg.py``).
 from __future__ import annotations
 
 import ctypes
+import functools
+import glob
+import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +49,7 @@ __all__ = [
     "NewtonOutcome",
     "function_pointers",
     "lapack_pointer",
+    "numpy_blas_pointers",
     "work_sizes",
 ]
 
@@ -145,6 +149,57 @@ def lapack_pointer(name: str) -> int:
     if not address:
         raise ChordUnavailable(f"no address for LAPACK's {name}")
     return int(address)
+
+
+BLAS_ROUTINES = ("ddot", "dgemv", "dgemm", "dsyrk")
+"""The CBLAS routines ``descent.c`` calls, in its order."""
+_BLAS_NAMES = ("scipy_cblas_{}64_", "cblas_{}64_")
+"""The names NumPy's BLAS with 64-bit integers exports them under (the scipy-openblas64 of
+NumPy's wheels, an ILP64 OpenBLAS)."""
+
+
+def _numpy_blas_candidates() -> list[str]:
+    """The shared libraries that may be NumPy's BLAS: the ones its wheels bundle, and the ones
+    this process has mapped (Linux) whose name says BLAS."""
+    root = Path(np.__file__).resolve().parent
+    found = []
+    for pattern in ("numpy.libs/*blas*", "numpy/.dylibs/*blas*", "numpy/.libs/*blas*"):
+        found += sorted(glob.glob(str(root.parent / pattern)))
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                path = line.split()[-1]
+                if "blas" in os.path.basename(path) and path not in found:
+                    found.append(path)
+    except OSError:
+        pass
+    return found
+
+
+@functools.cache
+def numpy_blas_pointers() -> tuple[int, ...]:
+    """The addresses of NumPy's own ``cblas_ddot``, ``cblas_dgemv``, ``cblas_dgemm`` and
+    ``cblas_dsyrk`` (64-bit integers), what ``numpy.matmul`` calls.
+
+    Raises
+    ------
+    ChordUnavailable
+        No library with all four is found.
+    """
+    for path in _numpy_blas_candidates():
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _BLAS_NAMES:
+            try:
+                return tuple(
+                    int(ctypes.cast(getattr(lib, name.format(r)), ctypes.c_void_p).value or 0)
+                    for r in BLAS_ROUTINES
+                )
+            except AttributeError:
+                continue
+    raise ChordUnavailable("NumPy's BLAS (cblas_* with 64-bit integers) is not found")
 
 
 def function_pointers(library: ctypes.CDLL, *names: str) -> list[int]:

@@ -40,6 +40,7 @@ generated source.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shlex
@@ -62,6 +63,7 @@ from ..compiling import (
     compile_policy,
     compile_source,
     compiler,
+    source_text,
     writable_cache,
 )
 from ..compiling import Part as _Part
@@ -69,10 +71,12 @@ from ..compiling import build as _build
 from ..compiling import write_job as _write_job
 from .chord import CHORD_SOURCE, ChordKernel, ChordUnavailable
 from .descent import descent_pays
+from .descent_kernel import DESCENT_SOURCE, descent_kernel
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
 from .kkt import always_dense
 from .newton import NewtonSolver
+from .second_order import SECOND_ORDER_SOURCE, SecondOrderKernel
 from .toolchain import graph_size
 
 __all__ = [
@@ -514,11 +518,11 @@ class AutoNewton(NewtonSolver):
         for n in NEWTON_FUNCTIONS:
             setattr(self, f"_{n}", funcs[n])
             setattr(self, f"_{n}_call", DenseCall(funcs[n]))
-        self.chord_kernel = chord_kernel(self.model, funcs)
+        step = solver_library()
+        self.chord_kernel = chord_kernel(self.model, funcs, step)
         if self.options.compiled_descent and descent_pays(self.model.nx, self.model.n_eq):
-            from .descent_kernel import descent_kernel
-
-            self.descent_kernel = descent_kernel(self.model, _library_of(funcs["kkt"]))
+            self.descent_kernel = descent_kernel(self.model, _library_of(funcs["kkt"]), step)
+        self.test_kernel = second_order_kernel()
         return "compiled"
 
 
@@ -530,21 +534,58 @@ def _library_of(function: ca.Function) -> Path | None:
     return None
 
 
-def chord_kernel(model: Any, funcs: dict[str, ca.Function]) -> ChordKernel | None:
+SOLVER_FLAGS = "-O2 -ffp-contract=off"
+"""How magchain's own C kernels are compiled: optimized, and with no contraction of a product
+and a sum into a fused multiply-add, which NumPy's elementwise arithmetic does not make (the
+kernels' results are the Python code's bit for bit)."""
+SOLVER_SOURCES = (CHORD_SOURCE, DESCENT_SOURCE, SECOND_ORDER_SOURCE)
+"""The C kernels of the compiled default method: the chord iteration and continuation leg, the
+cold descent, the second-order test."""
+
+
+def solver_library() -> Path | None:
+    """:data:`SOLVER_SOURCES` compiled in parallel into one library (once per machine, in the
+    cache), or None where they do not compile."""
+    texts = [source_text(src) for src in SOLVER_SOURCES]
+    parts = [
+        _Part(f"magchain_solver_{k}", text, SOLVER_FLAGS, len(text)) for k, text in enumerate(texts)
+    ]
+    try:
+        return compile_parts(parts, "magchain_solver")[0]
+    except (OSError, CodegenUnavailable):
+        return None
+
+
+def chord_kernel(
+    model: Any, funcs: dict[str, ca.Function], step: Path | None
+) -> ChordKernel | None:
     """The compiled chord iteration (:mod:`magchain.solve.chord`) on the compiled ``kkt`` and
-    ``residual`` of ``funcs`` (those :func:`newton_functions` returned), or None where it does
-    not apply (KKT matrices that may be factorized in band form,
-    :func:`~magchain.solve.kkt.always_dense`) or cannot be set up (``chord.c`` does not
-    compile, a library does not load): then the Python loop iterates, the same iteration."""
-    if not always_dense(model.nx, int(model.lbg.shape[0])):
+    ``residual`` of ``funcs`` (those :func:`newton_functions` returned) and ``chord.c`` in
+    ``step`` (:func:`solver_library`), or None where it does not apply (KKT matrices that may
+    be factorized in band form, :func:`~magchain.solve.kkt.always_dense`) or cannot be set up
+    (the kernels did not compile, a library does not load): then the Python loop iterates, the
+    same iteration."""
+    if step is None or not always_dense(model.nx, int(model.lbg.shape[0])):
         return None
     library = _library_of(funcs["kkt"])
     if library is None or _library_of(funcs["residual"]) != library:
         return None
     try:
-        step = compile_source("magchain_chord", CHORD_SOURCE)
         return ChordKernel(step, library, model.nx, int(model.lbg.shape[0]), model.lbg)
-    except (OSError, CodegenUnavailable, ChordUnavailable):
+    except (OSError, ChordUnavailable):
+        return None
+
+
+@functools.cache
+def second_order_kernel() -> SecondOrderKernel | None:
+    """The compiled second-order test (:mod:`magchain.solve.second_order`), one per process
+    (it depends on no model), or None where the kernels do not compile or load."""
+    step = solver_library()
+    if step is None:
+        return None
+    try:
+        return SecondOrderKernel(step)
+    except (OSError, ChordUnavailable):
         return None
 
 

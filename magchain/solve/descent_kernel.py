@@ -4,9 +4,9 @@
 Python around about sixty compiled calls (the projections' constraint evaluations, the line
 search's energies, the Hessians). ``descent.c`` takes the same steps in C: it calls the model's
 compiled functions through their library, LAPACK through SciPy's pointers, and every matrix
-product through NumPy's own BLAS (:func:`numpy_blas_pointers`) with the arguments
-``numpy.matmul`` passes for the Python descent's arrays. Its iterates are then the Python
-descent's bit for bit.
+product through NumPy's own BLAS (:func:`~magchain.solve.chord.numpy_blas_pointers`) with the
+arguments ``numpy.matmul`` passes for the Python descent's arrays. Its iterates are then the
+Python descent's bit for bit.
 
 That rests on NumPy's build (a BLAS with ``cblas_*`` symbols and 64-bit integers, as its
 wheels have) and on ``matmul`` choosing the same BLAS call for these shapes. Neither is
@@ -18,9 +18,6 @@ Python descent runs. ``SolverOptions(compiled_descent=False)`` always runs it.
 from __future__ import annotations
 
 import ctypes
-import functools
-import glob
-import os
 import threading
 from pathlib import Path
 
@@ -29,7 +26,13 @@ from numpy.typing import NDArray
 
 from ..cache import same_bits
 from ..models.base import SymbolicModel
-from .chord import ChordUnavailable, function_pointers, lapack_pointer, work_sizes
+from .chord import (
+    ChordUnavailable,
+    function_pointers,
+    lapack_pointer,
+    numpy_blas_pointers,
+    work_sizes,
+)
 from .descent import (
     ARMIJO,
     DELTA_MIN,
@@ -40,7 +43,7 @@ from .descent import (
 )
 from .stability import CERTIFY_PENALTIES
 
-__all__ = ["DESCENT_SOURCE", "DescentKernel", "descent_kernel", "numpy_blas_pointers"]
+__all__ = ["DESCENT_SOURCE", "DescentKernel", "descent_kernel"]
 
 DESCENT_SOURCE = Path(__file__).with_name("descent.c")
 """The C source of the compiled descent."""
@@ -56,56 +59,6 @@ _REASONS = {
     7: "no convergence",
 }
 """The reasons of :func:`~magchain.solve.descent.descend`, by the C function's status."""
-
-BLAS_ROUTINES = ("ddot", "dgemv", "dgemm", "dsyrk")
-"""The CBLAS routines ``descent.c`` calls, in its order."""
-_BLAS_NAMES = ("scipy_cblas_{}64_", "cblas_{}64_")
-"""The names NumPy's BLAS with 64-bit integers exports them under (the scipy-openblas64 of
-NumPy's wheels, an ILP64 OpenBLAS)."""
-
-
-def _numpy_blas_candidates() -> list[str]:
-    """The shared libraries that may be NumPy's BLAS: the ones its wheels bundle, and the ones
-    this process has mapped (Linux) whose name says BLAS."""
-    root = Path(np.__file__).resolve().parent
-    found = []
-    for pattern in ("numpy.libs/*blas*", "numpy/.dylibs/*blas*", "numpy/.libs/*blas*"):
-        found += sorted(glob.glob(str(root.parent / pattern)))
-    try:
-        with open("/proc/self/maps") as maps:
-            for line in maps:
-                path = line.split()[-1]
-                if "blas" in os.path.basename(path) and path not in found:
-                    found.append(path)
-    except OSError:
-        pass
-    return found
-
-
-@functools.cache
-def numpy_blas_pointers() -> tuple[int, ...]:
-    """The addresses of NumPy's own ``cblas_ddot``, ``cblas_dgemv``, ``cblas_dgemm`` and
-    ``cblas_dsyrk`` (64-bit integers), what ``numpy.matmul`` calls.
-
-    Raises
-    ------
-    ChordUnavailable
-        No library with all four is found.
-    """
-    for path in _numpy_blas_candidates():
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in _BLAS_NAMES:
-            try:
-                return tuple(
-                    int(ctypes.cast(getattr(lib, name.format(r)), ctypes.c_void_p).value or 0)
-                    for r in BLAS_ROUTINES
-                )
-            except AttributeError:
-                continue
-    raise ChordUnavailable("NumPy's BLAS (cblas_* with 64-bit integers) is not found")
 
 
 class DescentKernel:
@@ -244,19 +197,19 @@ class DescentKernel:
         return self.verified
 
 
-def descent_kernel(model: SymbolicModel, library: Path | None) -> DescentKernel | None:
+def descent_kernel(
+    model: SymbolicModel, library: Path | None, step: Path | None
+) -> DescentKernel | None:
     """The compiled descent of ``model`` on the compiled functions of ``library`` (None: they
-    are not compiled), or None where ``descent.c`` does not compile, a library does not load or
-    NumPy's BLAS is not found, or the model has fewer than two equalities (``numpy.matmul``
-    multiplies by a single row in loops of its own, which ``descent.c`` does not repeat)."""
-    from ..compiling import CodegenUnavailable, compile_source
-
-    if library is None or model.n_eq < 2:  # matmul's own loops where a dimension is 1
+    are not compiled) and ``descent.c`` compiled into ``step``
+    (:func:`~magchain.solve.codegen.solver_library`; None: it did not compile), or None where a
+    library does not load, NumPy's BLAS is not found, or the model has fewer than two
+    equalities (``numpy.matmul`` multiplies by a single row in loops of its own, which
+    ``descent.c`` does not repeat)."""
+    if library is None or step is None or model.n_eq < 2:
         return None
     try:
-        # no contraction into fused multiply-adds, which NumPy's elementwise arithmetic has not
-        step = compile_source("magchain_descent", DESCENT_SOURCE, "-O2 -ffp-contract=off")
         ng = int(model.lbg.shape[0])
         return DescentKernel(step, library, model.nx, ng, model.n_eq, model.lbg)
-    except (OSError, CodegenUnavailable, ChordUnavailable):
+    except (OSError, ChordUnavailable):
         return None

@@ -420,6 +420,9 @@ class ForwardSolver:
     chord_kernel: Any = None
     """The tangent prediction's factorization and solve and Newton's chord iteration compiled
     (:class:`~magchain.solve.chord.ChordKernel`), or None: in Python, the same operations."""
+    test_kernel: Any = None
+    """The full second-order test compiled (:class:`~magchain.solve.second_order.
+    SecondOrderKernel`), or None: in Python, the same eigenvalue and direction."""
 
     def __init__(self, model: SymbolicModel, options: SolverOptions | None = None) -> None:
         self.model = model
@@ -647,6 +650,7 @@ class ForwardSolver:
             active,
             certify,
             band=lambda: self._kkt_pattern.certify(hess, jac, idx),
+            kernel=self.test_kernel,
         )
         self._kept_verdict = (hess, idx, symmetry, active, verdict)
         return verdict

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -240,6 +241,23 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     return False
 
 
+def _full_test(
+    hess: NDArray[np.float64], a: NDArray[np.float64]
+) -> tuple[float, NDArray[np.float64]]:
+    """The smallest eigenvalue of the reduced Hessian of ``hess`` on the null space of the rows
+    ``a``, and the direction of its eigenvector (unit norm; ∞ and zeros without a null
+    space)."""
+    nx = hess.shape[0]
+    z = null_space(a, nx)
+    if z.shape[1] == 0:
+        return np.inf, np.zeros(nx)
+    hz = z.T @ (0.5 * (hess + hess.T)) @ z
+    w, v = _lowest_eigenpair(np.asfortranarray(hz))
+    direction = z @ v
+    direction /= np.linalg.norm(direction)
+    return w, direction
+
+
 def _lowest_eigenpair(h: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
     w, v, _, _, info = lapack.dsyevr(h, compute_v=1, range="I", il=1, iu=1, overwrite_a=1)
     if info != 0:
@@ -255,6 +273,7 @@ def reduced_hessian(
     active: NDArray[np.bool_] | None = None,
     certify: bool = False,
     band: Callable[[], bool | None] | None = None,
+    kernel: Any = None,
 ) -> StabilityVerdict:
     """Second-order test given the active constraint rows directly.
 
@@ -278,6 +297,10 @@ def reduced_hessian(
         :func:`certify_stable`, None where the band is not narrow. Tried instead of the dense
         one when there is no symmetry row; when it fails, the dense one would too, and the full
         test runs.
+    kernel : SecondOrderKernel or None
+        The full test compiled (:class:`~magchain.solve.second_order.SecondOrderKernel`), the
+        same eigenvalue and direction bit for bit; its first test is checked against the
+        Python one, and where it refuses or has disagreed the Python test runs.
     """
     nx = hess.shape[0]
     norm = 0.0 if symmetry is None else float(np.linalg.norm(symmetry))
@@ -291,13 +314,15 @@ def reduced_hessian(
             proved = certify_stable(hess, a)
         if proved:
             return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
-    z = null_space(a, nx)
-    if z.shape[1] == 0:
-        return StabilityVerdict(True, np.inf, np.zeros(nx), act)
-    hz = z.T @ (0.5 * (hess + hess.T)) @ z
-    w, v = _lowest_eigenpair(np.asfortranarray(hz))
-    direction = z @ v
-    direction /= np.linalg.norm(direction)
+    found = None
+    if kernel is not None and kernel.verified is not False:
+        found = kernel(hess, a, _RANK_TOL)
+    if found is None or not kernel.verified:  # the Python test, and the kernel's check
+        python = _full_test(hess, a)
+        if found is not None:
+            kernel.agrees(found, python)
+        found = python
+    w, direction = found
     return StabilityVerdict(bool(w > STABLE_EIGENVALUE), w, direction, act)
 
 
