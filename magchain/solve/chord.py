@@ -31,6 +31,7 @@ import functools
 import glob
 import os
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -158,22 +159,23 @@ _BLAS_NAMES = ("scipy_cblas_{}64_", "cblas_{}64_")
 NumPy's wheels, an ILP64 OpenBLAS)."""
 
 
-def _numpy_blas_candidates() -> list[str]:
-    """The shared libraries that may be NumPy's BLAS: the ones its wheels bundle, and the ones
-    this process has mapped (Linux) whose name says BLAS."""
+def _numpy_blas_candidates() -> Iterator[str]:
+    """The shared libraries that may be NumPy's BLAS, most likely first: the ones its wheels
+    bundle, then the ones this process has mapped (Linux) whose name says BLAS."""
     root = Path(np.__file__).resolve().parent
-    found = []
+    seen = set()
     for pattern in ("numpy.libs/*blas*", "numpy/.dylibs/*blas*", "numpy/.libs/*blas*"):
-        found += sorted(glob.glob(str(root.parent / pattern)))
+        for path in sorted(glob.glob(str(root.parent / pattern))):
+            seen.add(path)
+            yield path
     try:
         with open("/proc/self/maps") as maps:
-            for line in maps:
-                path = line.split()[-1]
-                if "blas" in os.path.basename(path) and path not in found:
-                    found.append(path)
+            mapped = [line.split()[-1] for line in maps]
     except OSError:
-        pass
-    return found
+        return
+    for path in dict.fromkeys(mapped):
+        if "blas" in os.path.basename(path) and path not in seen:
+            yield path
 
 
 @functools.cache
