@@ -31,19 +31,22 @@ import functools
 import glob
 import os
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .kkt import DenseLU
 
+T = TypeVar("T")
+
 __all__ = [
     "CHORD_SOURCE",
     "LEG_SETTINGS",
+    "CheckedKernel",
     "ChordKernel",
     "ChordUnavailable",
     "LegOutcome",
@@ -202,6 +205,38 @@ def numpy_blas_pointers() -> tuple[int, ...]:
             except AttributeError:
                 continue
     raise ChordUnavailable("NumPy's BLAS (cblas_* with 64-bit integers) is not found")
+
+
+class CheckedKernel:
+    """A compiled kernel whose results must be the Python code's bit for bit, where that rests
+    on how NumPy and SciPy were built (the compiled descent and second-order test call their
+    BLAS and LAPACK as the Python code does): its first result is compared with the Python
+    code's (:meth:`same`), and a kernel that differs once is never used again.
+
+    Attributes
+    ----------
+    verified : bool or None
+        Whether its result agreed with the Python one; None before the first comparison.
+    """
+
+    verified: bool | None = None
+
+    @staticmethod
+    def same(compiled: Any, python: Any) -> bool:
+        """Whether two results are the same bit for bit (each kernel says what that means)."""
+        raise NotImplementedError
+
+    def checked(self, compiled: Callable[[], T | None], python: Callable[[], T]) -> T:
+        """The kernel's result (``compiled()``, None where it refuses the call) once it has
+        agreed with the Python code's; until then, and where it refuses or has differed,
+        ``python()``, compared with the kernel's where there is one."""
+        found = compiled() if self.verified is not False else None
+        if found is not None and self.verified:
+            return found
+        reference = python()
+        if found is not None:
+            self.verified = self.same(found, reference) and self.verified is not False
+        return reference
 
 
 def function_pointers(library: ctypes.CDLL, *names: str) -> list[int]:

@@ -11,8 +11,8 @@ Python descent's bit for bit.
 That rests on NumPy's build (a BLAS with ``cblas_*`` symbols and 64-bit integers, as its
 wheels have) and on ``matmul`` choosing the same BLAS call for these shapes. Neither is
 promised, so it is checked: a kernel's first descent also runs in Python
-(:meth:`DescentKernel.agrees`), and where the two differ, or NumPy's BLAS is not found, the
-Python descent runs. ``SolverOptions(compiled_descent=False)`` always runs it.
+(:class:`~magchain.solve.chord.CheckedKernel`), and where the two differ, or NumPy's BLAS is
+not found, the Python descent runs. ``SolverOptions(compiled_descent=False)`` always runs it.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from ..cache import same_bits
 from ..models.base import SymbolicModel
 from .chord import (
+    CheckedKernel,
     ChordUnavailable,
     function_pointers,
     lapack_pointer,
@@ -61,7 +62,7 @@ _REASONS = {
 """The reasons of :func:`~magchain.solve.descent.descend`, by the C function's status."""
 
 
-class DescentKernel:
+class DescentKernel(CheckedKernel):
     """The compiled descent on one model's compiled ``constraints``, ``objective`` and ``kkt``.
 
     Parameters
@@ -75,20 +76,12 @@ class DescentKernel:
     lbg : ndarray, shape (ng,)
         The constraints' lower bounds.
 
-    Attributes
-    ----------
-    verified : bool or None
-        Whether its descent agreed with the Python one bit for bit (:meth:`agrees`); None
-        before the first comparison.
-
     Raises
     ------
     ChordUnavailable
         A library does not load or lacks a symbol, or LAPACK's or NumPy's BLAS routines are
         not found.
     """
-
-    verified: bool | None = None
 
     def __init__(
         self,
@@ -182,19 +175,16 @@ class DescentKernel:
             return Descent(np.array(x0, dtype=float), np.zeros(0), float("nan"), 0, _REASONS[1])
         return Descent(x, lam, float(f[0]), int(it[0]), _REASONS[status])
 
-    def agrees(self, compiled: Descent, python: Descent) -> bool:
-        """Whether the descent this kernel took (``compiled``) is the Python one from the same
-        start (``python``) bit for bit, and so :attr:`verified`. What it returns it keeps: a
-        kernel that disagrees once is not used again."""
-        same = (
+    @staticmethod
+    def same(compiled: Descent, python: Descent) -> bool:
+        """Whether two descents from the same start are the same bit for bit."""
+        return (
             compiled.reason == python.reason
             and compiled.iterations == python.iterations
             and same_bits(compiled.x, python.x)
             and (not python.converged or same_bits(compiled.lam, python.lam))
             and same_bits(np.array(compiled.f), np.array(python.f))
         )
-        self.verified = same and self.verified is not False
-        return self.verified
 
 
 def descent_kernel(

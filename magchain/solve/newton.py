@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from ..cache import same_bits
 from ..results import Equilibrium
 from .chord import LEG_SETTINGS, LegOutcome, NewtonOutcome
-from .descent import descend, descent_pays
+from .descent import Descent, descend, descent_pays
 from .fastcall import DenseCall
 from .forward import ForwardSolver, Found, NlpOutcome, model_functions
 from .kkt import DenseLU, independent_rows
@@ -193,14 +193,14 @@ class NewtonSolver(ForwardSolver):
             "slack_tol": o.feasibility_tol,
         }
         kernel = self.descent_kernel if o.compiled_descent else None
-        d = None
-        if kernel is not None and kernel.verified is not False:
-            d = kernel(np.asarray(x0, dtype=float), p, **settings)
-        if d is None or not kernel.verified:  # the Python descent, and the kernel's check
-            python = descend(x0, constraints, objective, hessian, **settings)
-            if d is not None:
-                kernel.agrees(d, python)
-            d = python
+
+        def python() -> Descent:
+            return descend(x0, constraints, objective, hessian, **settings)
+
+        if kernel is None:
+            d = python()
+        else:  # the compiled descent, checked against the Python one at its first call
+            d = kernel.checked(lambda: kernel(np.asarray(x0, dtype=float), p, **settings), python)
         if not d.converged:
             return None, f"descent: {d.reason}"
         lam = np.zeros(lbg.shape[0])

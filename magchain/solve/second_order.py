@@ -8,9 +8,9 @@ continuation step. ``second_order.c`` makes the same calls with the same argumen
 through SciPy's pointers with its wrappers' work sizes, the products through NumPy's own BLAS as
 ``numpy.matmul`` calls it, :func:`~magchain.solve.chord.numpy_blas_pointers`). As with the
 compiled descent, that its results are the Python test's is checked, not assumed: the kernel's
-first test also runs in Python (:meth:`SecondOrderKernel.agrees`), and a kernel that differs
-once is not used again. It serves the compiled default method (:mod:`magchain.solve.codegen`);
-the interpreted path runs the Python test.
+first test also runs in Python (:class:`~magchain.solve.chord.CheckedKernel`), and a kernel
+that differs once is not used again. It serves the compiled default method
+(:mod:`magchain.solve.codegen`); the interpreted path runs the Python test.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..cache import same_bits
-from .chord import ChordUnavailable, lapack_pointer, numpy_blas_pointers
+from .chord import CheckedKernel, ChordUnavailable, lapack_pointer, numpy_blas_pointers
 
 __all__ = ["SECOND_ORDER_SOURCE", "SecondOrderKernel"]
 
@@ -31,7 +31,7 @@ SECOND_ORDER_SOURCE = Path(__file__).with_name("second_order.c")
 """The C source of the compiled second-order test."""
 
 
-class SecondOrderKernel:
+class SecondOrderKernel(CheckedKernel):
     """The full second-order test as one C call (module doc).
 
     Parameters
@@ -39,20 +39,12 @@ class SecondOrderKernel:
     library : Path
         ``second_order.c`` compiled.
 
-    Attributes
-    ----------
-    verified : bool or None
-        Whether its test agreed with the Python one bit for bit (:meth:`agrees`); None before
-        the first comparison.
-
     Raises
     ------
     ChordUnavailable
         The library does not load or lacks a symbol, or SciPy's LAPACK or NumPy's BLAS
         routines are not found.
     """
-
-    verified: bool | None = None
 
     def __init__(self, library: Path) -> None:
         try:
@@ -112,16 +104,11 @@ class SecondOrderKernel:
         )
         return (float(w[0]), direction) if status == 0 else None
 
-    def agrees(
-        self,
-        compiled: tuple[float, NDArray[np.float64]],
-        python: tuple[float, NDArray[np.float64]],
+    @staticmethod
+    def same(
+        compiled: tuple[float, NDArray[np.float64]], python: tuple[float, NDArray[np.float64]]
     ) -> bool:
-        """Whether the test this kernel made (``compiled``) is the Python one of the same
-        matrices (``python``) bit for bit, and so :attr:`verified`. What it returns it keeps:
-        a kernel that disagrees once is not used again."""
-        same = same_bits(np.array(compiled[0]), np.array(python[0])) and same_bits(
+        """Whether two tests (eigenvalue, direction) are the same bit for bit."""
+        return same_bits(np.array(compiled[0]), np.array(python[0])) and same_bits(
             compiled[1], python[1]
         )
-        self.verified = same and self.verified is not False
-        return self.verified

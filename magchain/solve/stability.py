@@ -314,15 +314,12 @@ def reduced_hessian(
             proved = certify_stable(hess, a)
         if proved:
             return StabilityVerdict(True, float("nan"), np.zeros(nx), act)
-    found = None
-    if kernel is not None and kernel.verified is not False:
-        found = kernel(hess, a, _RANK_TOL)
-    if found is None or not kernel.verified:  # the Python test, and the kernel's check
-        python = _full_test(hess, a)
-        if found is not None:
-            kernel.agrees(found, python)
-        found = python
-    w, direction = found
+    if kernel is None:
+        w, direction = _full_test(hess, a)
+    else:  # the compiled test, checked against the Python one at its first call
+        w, direction = kernel.checked(
+            lambda: kernel(hess, a, _RANK_TOL), lambda: _full_test(hess, a)
+        )
     return StabilityVerdict(bool(w > STABLE_EIGENVALUE), w, direction, act)
 
 
