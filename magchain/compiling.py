@@ -25,6 +25,7 @@ from .errors import InputError
 __all__ = [
     "COMPILE_ENV",
     "COMPILE_TIMEOUT_S",
+    "EXACT_FLAGS",
     "MAX_JOBS",
     "POLICIES",
     "CodegenUnavailable",
@@ -202,6 +203,12 @@ def compile_parts(parts: list[Part], name: str, salt: str = "") -> tuple[Path, b
         build(parts, target)
     return target, cached
 
+
+EXACT_FLAGS = "-O2 -ffp-contract=off"
+"""How magchain's own C files that repeat NumPy's and SciPy's arithmetic are compiled
+(``axial.c``, the solver kernels): optimized, and with no contraction of a product and a sum
+into one fused multiply-add, which NumPy rounds apart; so their results are NumPy's bit for
+bit."""
 
 _LOCAL_INCLUDE = re.compile(r'^#include "([\w.]+)"[ \t]*$', re.MULTILINE)
 """An include of a header beside the source (``#include "name.h"``)."""

@@ -232,7 +232,7 @@ def test_a_compiled_descent_that_disagrees_is_not_used_again(compiled_pair, monk
 def test_numpy_blas_is_found():
     """The compiled descent's products need NumPy's own CBLAS routines (its wheels bundle an
     ILP64 OpenBLAS); without them it would silently fall back to the Python descent."""
-    from magchain.solve.chord import numpy_blas_pointers
+    from magchain.solve.kernels import numpy_blas_pointers
 
     pointers = numpy_blas_pointers()
     assert len(pointers) == 4 and all(pointers) and len(set(pointers)) == 4

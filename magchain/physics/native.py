@@ -22,14 +22,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..compiling import CodegenUnavailable, compile_policy, compile_source
+from ..compiling import EXACT_FLAGS, CodegenUnavailable, compile_policy, compile_source
 
-__all__ = ["AXIAL_FLAGS", "AXIAL_SOURCE", "NativeField", "native_field"]
+__all__ = ["AXIAL_SOURCE", "NativeField", "native_field"]
 
 AXIAL_SOURCE = Path(__file__).with_name("axial.c")
 """The C source of the compiled field."""
-AXIAL_FLAGS = "-O2 -ffp-contract=off"
-"""Its compiler flags: no contraction of a product and a sum into one rounding."""
 
 
 def _flat(v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -115,7 +113,7 @@ _LOCK = threading.Lock()
 
 def _load() -> NativeField | None:
     try:
-        lib = ctypes.CDLL(str(compile_source("magchain_axial", AXIAL_SOURCE, AXIAL_FLAGS)))
+        lib = ctypes.CDLL(str(compile_source("magchain_axial", AXIAL_SOURCE, EXACT_FLAGS)))
         return NativeField(lib)
     except (CodegenUnavailable, OSError, AttributeError):
         return None

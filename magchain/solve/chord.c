@@ -18,11 +18,7 @@
 #include <string.h>
 
 #include "casadi_call.h"
-
-typedef void (*mc_getrf)(int *m, int *n, double *a, int *lda, int *ipiv, int *info);
-typedef void (*mc_getrs)(char *trans, int *n, int *nrhs, double *a, int *lda, int *ipiv,
-                         double *b, int *ldb, int *info);
-typedef void (*mc_potrf)(char *uplo, int *n, double *a, int *lda, int *info);
+#include "linalg.h"
 
 /* pointers, in this order: kkt's eval, work, sparsity_out, checkout, release; the same of
  * residual; dgetrf; dgetrs; the five of shape; dpotrf */

@@ -27,34 +27,22 @@ bit for bit (``tests/test_compiled_leg.py``).
 from __future__ import annotations
 
 import ctypes
-import functools
-import glob
-import os
 import threading
-from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .kernels import KernelUnavailable, function_pointers, lapack_pointer, per_thread, work_sizes
 from .kkt import DenseLU
-
-T = TypeVar("T")
 
 __all__ = [
     "CHORD_SOURCE",
     "LEG_SETTINGS",
-    "CheckedKernel",
     "ChordKernel",
-    "ChordUnavailable",
     "LegOutcome",
     "NewtonOutcome",
-    "function_pointers",
-    "lapack_pointer",
-    "numpy_blas_pointers",
-    "work_sizes",
 ]
 
 CHORD_SOURCE = Path(__file__).with_name("chord.c")
@@ -73,7 +61,6 @@ _NEWTON_REASONS = {
     _VIOLATED: "active set changed (a constraint is violated)",
 }
 """The reasons ``magchain_newton`` converged on an active set that does not hold."""
-_FUNCTION_SYMBOLS = ("", "_work", "_sparsity_out", "_checkout", "_release")
 LEG_SETTINGS = (
     "tol",
     "max_step",
@@ -133,131 +120,6 @@ class NewtonOutcome:
     iterations: int
     shape: tuple[NDArray[np.float64], ...] | None
     kkt: tuple[NDArray[np.float64], ...] | None
-
-
-class ChordUnavailable(RuntimeError):
-    """The compiled iteration cannot be set up (the message says why)."""
-
-
-def lapack_pointer(name: str) -> int:
-    """The address of SciPy's LAPACK routine ``name`` (what its own wrappers call)."""
-    from scipy.linalg import cython_lapack
-
-    capsule = cython_lapack.__pyx_capi__[name]
-    get_name = ctypes.pythonapi.PyCapsule_GetName
-    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
-    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
-    get_pointer.restype = ctypes.c_void_p
-    get_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    address = get_pointer(capsule, get_name(capsule))
-    if not address:
-        raise ChordUnavailable(f"no address for LAPACK's {name}")
-    return int(address)
-
-
-BLAS_ROUTINES = ("ddot", "dgemv", "dgemm", "dsyrk")
-"""The CBLAS routines ``descent.c`` calls, in its order."""
-_BLAS_NAMES = ("scipy_cblas_{}64_", "cblas_{}64_")
-"""The names NumPy's BLAS with 64-bit integers exports them under (the scipy-openblas64 of
-NumPy's wheels, an ILP64 OpenBLAS)."""
-
-
-def _numpy_blas_candidates() -> Iterator[str]:
-    """The shared libraries that may be NumPy's BLAS, most likely first: the ones its wheels
-    bundle, then the ones this process has mapped (Linux) whose name says BLAS."""
-    root = Path(np.__file__).resolve().parent
-    seen = set()
-    for pattern in ("numpy.libs/*blas*", "numpy/.dylibs/*blas*", "numpy/.libs/*blas*"):
-        for path in sorted(glob.glob(str(root.parent / pattern))):
-            seen.add(path)
-            yield path
-    try:
-        with open("/proc/self/maps") as maps:
-            mapped = [line.split()[-1] for line in maps]
-    except OSError:
-        return
-    for path in dict.fromkeys(mapped):
-        if "blas" in os.path.basename(path) and path not in seen:
-            yield path
-
-
-@functools.cache
-def numpy_blas_pointers() -> tuple[int, ...]:
-    """The addresses of NumPy's own ``cblas_ddot``, ``cblas_dgemv``, ``cblas_dgemm`` and
-    ``cblas_dsyrk`` (64-bit integers), what ``numpy.matmul`` calls.
-
-    Raises
-    ------
-    ChordUnavailable
-        No library with all four is found.
-    """
-    for path in _numpy_blas_candidates():
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in _BLAS_NAMES:
-            try:
-                return tuple(
-                    int(ctypes.cast(getattr(lib, name.format(r)), ctypes.c_void_p).value or 0)
-                    for r in BLAS_ROUTINES
-                )
-            except AttributeError:
-                continue
-    raise ChordUnavailable("NumPy's BLAS (cblas_* with 64-bit integers) is not found")
-
-
-class CheckedKernel:
-    """A compiled kernel whose results must be the Python code's bit for bit, where that rests
-    on how NumPy and SciPy were built (the compiled descent and second-order test call their
-    BLAS and LAPACK as the Python code does): its first result is compared with the Python
-    code's (:meth:`same`), and a kernel that differs once is never used again.
-
-    Attributes
-    ----------
-    verified : bool or None
-        Whether its result agreed with the Python one; None before the first comparison.
-    """
-
-    verified: bool | None = None
-
-    @staticmethod
-    def same(compiled: Any, python: Any) -> bool:
-        """Whether two results are the same bit for bit (each kernel says what that means)."""
-        raise NotImplementedError
-
-    def checked(self, compiled: Callable[[], T | None], python: Callable[[], T]) -> T:
-        """The kernel's result (``compiled()``, None where it refuses the call) once it has
-        agreed with the Python code's; until then, and where it refuses or has differed,
-        ``python()``, compared with the kernel's where there is one."""
-        found = compiled() if self.verified is not False else None
-        if found is not None and self.verified:
-            return found
-        reference = python()
-        if found is not None:
-            self.verified = self.same(found, reference) and self.verified is not False
-        return reference
-
-
-def function_pointers(library: ctypes.CDLL, *names: str) -> list[int]:
-    """The addresses of each CasADi-generated function ``name`` in ``library``: its evaluation,
-    work sizes, output sparsity, checkout and release, in that order (what ``chord.c`` and
-    ``descent.c`` call it through). Raises AttributeError for a missing symbol."""
-    return [
-        int(ctypes.cast(getattr(library, f"{n}{s}"), ctypes.c_void_p).value or 0)
-        for n in names
-        for s in _FUNCTION_SYMBOLS
-    ]
-
-
-def work_sizes(work: Any, pointers: int, *dims: int) -> tuple[int, int, int]:
-    """The sizes of the work arrays (reals, integers, pointers) the C function ``work``
-    reports for the problem dimensions ``dims`` (its integer arguments after the pointers)."""
-    work.restype = ctypes.c_int
-    work.argtypes = [ctypes.c_void_p] + [ctypes.c_int] * len(dims) + [ctypes.c_void_p] * 3
-    sizes = (ctypes.c_longlong(), ctypes.c_longlong(), ctypes.c_longlong())
-    work(pointers, *dims, *(ctypes.byref(s) for s in sizes))
-    return int(sizes[0].value), int(sizes[1].value), int(sizes[2].value)
 
 
 class _Arrays:
@@ -355,7 +217,7 @@ class ChordKernel:
 
     Raises
     ------
-    ChordUnavailable
+    KernelUnavailable
         A library does not load or lacks a symbol, or LAPACK's routines are not found.
     """
 
@@ -380,8 +242,8 @@ class ChordKernel:
             self._newton = step.magchain_newton
             work = step.magchain_work
             shape_sparsity = lib.shape_sparsity_out
-        except (OSError, AttributeError, KeyError) as exc:
-            raise ChordUnavailable(str(exc)) from None
+        except (OSError, AttributeError) as exc:
+            raise KernelUnavailable(str(exc)) from None
         self._libraries = (step, lib)  # kept loaded as long as the kernel lives
         self._pointers = np.array(addresses, dtype=np.uintp)
         self._pointers_at = int(self._pointers.ctypes.data)
@@ -408,10 +270,7 @@ class ChordKernel:
 
     def _buffers(self) -> _Buffers:
         """This thread's arrays of the iteration and the prediction."""
-        buf = getattr(self._local, "buffers", None)
-        if buf is None:
-            buf = self._local.buffers = _Buffers(self.nx, self.ng, self._sizes)
-        return buf
+        return per_thread(self._local, "buffers", lambda: _Buffers(self.nx, self.ng, self._sizes))
 
     def predict(
         self,
@@ -528,11 +387,11 @@ class ChordKernel:
 
     def _leg_buffers(self) -> _LegBuffers:
         """This thread's arrays of the leg and the Newton solve."""
-        buf = getattr(self._local, "legs", None)
-        if buf is None:
-            sizes, shapes = self._sizes, self._shape_sizes
-            buf = self._local.legs = _LegBuffers(self.nx, self.ng, sizes, shapes)
-        return buf
+        return per_thread(
+            self._local,
+            "legs",
+            lambda: _LegBuffers(self.nx, self.ng, self._sizes, self._shape_sizes),
+        )
 
     def leg(
         self,

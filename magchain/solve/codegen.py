@@ -56,6 +56,7 @@ import numpy as np
 
 from ..compiling import (
     COMPILE_ENV,
+    EXACT_FLAGS,
     POLICIES,
     CodegenUnavailable,
     cache_dir,
@@ -69,11 +70,12 @@ from ..compiling import (
 from ..compiling import Part as _Part
 from ..compiling import build as _build
 from ..compiling import write_job as _write_job
-from .chord import CHORD_SOURCE, ChordKernel, ChordUnavailable
+from .chord import CHORD_SOURCE, ChordKernel
 from .descent import descent_pays
 from .descent_kernel import DESCENT_SOURCE, descent_kernel
 from .fastcall import DenseCall
 from .forward import ForwardSolver, model_functions, register_kernel_compiler
+from .kernels import KernelUnavailable
 from .kkt import always_dense
 from .newton import NewtonSolver
 from .second_order import SECOND_ORDER_SOURCE, SecondOrderKernel
@@ -534,10 +536,6 @@ def _library_of(function: ca.Function) -> Path | None:
     return None
 
 
-SOLVER_FLAGS = "-O2 -ffp-contract=off"
-"""How magchain's own C kernels are compiled: optimized, and with no contraction of a product
-and a sum into a fused multiply-add, which NumPy's elementwise arithmetic does not make (the
-kernels' results are the Python code's bit for bit)."""
 SOLVER_SOURCES = (CHORD_SOURCE, DESCENT_SOURCE, SECOND_ORDER_SOURCE)
 """The C kernels of the compiled default method: the chord iteration and continuation leg, the
 cold descent, the second-order test."""
@@ -545,10 +543,10 @@ cold descent, the second-order test."""
 
 def solver_library() -> Path | None:
     """:data:`SOLVER_SOURCES` compiled in parallel into one library (once per machine, in the
-    cache), or None where they do not compile."""
+    cache; :data:`~magchain.compiling.EXACT_FLAGS`), or None where they do not compile."""
     texts = [source_text(src) for src in SOLVER_SOURCES]
     parts = [
-        _Part(f"magchain_solver_{k}", text, SOLVER_FLAGS, len(text)) for k, text in enumerate(texts)
+        _Part(f"magchain_solver_{k}", text, EXACT_FLAGS, len(text)) for k, text in enumerate(texts)
     ]
     try:
         return compile_parts(parts, "magchain_solver")[0]
@@ -572,7 +570,7 @@ def chord_kernel(
         return None
     try:
         return ChordKernel(step, library, model.nx, int(model.lbg.shape[0]), model.lbg)
-    except (OSError, ChordUnavailable):
+    except (OSError, KernelUnavailable):
         return None
 
 
@@ -585,7 +583,7 @@ def second_order_kernel() -> SecondOrderKernel | None:
         return None
     try:
         return SecondOrderKernel(step)
-    except (OSError, ChordUnavailable):
+    except (OSError, KernelUnavailable):
         return None
 
 

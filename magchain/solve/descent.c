@@ -14,23 +14,7 @@
 #include <string.h>
 
 #include "casadi_call.h"
-
-typedef void (*mc_posv)(char *uplo, int *n, int *nrhs, double *a, int *lda, double *b, int *ldb,
-                        int *info);
-typedef void (*mc_potrf)(char *uplo, int *n, double *a, int *lda, int *info);
-typedef void (*mc_potrs)(char *uplo, int *n, int *nrhs, double *a, int *lda, double *b, int *ldb,
-                         int *info);
-/* NumPy's CBLAS with 64-bit integers, what numpy.matmul calls */
-typedef double (*mc_ddot)(mc_int n, const double *x, mc_int incx, const double *y, mc_int incy);
-typedef void (*mc_dgemv)(int order, int trans, mc_int m, mc_int n, double alpha, const double *a,
-                         mc_int lda, const double *x, mc_int incx, double beta, double *y,
-                         mc_int incy);
-typedef void (*mc_dgemm)(int order, int ta, int tb, mc_int m, mc_int n, mc_int k, double alpha,
-                         const double *a, mc_int lda, const double *b, mc_int ldb, double beta,
-                         double *c, mc_int ldc);
-typedef void (*mc_dsyrk)(int order, int uplo, int trans, mc_int n, mc_int k, double alpha,
-                         const double *a, mc_int lda, double beta, double *c, mc_int ldc);
-enum { MC_ROW_MAJOR = 101, MC_COL_MAJOR = 102, MC_NO_TRANS = 111, MC_TRANS = 112, MC_UPPER = 121 };
+#include "linalg.h"
 
 /* pointers: constraints, objective, kkt (five each: eval, work, sparsity_out, checkout,
  * release), then dposv, dpotrf, dpotrs, then NumPy's cblas_ddot, cblas_dgemv, cblas_dgemm,
@@ -67,10 +51,7 @@ typedef struct {
     mc_posv posv;
     mc_potrf potrf;
     mc_potrs potrs;
-    mc_ddot dot;
-    mc_dgemv gemv;
-    mc_dgemm gemm;
-    mc_dsyrk syrk;
+    mc_blas blas; /* NumPy's */
     int nx, ng, ne;
     const double *p, *lbg;
     const double **arg;
@@ -92,10 +73,7 @@ static void mc_dload(void *const *p, mc_dstate *s) {
     s->posv = (mc_posv)p[15];
     s->potrf = (mc_potrf)p[16];
     s->potrs = (mc_potrs)p[17];
-    s->dot = (mc_ddot)p[18];
-    s->gemv = (mc_dgemv)p[19];
-    s->gemm = (mc_dgemm)p[20];
-    s->syrk = (mc_dsyrk)p[21];
+    mc_blas_load(p + 18, &s->blas);
 }
 
 typedef struct {
@@ -136,24 +114,10 @@ MC_EXPORT int magchain_descent_work(void *const *pointers, int nx, int ng, int n
  * row-major, m and n at least 2: matmul has loops of its own where a dimension is 1): the BLAS
  * call and arguments it takes for these shapes and layouts. */
 
-/* u @ v of two vectors of n: 0 + ddot, as NumPy's DOUBLE_dot */
-static double np_dot(const mc_dstate *s, int n, const double *u, const double *v) {
-    double sum = 0.0;
-    sum += s->dot(n, u, 1, v, 1);
-    return sum;
-}
-
 /* A @ v (v of n) into out (m) */
 static void np_av(const mc_dstate *s, const double *a, int m, int n, const double *v,
                   double *out) {
-    s->gemv(MC_COL_MAJOR, MC_TRANS, n, m, 1.0, a, n, v, 1, 0.0, out, 1);
-}
-
-/* B.T @ v (v of m) into out (n): B (m, n) row-major, which is A, or the column-major (n, m)
- * solutions W of dpotrs for W @ v */
-static void np_btv(const mc_dstate *s, const double *b, int m, int n, const double *v,
-                   double *out) {
-    s->gemv(MC_ROW_MAJOR, MC_TRANS, m, n, 1.0, b, n, v, 1, 0.0, out, 1);
+    s->blas.gemv(MC_COL_MAJOR, MC_TRANS, n, m, 1.0, a, n, v, 1, 0.0, out, 1);
 }
 
 /* The lower triangle of a row-major (n, n) from its upper one, as matmul fills it after syrk */
@@ -165,14 +129,14 @@ static void np_mirror(double *out, int n) {
 /* A @ A.T into out (m, m) row-major */
 static void np_aat(const mc_dstate *s, const double *a, int m, int n, double *out) {
     memset(out, 0, (size_t)m * m * sizeof(double));
-    s->syrk(MC_ROW_MAJOR, MC_UPPER, MC_NO_TRANS, m, n, 1.0, a, n, 0.0, out, m);
+    s->blas.syrk(MC_ROW_MAJOR, MC_UPPER, MC_NO_TRANS, m, n, 1.0, a, n, 0.0, out, m);
     np_mirror(out, m);
 }
 
 /* A.T @ A into out (n, n) row-major */
 static void np_ata(const mc_dstate *s, const double *a, int m, int n, double *out) {
     memset(out, 0, (size_t)n * n * sizeof(double));
-    s->syrk(MC_ROW_MAJOR, MC_UPPER, MC_TRANS, n, m, 1.0, a, n, 0.0, out, n);
+    s->blas.syrk(MC_ROW_MAJOR, MC_UPPER, MC_TRANS, n, m, 1.0, a, n, 0.0, out, n);
     np_mirror(out, n);
 }
 
@@ -180,7 +144,7 @@ static void np_ata(const mc_dstate *s, const double *a, int m, int n, double *ou
 static void np_aw(const mc_dstate *s, const double *a, int m, int n, const double *w,
                   double *out) {
     memset(out, 0, (size_t)m * m * sizeof(double));
-    s->gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_TRANS, m, m, n, 1.0, a, n, w, n, 0.0, out, m);
+    s->blas.gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_TRANS, m, m, n, 1.0, a, n, w, n, 0.0, out, m);
 }
 
 /* constraints at x: c = g - lbg of the equalities (ne), their Jacobian A (ne, nx) dense
@@ -235,7 +199,7 @@ static int mc_project(mc_dstate *s, double *x, double *c, double *a, double *sla
         memcpy(y, c, (size_t)m * sizeof(double));
         s->posv(&up, &m, &one, aat, &m, y, &m, &info);
         if (info != 0) return 1;
-        np_btv(s, a, m, n, y, s->an); /* x - A' y */
+        np_btv(&s->blas, a, m, n, y, s->an); /* x - A' y */
         for (int k = 0; k < n; ++k) x[k] = x[k] - s->an[k];
     }
     return 1;
@@ -306,18 +270,15 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         *f_out = f;
         /* _multipliers: lam = -(A A')^-1 A gf, and the smallest squared row norm of A */
         np_aat(&s, a, m, n, aat);
-        double row_sq = aat[0]; /* NumPy's min: a NaN wins */
-        for (int i = 1; i < m; ++i) {
-            double v = aat[(size_t)i * m + i];
-            if (isnan(v) || v < row_sq) row_sq = v;
-        }
+        double row_sq = aat[0];
+        for (int i = 1; i < m; ++i) row_sq = np_min(row_sq, aat[(size_t)i * m + i]);
         np_av(&s, a, m, n, gf, lam);
         s.posv(&up, &m, &one, aat, &m, lam, &m, &info);
         for (int i = 0; i < m; ++i) lam[i] = info == 0 ? -lam[i] : NAN;
         /* grad_l = gf + A' lam */
         double res = 0.0;
         int finite = 1;
-        np_btv(&s, a, m, n, lam, s.an);
+        np_btv(&s.blas, a, m, n, lam, s.an);
         for (int k = 0; k < n; ++k) grad_l[k] = gf[k] + s.an[k];
         for (int k = 0; k < n; ++k) {
             double v = grad_l[k];
@@ -347,10 +308,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         /* _tangent_step: M = H + rho A'A, the smallest delta making M + delta I definite */
         if (!(row_sq > 0.0)) return MC_D_NOT_REGULARIZED;
         double scale = fabs(h[0]); /* stability.hessian_scale: max(max |H_ii|, 1) */
-        for (int i = 1; i < n; ++i) {
-            double v = fabs(h[i + (size_t)i * n]);
-            if (isnan(v) || v > scale) scale = v;
-        }
+        for (int i = 1; i < n; ++i) scale = np_max(scale, fabs(h[i + (size_t)i * n]));
         if (1.0 > scale) scale = 1.0;
         double rho = set[MC_D_PENALTY] * scale / row_sq;
         np_ata(&s, a, m, n, chol);
@@ -385,7 +343,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         np_av(&s, a, m, n, yv, mu);
         s.posv(&up, &m, &one, awc, &m, mu, &m, &info);
         if (info != 0) return MC_D_NOT_REGULARIZED;
-        np_btv(&s, w, m, n, mu, s.an);
+        np_btv(&s.blas, w, m, n, mu, s.an);
         for (int k = 0; k < n; ++k) dx[k] = yv[k] - s.an[k];
         double longest = 0.0;
         for (int k = 0; k < n; ++k) {
@@ -396,7 +354,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
             double cut = set[MC_D_MAX_STEP] / longest;
             for (int k = 0; k < n; ++k) dx[k] *= cut;
         }
-        double slope = np_dot(&s, n, grad_l, dx);
+        double slope = np_dot(&s.blas, n, grad_l, dx);
         if (slope > 0.0) slope = 0.0;
         /* the line search */
         double alpha = 1.0;

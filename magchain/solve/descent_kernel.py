@@ -4,14 +4,14 @@
 Python around about sixty compiled calls (the projections' constraint evaluations, the line
 search's energies, the Hessians). ``descent.c`` takes the same steps in C: it calls the model's
 compiled functions through their library, LAPACK through SciPy's pointers, and every matrix
-product through NumPy's own BLAS (:func:`~magchain.solve.chord.numpy_blas_pointers`) with the
+product through NumPy's own BLAS (:func:`~magchain.solve.kernels.numpy_blas_pointers`) with the
 arguments ``numpy.matmul`` passes for the Python descent's arrays. Its iterates are then the
 Python descent's bit for bit.
 
 That rests on NumPy's build (a BLAS with ``cblas_*`` symbols and 64-bit integers, as its
 wheels have) and on ``matmul`` choosing the same BLAS call for these shapes. Neither is
 promised, so it is checked: a kernel's first descent also runs in Python
-(:class:`~magchain.solve.chord.CheckedKernel`), and where the two differ, or NumPy's BLAS is
+(:class:`~magchain.solve.kernels.CheckedKernel`), and where the two differ, or NumPy's BLAS is
 not found, the Python descent runs. ``SolverOptions(compiled_descent=False)`` always runs it.
 """
 
@@ -20,20 +20,13 @@ from __future__ import annotations
 import ctypes
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..cache import same_bits
 from ..models.base import SymbolicModel
-from .chord import (
-    CheckedKernel,
-    ChordUnavailable,
-    function_pointers,
-    lapack_pointer,
-    numpy_blas_pointers,
-    work_sizes,
-)
 from .descent import (
     ARMIJO,
     DELTA_MIN,
@@ -41,6 +34,15 @@ from .descent import (
     PROJECTION_MAX_ITER,
     PROJECTION_TOL,
     Descent,
+)
+from .kernels import (
+    CheckedKernel,
+    KernelUnavailable,
+    function_pointers,
+    lapack_pointer,
+    numpy_blas_pointers,
+    per_thread,
+    work_sizes,
 )
 from .stability import CERTIFY_PENALTIES
 
@@ -78,7 +80,7 @@ class DescentKernel(CheckedKernel):
 
     Raises
     ------
-    ChordUnavailable
+    KernelUnavailable
         A library does not load or lacks a symbol, or LAPACK's or NumPy's BLAS routines are
         not found.
     """
@@ -100,8 +102,8 @@ class DescentKernel(CheckedKernel):
             addresses += numpy_blas_pointers()
             self._descend = step.magchain_descend
             work = step.magchain_descent_work
-        except (OSError, AttributeError, KeyError) as exc:
-            raise ChordUnavailable(str(exc)) from None
+        except (OSError, AttributeError) as exc:
+            raise KernelUnavailable(str(exc)) from None
         self._libraries = (step, lib)
         self._pointers = np.array(addresses, dtype=np.uintp)
         self._at = int(self._pointers.ctypes.data)
@@ -112,6 +114,10 @@ class DescentKernel(CheckedKernel):
         self._descend.argtypes = [vp, i, i, i, vp, vp, vp, vp, i, vp, vp, vp, vp, vp, vp]
         self._sizes = work_sizes(work, self._at, self.nx, self.ng, self.n_eq)
         self._local = threading.local()
+
+    def _work_arrays(self) -> tuple[NDArray[Any], ...]:
+        n_real, n_int, n_ptr = self._sizes
+        return np.zeros(n_real), np.zeros(n_int, dtype=np.int64), np.zeros(n_ptr, np.uintp)
 
     def __call__(
         self,
@@ -128,12 +134,7 @@ class DescentKernel(CheckedKernel):
         evaluate)."""
         if x0.shape[0] != self.nx:
             return None
-        buf = getattr(self._local, "buffers", None)
-        if buf is None:
-            n_real, n_int, n_ptr = self._sizes
-            buf = (np.zeros(n_real), np.zeros(n_int, dtype=np.int64), np.zeros(n_ptr, np.uintp))
-            self._local.buffers = buf
-        wr, wi, wp = buf
+        wr, wi, wp = per_thread(self._local, "buffers", self._work_arrays)
         x = np.array(x0, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
         settings = np.array(
@@ -201,5 +202,5 @@ def descent_kernel(
     try:
         ng = int(model.lbg.shape[0])
         return DescentKernel(step, library, model.nx, ng, model.n_eq, model.lbg)
-    except (OSError, ChordUnavailable):
+    except (OSError, KernelUnavailable):
         return None

@@ -6,7 +6,7 @@
  * LAPACK is called through SciPy's pointers with the work sizes SciPy's wrappers pass, and the
  * products through NumPy's own BLAS with the arguments numpy.matmul passes for these arrays, so
  * the eigenvalue and the direction are the Python test's bit for bit
- * (magchain.solve.second_order checks that once). The cases the Python test hands to
+ * (magchain.solve.kernels.CheckedKernel checks that once). The cases the Python test hands to
  * scipy.linalg.null_space or numpy.linalg.eigh (dependent rows, as many rows as variables, a
  * failed eigensolve), and a null space of fewer than two directions, are refused.
  */
@@ -14,40 +14,26 @@
 #include <string.h>
 
 #include "casadi_call.h"
+#include "linalg.h"
 
-typedef long long int mc_blas_int; /* NumPy's BLAS: 64-bit integers */
-typedef double (*mc_ddot)(mc_blas_int n, const double *x, mc_blas_int incx, const double *y,
-                          mc_blas_int incy);
-typedef void (*mc_dgemv)(int order, int trans, mc_blas_int m, mc_blas_int n, double alpha,
-                         const double *a, mc_blas_int lda, const double *x, mc_blas_int incx,
-                         double beta, double *y, mc_blas_int incy);
-typedef void (*mc_dgemm)(int order, int ta, int tb, mc_blas_int m, mc_blas_int n, mc_blas_int k,
-                         double alpha, const double *a, mc_blas_int lda, const double *b,
-                         mc_blas_int ldb, double beta, double *c, mc_blas_int ldc);
-typedef void (*mc_geqrf)(int *m, int *n, double *a, int *lda, double *tau, double *work,
-                         int *lwork, int *info);
-typedef void (*mc_orgqr)(int *m, int *n, int *k, double *a, int *lda, double *tau, double *work,
-                         int *lwork, int *info);
-typedef void (*mc_syevr)(char *jobz, char *range, char *uplo, int *n, double *a, int *lda,
-                         double *vl, double *vu, int *il, int *iu, double *abstol, int *m,
-                         double *w, double *z, int *ldz, int *isuppz, double *work, int *lwork,
-                         int *iwork, int *liwork, int *info);
-enum { MC_ROW_MAJOR = 101, MC_NO_TRANS = 111, MC_TRANS = 112 };
-
-/* pointers: SciPy's dgeqrf, dorgqr, dsyevr, then NumPy's cblas_ddot, cblas_dgemv, cblas_dgemm */
-enum { MC_TEST_POINTERS = 6 };
+/* pointers: SciPy's dgeqrf, dorgqr, dsyevr, then NumPy's four (MC_BLAS_POINTERS) */
+enum { MC_TEST_POINTERS = 3 + MC_BLAS_POINTERS };
 
 enum { MC_T_DONE = 0, MC_T_REFUSED = 1 };
 
 static int mc_max_int(int a, int b) { return a > b ? a : b; }
 
-/* Reals and integers of the work arrays for nx variables. */
-MC_EXPORT int magchain_test_work(int nx, long long *n_real, long long *n_int) {
-    long long n = nx;
+/* Reals, integers and pointers of the work arrays for nx variables (as chord.c's
+ * magchain_work reports them). */
+MC_EXPORT int magchain_test_work(void *const *p, int nx, mc_int *n_real, mc_int *n_int,
+                                 mc_int *n_ptr) {
+    (void)p;
+    mc_int n = nx;
     /* the symmetrized H, Q, Z' H, Z' H Z row- and column-major, tau, w, v, the work of the
      * three LAPACK calls */
     *n_real = 2 * n * n + n * n + 2 * n * n + 3 * n + 26 * n + 3 * n + 8;
     *n_int = 10 * n + 8;
+    *n_ptr = 0;
     return 0;
 }
 
@@ -59,9 +45,8 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
     mc_geqrf geqrf = (mc_geqrf)p[0];
     mc_orgqr orgqr = (mc_orgqr)p[1];
     mc_syevr syevr = (mc_syevr)p[2];
-    mc_ddot dot = (mc_ddot)p[3];
-    mc_dgemv gemv = (mc_dgemv)p[4];
-    mc_dgemm gemm = (mc_dgemm)p[5];
+    mc_blas blas;
+    mc_blas_load(p + 3, &blas);
     int n = nx, k = nx - na, info = 0;
     if (na < 1 || k < 2) return MC_T_REFUSED;
     size_t nn = (size_t)n * n;
@@ -72,11 +57,11 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
     int lwork = mc_max_int(3 * na, 1);
     geqrf(&n, &na, q, &n, tau, work, &lwork, &info);
     if (info != 0) return MC_T_REFUSED;
-    double dmin = fabs(q[0]), dmax = dmin; /* NumPy's min and max: a NaN wins */
+    double dmin = fabs(q[0]), dmax = dmin;
     for (int i = 1; i < na; ++i) {
         double d = fabs(q[i + (size_t)i * n]);
-        if (isnan(d) || d < dmin) dmin = d;
-        if (isnan(d) || d > dmax) dmax = d;
+        dmin = np_min(dmin, d);
+        dmax = np_max(dmax, d);
     }
     if (!(dmin > rank_tol * (1.0 > dmax ? 1.0 : dmax))) return MC_T_REFUSED;
     memset(q + (size_t)na * n, 0, (size_t)k * n * sizeof(double));
@@ -89,9 +74,9 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
         for (int j = 0; j < n; ++j)
             hs[(size_t)i * n + j] = 0.5 * (h[(size_t)i * n + j] + h[(size_t)j * n + i]);
     memset(t, 0, (size_t)k * n * sizeof(double));
-    gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_NO_TRANS, k, n, n, 1.0, z, n, hs, n, 0.0, t, n);
+    blas.gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_NO_TRANS, k, n, n, 1.0, z, n, hs, n, 0.0, t, n);
     memset(hz, 0, (size_t)k * k * sizeof(double));
-    gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_TRANS, k, k, n, 1.0, t, n, z, n, 0.0, hz, k);
+    blas.gemm(MC_ROW_MAJOR, MC_NO_TRANS, MC_TRANS, k, k, n, 1.0, t, n, z, n, 0.0, hz, k);
     for (int i = 0; i < k; ++i) /* numpy.asfortranarray */
         for (int j = 0; j < k; ++j) hzc[i + (size_t)j * k] = hz[(size_t)i * k + j];
     /* the smallest eigenpair, as scipy.linalg.lapack.dsyevr(range="I", il=1, iu=1) */
@@ -103,10 +88,8 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
           work, &lw, iwork, &liw, &info);
     if (info != 0) return MC_T_REFUSED;
     /* direction = Z v / |Z v| */
-    gemv(MC_ROW_MAJOR, MC_TRANS, k, n, 1.0, z, n, v, 1, 0.0, direction, 1);
-    double sq = 0.0;
-    sq += dot(n, direction, 1, direction, 1);
-    double norm = sqrt(sq);
+    np_btv(&blas, z, k, n, v, direction);
+    double norm = sqrt(np_dot(&blas, n, direction, direction));
     for (int i = 0; i < n; ++i) direction[i] = direction[i] / norm;
     *w_out = w[0];
     return MC_T_DONE;

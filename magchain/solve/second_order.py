@@ -6,9 +6,9 @@ The Python test is a QR factorization and an eigensolve in SciPy's LAPACK and th
 NumPy's BLAS, with Python between them: about 0.16 ms on the validation chain, a quarter of a
 continuation step. ``second_order.c`` makes the same calls with the same arguments (LAPACK
 through SciPy's pointers with its wrappers' work sizes, the products through NumPy's own BLAS as
-``numpy.matmul`` calls it, :func:`~magchain.solve.chord.numpy_blas_pointers`). As with the
+``numpy.matmul`` calls it, :func:`~magchain.solve.kernels.numpy_blas_pointers`). As with the
 compiled descent, that its results are the Python test's is checked, not assumed: the kernel's
-first test also runs in Python (:class:`~magchain.solve.chord.CheckedKernel`), and a kernel
+first test also runs in Python (:class:`~magchain.solve.kernels.CheckedKernel`), and a kernel
 that differs once is not used again. It serves the compiled default method
 (:mod:`magchain.solve.codegen`); the interpreted path runs the Python test.
 """
@@ -23,7 +23,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..cache import same_bits
-from .chord import CheckedKernel, ChordUnavailable, lapack_pointer, numpy_blas_pointers
+from .kernels import (
+    CheckedKernel,
+    KernelUnavailable,
+    lapack_pointer,
+    numpy_blas_pointers,
+    per_thread,
+    work_sizes,
+)
 
 __all__ = ["SECOND_ORDER_SOURCE", "SecondOrderKernel"]
 
@@ -41,7 +48,7 @@ class SecondOrderKernel(CheckedKernel):
 
     Raises
     ------
-    ChordUnavailable
+    KernelUnavailable
         The library does not load or lacks a symbol, or SciPy's LAPACK or NumPy's BLAS
         routines are not found.
     """
@@ -52,26 +59,24 @@ class SecondOrderKernel(CheckedKernel):
             self._test = lib.magchain_reduced_hessian
             work = lib.magchain_test_work
         except (OSError, AttributeError) as exc:
-            raise ChordUnavailable(str(exc)) from None
+            raise KernelUnavailable(str(exc)) from None
         addresses = [lapack_pointer(n) for n in ("dgeqrf", "dorgqr", "dsyevr")]
-        addresses += numpy_blas_pointers()[:3]  # ddot, dgemv, dgemm
+        addresses += numpy_blas_pointers()
         self._library = lib
         self._pointers = np.array(addresses, dtype=np.uintp)
         self._at = int(self._pointers.ctypes.data)
         vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
         self._test.restype = i
         self._test.argtypes = [vp, i, i, vp, vp, d, vp, vp, vp, vp]
-        work.restype = i
-        work.argtypes = [i, vp, vp]
         self._work = work
         self._local = threading.local()
 
     def _buffers(self, nx: int) -> tuple[NDArray[np.float64], NDArray[np.intc]]:
-        made = self._local.__dict__.setdefault("buffers", {})
+        """This thread's work arrays for ``nx`` variables."""
+        made = per_thread(self._local, "buffers", dict)
         if nx not in made:
-            n_real, n_int = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
-            self._work(nx, n_real.ctypes.data, n_int.ctypes.data)
-            made[nx] = (np.zeros(int(n_real[0])), np.zeros(int(n_int[0]), dtype=np.intc))
+            n_real, n_int, _ = work_sizes(self._work, self._at, nx)
+            made[nx] = (np.zeros(n_real), np.zeros(n_int, dtype=np.intc))
         return made[nx]
 
     def __call__(
