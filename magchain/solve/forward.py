@@ -220,6 +220,11 @@ def reach_box(model: SymbolicModel, p: NDArray[np.float64]) -> NDArray[np.float6
     return np.repeat(np.linalg.norm(x0, axis=1) + REACH_MARGIN, 3)
 
 
+_BASE_DIR, _FIELD, _MAG_MOM, _MAG_POS, _BASE_POS, _GRAVITY = (
+    PARAM_SLICES[k] for k in ("base_dir", "field", "mag_mom", "mag_pos", "base_pos", "gravity")
+)
+
+
 def axisymmetric_loads(p: NDArray[np.float64], gravity: bool = True) -> bool:
     """Whether the loads of ``p`` are symmetric about the base axis: the uniform field, the
     magnet's offset from the base and its moment, and gravity (unless ``gravity`` is False) all
@@ -239,11 +244,6 @@ def axisymmetric_loads(p: NDArray[np.float64], gravity: bool = True) -> bool:
         if nv > 0.0 and math.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2) > 1e-9 * nv:
             return False
     return True
-
-
-_BASE_DIR, _FIELD, _MAG_MOM, _MAG_POS, _BASE_POS, _GRAVITY = (
-    PARAM_SLICES[k] for k in ("base_dir", "field", "mag_mom", "mag_pos", "base_pos", "gravity")
-)
 
 
 def axial_generator(

@@ -443,34 +443,22 @@ class NewtonSolver(ForwardSolver):
         )
         if not isinstance(done, LegOutcome):
             return None
-        stable, eigenvalue = True, float("nan")
-        if done.kkt is not None:  # the default test, as NewtonSolver._newton_on makes it
+        p = np.array(p_to, dtype=float)
+        if done.kkt is None:  # the call's certificate proved it stable
+            verdict = StabilityVerdict(
+                True, float("nan"), np.zeros(self.model.nx), np.zeros(0, bool)
+            )
+        else:  # the default test, as NewtonSolver._newton_on makes it
             active = np.zeros(self.model.lbg.shape[0], dtype=bool)
             active[done.rows] = True
-            p = np.array(p_to, dtype=float)
             verdict = self._judge(done.x, p, done.lam, done.kkt, done.rows, active, True)
             if not verdict.stable:
                 return None
-            stable, eigenvalue = verdict.stable, verdict.min_eigenvalue
         shape = self.shape_of(done.shape)
-        return Equilibrium(
-            positions=shape["positions"],
-            dipoles=shape["dipoles"],
-            tip=shape["tip"],
-            energy=shape["energy"],
-            success=True,
-            status=NEWTON_STATUS,
-            iterations=done.iterations,
-            solve_time_s=time.perf_counter() - t0,
-            stable=stable,
-            min_eigenvalue=eigenvalue,
-            x=done.x,
-            lam_g=done.lam,
-            method=self.method,
-            model=self.model.rung,
-            substeps=1,
-            extra=dict(self.result_extra),
+        out, verdict, shape = self._found(
+            done.x, done.lam, p, verdict, NEWTON_STATUS, done.iterations, shape
         )
+        return self._finish(p, out, t0, False, False, verdict, shape=shape)
 
     def _leg_settings(self, jump_tol: float, certify: bool) -> NDArray[np.float64]:
         """The settings of :meth:`compiled_leg` (:data:`~magchain.solve.chord.LEG_SETTINGS`),
