@@ -273,3 +273,15 @@ def test_a_shipped_source_is_keyed_and_compiled_with_its_local_headers(tmp_path)
     for shipped in codegen.SOLVER_SOURCES:
         got = source_text(shipped)
         assert "mc_function_load" in got and '#include "' not in got
+
+
+def test_the_graph_revision_is_part_of_the_key(model, monkeypatch):
+    """A cache filled before a change of the graphs that keeps their values (the same probe
+    values) is not taken for the new code: the revision changes the key."""
+    from magchain.solve.forward import model_functions
+
+    funcs = [model_functions(model)[n] for n in codegen.NEWTON_FUNCTIONS]
+    key = codegen.probe_key(funcs, ("-O2",))
+    assert codegen.probe_key(funcs, ("-O2",)) == key
+    monkeypatch.setattr(codegen, "GRAPH_REVISION", codegen.GRAPH_REVISION + "+")
+    assert codegen.probe_key(funcs, ("-O2",)) != key

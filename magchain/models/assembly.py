@@ -263,55 +263,83 @@ def _assemble(
     """Σ over families of the weighted kernel Hessians scattered into their blocks, mapped to
     x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x), or straight into x's Hessian when ``select``
     gives each block entry's variable (:func:`_selection`); SX or MX alike. None when no
-    family has a Hessian."""
+    family has a Hessian.
+
+    The weighting and the sums are one SX function of the kernels' values and the weights
+    (:func:`_scatter_function`): called from an MX graph it is straight-line code, each entry
+    a sum of its terms, instead of a sparse product with a 0/1 matrix and the copies around
+    it (43 % of the validation chain's compiled KKT function went to those).
+    """
     bs, nb = blocks.shape
-    nz_total = bs * nb
-    entries = []
-    targets: list[NDArray[np.intp]] = []
     hessians = _kernel_hessians(fams) if hessians is None else hessians
+    terms: list[tuple[NDArray[np.intp], NDArray[np.intp], int]] = []
+    args_in: list[Any] = []
     for fam, w, inst in zip(fams, weights, insts, strict=True):
         m = fam.size
         if m == 0:
             continue
         fun, rows, cols = hessians[id(fam.kernel)]
-        nnz = rows.shape[0]
-        if nnz == 0:  # a term linear in the blocks
+        if rows.shape[0] == 0:  # a term linear in the blocks
             continue
         args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
-        vals = fun.map(m)(*args, inst, shared)  # (nnz, m)
-        weights_rep = ca.repmat(w.T if w.numel() == m else w, nnz, 1 if w.numel() == m else m)
-        weighted_vals = ca.vec(vals * weights_rep)
         # local row r of instance t sits in block index[t, r // bs], entry r % bs
         grow = fam.index[:, rows // bs] * bs + rows % bs  # (m, nnz)
         gcol = fam.index[:, cols // bs] * bs + cols % bs
-        entries.append(weighted_vals)
+        terms.append((grow, gcol, int(w.numel())))
+        args_in += [fun.map(m)(*args, inst, shared), w]  # values (nnz, m), weights
+    if not terms:
+        return None
+    nz_total = int(bs * nb)
+    nx = int(jac.shape[1])
+    scatter = _scatter_function(terms, nz_total, select, nx)
+    out = scatter(*args_in)
+    return out if select is not None else ca.mtimes(jac.T, ca.mtimes(out, jac))
+
+
+def _scatter_function(
+    terms: Sequence[tuple[NDArray[np.intp], NDArray[np.intp], int]],
+    nz_total: int,
+    select: NDArray[np.intp] | None,
+    nx: int,
+) -> ca.Function:
+    """``f(values_1, weights_1, values_2, ...)``: the weighted values (nnz, m) of each family
+    (``terms``: its entries' rows and columns among the stacked blocks, (m, nnz) each, and the
+    number of weights, m or 1) summed into x's Hessian (nx, nx) through ``select``, or into the
+    blocks' Hessian (``nz_total``, ``nz_total``) without it. Each entry is the sum of its
+    terms in the order of the families, each value followed by the mirrors of the strict lower
+    half."""
+    inputs: list[ca.SX] = []
+    entries: list[ca.SX] = []
+    targets: list[NDArray[np.intp]] = []
+    for k, (grow, gcol, n_weights) in enumerate(terms):
+        m, nnz = grow.shape
+        vals = ca.SX.sym(f"v{k}", nnz, m)
+        w = ca.SX.sym(f"w{k}", n_weights)
+        inputs += [vals, w]
+        rep = ca.repmat(w.T if n_weights == m else w, nnz, 1 if n_weights == m else m)
+        weighted = ca.vec(vals * rep)
+        entries.append(weighted)
         targets.append((gcol * nz_total + grow).ravel())  # column-major, matching vec(vals)
         off = np.flatnonzero((grow != gcol).ravel())  # and the mirror of the strict lower half
         if off.size:
-            entries.append(weighted_vals[off.tolist()])
+            entries.append(weighted[off.tolist()])
             targets.append((grow * nz_total + gcol).ravel()[off])
-    if not entries:
-        return None
     target = np.concatenate(targets)
+    values = ca.vertcat(*entries)
     if select is not None:
-        # every block entry is one variable or a constant: scatter straight into x's Hessian
-        # (the products with J would only pick entries), without the blocks' own Hessian
-        nx = int(jac.shape[1])
+        # every block entry is one variable or a constant: straight into x's Hessian (the
+        # products with J would only pick entries), without the blocks' own Hessian
         row, col = select[target % nz_total], select[target // nz_total]
         keep = np.flatnonzero((row >= 0) & (col >= 0))
-        to = col[keep] * nx + row[keep]
-        scatter = ca.DM(
-            ca.Sparsity.triplet(nx * nx, target.shape[0], to.tolist(), keep.tolist()), 1.0
-        )
-        return ca.reshape(ca.mtimes(scatter, ca.vertcat(*entries)), nx, nx)
+        to, size = col[keep] * nx + row[keep], nx
+    else:
+        keep, to, size = np.arange(target.shape[0]), target, nz_total
+    # a 0/1 matrix times symbols: CasADi writes each entry as the sum of its terms in order
     scatter = ca.DM(
-        ca.Sparsity.triplet(
-            nz_total * nz_total, target.shape[0], target.tolist(), list(range(target.shape[0]))
-        ),
-        1.0,
+        ca.Sparsity.triplet(size * size, target.shape[0], to.tolist(), keep.tolist()), 1.0
     )
-    hz = ca.reshape(ca.mtimes(scatter, ca.vertcat(*entries)), nz_total, nz_total)
-    return ca.mtimes(jac.T, ca.mtimes(hz, jac))
+    out = ca.reshape(ca.mtimes(scatter, values), size, size)
+    return ca.Function("hessian_scatter", inputs, [out])
 
 
 def _selection(jac: Any) -> NDArray[np.intp] | None:

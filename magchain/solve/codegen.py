@@ -30,12 +30,13 @@ files are compiled in parallel (at ``-Og`` up to :data:`OPTIMIZE_MAX_INSTRUCTION
 a temporary file in that directory and renamed into place, so processes that build the same one
 concurrently do not race. The default method's libraries are named by a *probe key*
 (:func:`probe_key`): a hash of the functions' names and sparsity, their values at a fixed pseudo-
-random point, CasADi's version, the compiler and the functions' optimization levels, so that a
-start with a warm cache neither generates nor hashes C code (generating it takes longer than the
-cached start may). Any change of the model changes the values, hence the key. A library that does
-not load, or whose functions disagree with the graphs at the probe point (a truncated or foreign
-file), is deleted and rebuilt. The explicit ``*-codegen`` methods name theirs by a hash of the
-generated source.
+random point, CasADi's version, :data:`GRAPH_REVISION`, the compiler and the functions'
+optimization levels, so that a start with a warm cache neither generates nor hashes C code
+(generating it takes longer than the cached start may). Any change of the model changes the
+values, hence the key; a change of the graphs that keeps the values raises the revision. A
+library that does not load, or whose functions disagree with the graphs at the probe point (a
+truncated or foreign file), is deleted and rebuilt. The explicit ``*-codegen`` methods name
+theirs by a hash of the generated source.
 """
 
 from __future__ import annotations
@@ -126,6 +127,10 @@ OPT_LEVEL = "-Og"
 NEWTON_FUNCTIONS = ("kkt", "shape", "residual", "constraints", "objective")
 """The functions of :func:`magchain.solve.forward.model_functions` the default method compiles."""
 PROBE_SEED = 20_261_217
+GRAPH_REVISION = "2"
+"""Part of every probe key: raised when the graphs magchain builds change their structure but
+not their values (a faster assembly of the same sums), so that a cache filled by an earlier
+version is not taken for the new code."""
 PROBE_RTOL = 1e-9
 
 
@@ -199,13 +204,13 @@ def _outputs(f: ca.Function, args: list[ca.DM]) -> list[np.ndarray]:
 def probe_key(functions: list[ca.Function], flags: tuple[str, ...]) -> str:
     """Cache key of a library of ``functions``: a hash of their names, sparsity patterns and
     values at a fixed pseudo-random point, with CasADi's version, the compiler and ``flags``
-    (the functions' optimization levels, :func:`_levels`).
+    (the functions' optimization levels, :func:`_levels`) and :data:`GRAPH_REVISION`.
 
     Two graphs that differ anywhere give different values there (with probability one), so the
     key identifies the generated code without generating it.
     """
     h = hashlib.sha256()
-    h.update("\0".join([ca.__version__, str(compiler()), *flags]).encode())
+    h.update("\0".join([ca.__version__, GRAPH_REVISION, str(compiler()), *flags]).encode())
     for f, args in zip(functions, _probe_inputs(functions), strict=True):
         h.update(f.name().encode())
         for i in range(f.n_in()):
