@@ -51,6 +51,33 @@ def test_assembled_hessian_equals_expression_hessian(rung):
     assert np.array_equal(a, a.T) or rung.startswith("planar")  # mirrored, not recomputed
 
 
+@pytest.mark.parametrize("rung", ["full", "planar-k3", "exact"])
+def test_written_kernel_hessians_equal_the_derived_ones(rung):
+    """The pair and skin Hessians written out give the model the Hessian that differentiating
+    the kernels gives (``written_hessians=False``), to rounding, with the same sparsity."""
+    written = build_ball_chain(ROBOT, rung=rung)
+    derived = build_ball_chain(ROBOT, rung=rung, written_hessians=False)
+    sigma = ca.SX.sym("sigma")
+    lam = ca.SX.sym("lam", written.g.numel())
+    hw = written.lagrangian_hessian(sigma, lam)
+    hd = ca.substitute(
+        derived.lagrangian_hessian(sigma, lam),
+        ca.vertcat(derived.x, derived.p),
+        ca.vertcat(written.x, written.p),
+    )
+    assert hw.sparsity() == hd.sparsity()
+    f = ca.Function("h", [written.x, written.p, sigma, lam], [ca.densify(hw), ca.densify(hd)])
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=written.p.numel()) * 1e-2
+    p[3:6] = [0.0, 0.6, 0.8]
+    p[9:12] = [0.04, -0.02, 0.03]
+    p[12:15] = [0.5, 1.0, -2.0]
+    for _ in range(3):
+        x = np.asarray(written.initial(p)) + 0.3 * rng.normal(size=written.nx)
+        a, b = (v.full() for v in f(x, p, 0.9, rng.normal(size=written.g.numel())))
+        assert np.max(np.abs(a - b)) <= 1e-13 * np.max(np.abs(b))
+
+
 def test_rows_appended_to_g_are_differentiated_too():
     m = build_ball_chain(ROBOT)
     extra = ca.vertcat(ca.sin(m.x[0]) * m.x[7], m.x[3] ** 3)  # e.g. a lumen's wall rows

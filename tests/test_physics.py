@@ -9,10 +9,18 @@ import magpylib as magpy
 import numpy as np
 import pytest
 
-from magchain.physics.bending import bend_angle, bend_energy, bend_energy_sym, theta_over_sin
+from magchain.physics.bending import (
+    bend_angle,
+    bend_energy,
+    bend_energy_hessian_sym,
+    bend_energy_sym,
+    theta_over_sin,
+)
 from magchain.physics.dipole import (
     KM,
     cylinder_moment,
+    dipole_coupling_hessian_sym,
+    dipole_coupling_sym,
     dipole_energy,
     dipole_field,
     dipole_field_sym,
@@ -222,6 +230,44 @@ def test_bend_energy_gradient_matches_finite_differences_near_straight(rng):
         h = 1e-6
         fd = [(float(f(a, b + h * k)[0]) - float(f(a, b - h * k)[0])) / (2 * h) for k in np.eye(3)]
         np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-9)
+
+
+def test_written_bend_hessian_is_casadis_on_both_sides_of_the_switch(rng):
+    """The Hessian written out (U'' ∇c∇cᵀ − U' ∇²c) equals CasADi's second derivative of the
+    energy, from straight (the series branch) through θ = 3 (the exact branch), for links of
+    any length; and at straight it is the θ²/2 Hessian of the test above."""
+    a_s, b_s = ca.SX.sym("a", 3), ca.SX.sym("b", 3)
+    v = ca.vertcat(a_s, b_s)
+    written = ca.Function("w", [v], [bend_energy_hessian_sym(a_s, b_s)])
+    derived = ca.Function("d", [v], [ca.hessian(bend_energy_sym(a_s, b_s), v)[0]])
+    for theta in (0.0, 1e-6, 1e-3, 0.1, 0.1414, 0.1416, 0.5, 1.5, 3.0):
+        for _ in range(5):
+            _, b = _links(theta)
+            rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))  # any plane, any lengths
+            x = np.r_[rot @ [1.0, 0.0, 0.0] * rng.uniform(0.5, 2.0), rot @ b * rng.uniform(0.5, 2)]
+            w, d = np.asarray(written(x)), np.asarray(derived(x))
+            assert np.all(np.isfinite(w))
+            np.testing.assert_allclose(w, d, rtol=0, atol=1e-13 * max(np.abs(d).max(), 1.0))
+            assert np.array_equal(w, w.T)
+    ex = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    p = np.diag([0.0, 1.0, 1.0])
+    np.testing.assert_allclose(np.asarray(written(ex)), np.block([[p, -p], [-p, p]]), atol=1e-15)
+
+
+def test_written_dipole_coupling_hessian_is_casadis(rng):
+    """The coupling's Hessian in (r, a, b) written out equals CasADi's second derivative, with
+    the a–a and b–b blocks structural zeros (the coupling is bilinear in the two dipoles)."""
+    r, a, b = (ca.SX.sym(n, 3) for n in "rab")
+    v = ca.vertcat(r, a, b)
+    h = dipole_coupling_hessian_sym(r, a, b)
+    assert h[3:6, 3:6].nnz() == 0 and h[6:9, 6:9].nnz() == 0
+    written = ca.Function("w", [v], [ca.densify(h)])
+    derived = ca.Function("d", [v], [ca.hessian(dipole_coupling_sym(r, a, b), v)[0]])
+    for _ in range(50):
+        x = np.r_[rng.normal(size=3) * rng.uniform(0.5, 5.0), rng.normal(size=6)]
+        w, d = np.asarray(written(x)), np.asarray(derived(x))
+        np.testing.assert_allclose(w, d, rtol=0, atol=1e-13 * np.abs(d).max())
+        assert np.array_equal(w, w.T)
 
 
 # -- gravity -----------------------------------------------------------------------------------

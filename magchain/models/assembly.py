@@ -36,6 +36,7 @@ __all__ = [
     "family_values",
     "lagrangian_hessian",
     "lagrangian_hessian_function",
+    "pull_back",
 ]
 
 
@@ -53,11 +54,17 @@ class Family:
         Block numbers of each of the m instances.
     inst : casadi.SX or None
         Per-instance numbers, shape (n_inst, m); None when the kernel needs none.
+    hessian : casadi.Function or None
+        The kernel's Hessian in its stacked local blocks, written out: a Function of the
+        kernel's inputs returning the symmetric matrix, structural zeros where the kernel has
+        none. None: CasADi differentiates the kernel twice. Families that share a kernel share
+        the first one's.
     """
 
     kernel: ca.Function
     index: NDArray[np.intp]
     inst: ca.SX | None = None
+    hessian: ca.Function | None = None
 
     @property
     def size(self) -> int:
@@ -99,15 +106,31 @@ def _kernel_symbols(kernel: ca.Function) -> tuple[list[ca.SX], ca.SX, ca.SX, ca.
     return local, inst, shared, kernel(*local, inst, shared)
 
 
-def _kernel_hessian(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]:
+def _kernel_hessian(
+    kernel: ca.Function, written: ca.Function | None = None
+) -> tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]:
     """The structural nonzeros of the lower triangle of the kernel's Hessian in its blocks, as a
-    Function of the kernel's inputs, with their (row, column) in the stacked local blocks."""
+    Function of the kernel's inputs, with their (row, column) in the stacked local blocks;
+    from the ``written`` Hessian when there is one (:attr:`Family.hessian`)."""
     local, inst, shared, value = _kernel_symbols(kernel)
-    hess = ca.tril(ca.hessian(value, ca.vertcat(*local))[0])  # the upper half is its mirror
+    if written is None:
+        full = ca.hessian(value, ca.vertcat(*local))[0]
+    else:
+        full = written(*local, inst, shared)
+    hess = ca.tril(full)  # the upper half is its mirror
     rows, cols = hess.sparsity().get_triplet()
     nz = ca.vertcat(*hess.nonzeros()) if hess.nnz() else ca.SX(0, 1)
     fun = ca.Function(kernel.name() + "_hess", [*local, inst, shared], [nz])
     return fun, np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
+
+
+def pull_back(hess: ca.SX, t: NDArray[np.float64]) -> ca.SX:
+    """Tᵀ·H·T: the Hessian in z of a function whose Hessian in w = T·z is ``hess`` (nw, nw),
+    for a constant ``t`` (nw, nz); T's zeros are structural (a difference of two blocks costs
+    a negation, not a product)."""
+    cols, rows = np.nonzero(t.T)  # column by column, the order of a CasADi matrix's nonzeros
+    tm = ca.DM(ca.Sparsity.triplet(*t.shape, rows.tolist(), cols.tolist()), t[rows, cols])
+    return ca.mtimes([tm.T, hess, tm])
 
 
 def lagrangian_hessian(
@@ -246,7 +269,7 @@ def _kernel_hessians(
     out: dict[int, tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]] = {}
     for fam in fams:
         if fam.size and id(fam.kernel) not in out:
-            out[id(fam.kernel)] = _kernel_hessian(fam.kernel)
+            out[id(fam.kernel)] = _kernel_hessian(fam.kernel, fam.hessian)
     return out
 
 

@@ -59,9 +59,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ..physics.bending import bend_energy_sym, theta_over_sin
+from ..physics.bending import bend_energy_hessian_sym, bend_energy_sym, theta_over_sin
 from ..physics.cylinder import dipole_field_and_gradient
-from ..physics.dipole import KM, dipole_coupling, dipole_coupling_sym, dipole_field_sym
+from ..physics.dipole import (
+    KM,
+    dipole_coupling,
+    dipole_coupling_hessian_sym,
+    dipole_coupling_sym,
+    dipole_field_sym,
+)
 from ..physics.gravity import gravity_energy_sym
 from ..robots import BallChain
 from .assembly import (
@@ -70,6 +76,7 @@ from .assembly import (
     family_values,
     lagrangian_hessian,
     lagrangian_hessian_function,
+    pull_back,
 )
 from .base import N_PARAMS, PARAM_SLICES, SymbolicModel, split_params
 
@@ -227,7 +234,10 @@ def symmetry_plane(p: NDArray[np.float64], gravity: bool = True) -> NDArray[np.f
 
 # -- the symbolic model ----------------------------------------------------------------------
 def build_ball_chain(
-    robot: BallChain, neighbours: int | None = None, rung: ChainRung | str | None = None
+    robot: BallChain,
+    neighbours: int | None = None,
+    rung: ChainRung | str | None = None,
+    written_hessians: bool = True,
 ) -> SymbolicModel:
     """The symbolic model of ``robot`` at a rung of the model ladder.
 
@@ -238,6 +248,12 @@ def build_ball_chain(
         Shorthand for the rung ``kN`` (ignored when ``rung`` is given).
     rung : ChainRung or str or None
         The rung (module doc); None: all pairs, dipole magnet, every term (``"full"``).
+    written_hessians : bool
+        The Hessians of the pair and skin kernels as written out in
+        :func:`~magchain.physics.dipole.dipole_coupling_hessian_sym` and
+        :func:`~magchain.physics.bending.bend_energy_hessian_sym` (a KKT function of half the
+        operations); False: CasADi differentiates the kernels twice, as magchain did before
+        (the same values to about 1e-15 relative, rounded differently).
 
     Returns
     -------
@@ -284,7 +300,7 @@ def build_ball_chain(
     # the first skin joint bends between X_1 - X_0 and the base direction X_0 - X_n = u1
     blocks = ca.horzcat(*[ca.vertcat(q, u) for q, u in zip(pos, dip, strict=True)])
     blocks = ca.horzcat(blocks, ca.vertcat(-u1, ca.SX.zeros(3)))
-    fam = _families(robot, rung, p, n_field)
+    fam = _families(robot, rung, p, n_field, written_hessians)
     vals = {k: family_values(f, blocks, p) for k, f in fam.items()}
     chain = ca.sum1(vals["chain"])
     external = ca.sum1(vals["external"])
@@ -375,9 +391,23 @@ def build_ball_chain(
     )
 
 
-def _families(robot: BallChain, rung: ChainRung, p: ca.SX, n_field: int) -> dict[str, Family]:
+_PAIR_MAP = np.zeros((9, 12))
+"""(X_b − X_a, u_a, u_b) = T·(z_a, z_b) for the blocks z = (X, u) of a pair."""
+_PAIR_MAP[0:3, 0:3], _PAIR_MAP[0:3, 6:9] = -np.eye(3), np.eye(3)
+_PAIR_MAP[3:6, 3:6], _PAIR_MAP[6:9, 9:12] = np.eye(3), np.eye(3)
+
+_BEND_MAP = np.zeros((6, 18))
+"""(X_b − X_a, X_c − X_b) = T·(z_a, z_b, z_c) for the blocks of a joint."""
+_BEND_MAP[0:3, 0:3], _BEND_MAP[0:3, 6:9] = -np.eye(3), np.eye(3)
+_BEND_MAP[3:6, 6:9], _BEND_MAP[3:6, 12:15] = -np.eye(3), np.eye(3)
+
+
+def _families(
+    robot: BallChain, rung: ChainRung, p: ca.SX, n_field: int, written: bool = True
+) -> dict[str, Family]:
     """The ball chain's energy and constraint families (kernels of the blocks z = (X, u), the
-    scaled centre and unit dipole; block n is the virtual sphere behind the base), in E0 units.
+    scaled centre and unit dipole; block n is the virtual sphere behind the base), in E0 units;
+    with the pair and skin kernels' Hessians written out where ``written``.
     """
     n = robot.spheres
     d, m = robot.sphere_diameter, robot.sphere_moment
@@ -397,6 +427,12 @@ def _families(robot: BallChain, rung: ChainRung, p: ca.SX, n_field: int) -> dict
     pairs = [(i, j) for i in range(n) for j in range(i + 1, min(n, i + reach + 1))]
     # sphere-sphere: the dipole coupling of unit dipoles at scaled distance, in units of E0
     chain = kernel("pair", [za, zb], dipole_coupling_sym(zb[:3] - za[:3], za[3:], zb[3:]))
+    # its Hessian written out in (X_b − X_a, u_a, u_b), pulled back to the two blocks
+    chain_hessian = kernel(
+        "pair_hessian",
+        [za, zb],
+        pull_back(dipole_coupling_hessian_sym(zb[:3] - za[:3], za[3:], zb[3:]), _PAIR_MAP),
+    )
 
     # external: -m u.(B + B_magnet(p)) in units of E0 (sphere 1's term is a constant, kept so
     # that the reported energy is the model's)
@@ -419,6 +455,11 @@ def _families(robot: BallChain, rung: ChainRung, p: ca.SX, n_field: int) -> dict
 
     # skin: the bend between the links X_b - X_a and X_c - X_b at sphere b (1..n-1)
     skin = kernel("bend", [za, zb, zc], bend_energy_sym(zb[:3] - za[:3], zc[:3] - zb[:3]))
+    skin_hessian = kernel(
+        "bend_hessian",
+        [za, zb, zc],
+        pull_back(bend_energy_hessian_sym(zb[:3] - za[:3], zc[:3] - zb[:3]), _BEND_MAP),
+    )
     joints = [(n, 0, 1)] + [(k - 1, k, k + 1) for k in range(1, n - 1)]
     with_skin = robot.skin_bending_stiffness > 0.0 and rung.skin
     with_gravity = robot.sphere_mass > 0.0 and rung.gravity
@@ -438,9 +479,11 @@ def _families(robot: BallChain, rung: ChainRung, p: ca.SX, n_field: int) -> dict
     window = n if rung.contact_window is None else rung.contact_window
     far = [(i, j) for i in range(n) for j in range(i + 2, min(n, i + window + 1))]
     return {
-        "chain": Family(chain, rows(pairs, 2)),
+        "chain": Family(chain, rows(pairs, 2), hessian=chain_hessian if written else None),
         "external": Family(external, rows([(i,) for i in range(n)], 1), per_sphere),
-        "skin": Family(skin, rows(joints if with_skin else [], 3)),
+        "skin": Family(
+            skin, rows(joints if with_skin else [], 3), hessian=skin_hessian if written else None
+        ),
         "gravity": Family(gravity, rows([(i,) for i in range(n)] if with_gravity else [], 1)),
         "contact": Family(apart, rows([(k, k + 1) for k in range(n - 1)], 2)),
         "unit": Family(unit, rows([(k,) for k in range(1, n)], 1)),

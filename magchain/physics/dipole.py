@@ -19,6 +19,7 @@ __all__ = [
     "cylinder_moment",
     "cylinder_remanence",
     "dipole_coupling",
+    "dipole_coupling_hessian_sym",
     "dipole_coupling_sym",
     "dipole_energy",
     "dipole_field",
@@ -107,6 +108,59 @@ def dipole_coupling_sym(r: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
     """CasADi version of :func:`dipole_coupling` for 3-vectors: (a·b − 3(a·r)(b·r)/r²)/|r|³."""
     r2 = ca.dot(r, r)
     return (ca.dot(a, b) - 3.0 * ca.dot(a, r) * ca.dot(b, r) / r2) / (r2 * ca.sqrt(r2))
+
+
+def dipole_coupling_hessian_sym(r: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
+    """The Hessian (9, 9) of :func:`dipole_coupling_sym` in (r, a, b), written out.
+
+    With s = r·r, q = s^(-1/2), A = a·b, B = a·r, C = b·r, the coupling is
+    f = A q³ − 3 B C q⁵ and
+
+    - ∂²f/∂a∂b = q³ I − 3 q⁵ r rᵀ (∂²f/∂a² = ∂²f/∂b² = 0);
+    - ∂²f/∂a∂r = −3 q⁵ (b rᵀ + r bᵀ + C I) + 15 C q⁷ r rᵀ, and the same in b with a, B;
+    - ∂²f/∂r² = 15 q⁷ (v rᵀ + r vᵀ) − 3 q⁵ (a bᵀ + b aᵀ) + (15 A q⁷ − 105 B C q⁹) r rᵀ
+      + (15 B C q⁷ − 3 A q⁵) I, with v = C a + B b.
+
+    About 250 operations, against the 410 of differentiating the expression twice (the same
+    values, rounded differently); ``tests/test_physics.py`` checks it against CasADi's Hessian.
+    The blocks a–a and b–b are structural zeros.
+    """
+    s = ca.dot(r, r)
+    q = 1.0 / ca.sqrt(s)
+    q2 = q * q
+    q3 = q2 * q
+    q5 = q3 * q2
+    q7 = q5 * q2
+    q9 = q7 * q2
+    big_a, big_b, big_c = ca.dot(a, b), ca.dot(a, r), ca.dot(b, r)
+    t5, c7, b7 = -3.0 * q5, 15.0 * big_c * q7, 15.0 * big_b * q7
+    v = big_c * a + big_b * b
+    k_rr = 15.0 * big_b * big_c * q7 - 3.0 * big_a * q5
+    l_rr = 15.0 * big_a * q7 - 105.0 * big_b * big_c * q9
+    h = ca.SX(9, 9)
+    for i in range(3):
+        for j in range(3):
+            rr = r[i] * r[j]
+            ab = q3 + t5 * rr if i == j else t5 * rr
+            ar = t5 * (b[i] * r[j] + r[i] * b[j]) + c7 * rr
+            br = t5 * (a[i] * r[j] + r[i] * a[j]) + b7 * rr
+            if i == j:
+                ar = ar + t5 * big_c
+                br = br + t5 * big_b
+            h[3 + i, 6 + j] = ab
+            h[6 + j, 3 + i] = ab
+            h[3 + i, j] = ar
+            h[j, 3 + i] = ar
+            h[6 + i, j] = br
+            h[j, 6 + i] = br
+            if j <= i:
+                vr = 15.0 * q7 * (v[i] * r[j] + r[i] * v[j])
+                rr_ij = vr + t5 * (a[i] * b[j] + b[i] * a[j]) + l_rr * rr
+                if i == j:
+                    rr_ij = rr_ij + k_rr
+                h[i, j] = rr_ij
+                h[j, i] = rr_ij
+    return h
 
 
 def dipole_pair_energy_sym(r: ca.SX, m1: ca.SX, m2: ca.SX) -> ca.SX:
