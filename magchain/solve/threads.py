@@ -10,8 +10,9 @@ machine the benchmarks ran on (a continuation step of the 20-sphere chain: 4 ms 
 solve runs and restores the previous limits when the last concurrent solve ends (a reference
 count, so that solves in several threads do not undo each other's limit). It uses
 ``threadpoolctl`` when it is installed and does nothing otherwise: the libraries it found at the
-first solve are set directly (``set_num_threads``), not through threadpoolctl's ``limit``, which
-queries every library again on each entry (``bench/calls.md``, from ``scripts/bench_calls.py``).
+first solve are set directly (OpenBLAS's own ``openblas_set_num_threads``, else threadpoolctl's
+``set_num_threads``), not through threadpoolctl's ``limit``, which queries every library again on
+each entry (``bench/calls.md``, from ``scripts/bench_calls.py``).
 """
 
 from __future__ import annotations
@@ -45,11 +46,11 @@ def single_threaded_blas() -> Iterator[None]:
         if _state["depth"] == 0:
             if _state["blas"] is None:
                 found = ThreadpoolController().lib_controllers
-                _state["blas"] = [lib for lib in found if lib.user_api == "blas"]
-            counts = ((lib, lib.get_num_threads()) for lib in _state["blas"])
-            _state["restore"] = [(lib, n) for lib, n in counts if n != 1]
-            for lib, _ in _state["restore"]:
-                lib.set_num_threads(1)
+                _state["blas"] = [_accessors(lib) for lib in found if lib.user_api == "blas"]
+            counts = ((put, get()) for get, put in _state["blas"])
+            _state["restore"] = [(put, n) for put, n in counts if n != 1]
+            for put, _ in _state["restore"]:
+                put(1)
         _state["depth"] += 1
     try:
         yield
@@ -57,9 +58,24 @@ def single_threaded_blas() -> Iterator[None]:
         with _lock:
             _state["depth"] -= 1
             if _state["depth"] == 0:
-                for lib, n in _state["restore"]:
-                    lib.set_num_threads(n)
+                for put, n in _state["restore"]:
+                    put(n)
                 _state["restore"] = []
+
+
+def _accessors(lib: Any) -> tuple[Callable[[], int], Callable[[int], Any]]:
+    """``(get, set)`` of a BLAS library's thread count: for an OpenBLAS with its own threads,
+    its two C functions, looked up once (threadpoolctl looks them up again at every call, 2 µs
+    each, ``bench/calls.md``); otherwise threadpoolctl's methods."""
+    if getattr(lib, "internal_api", "") == "openblas" and lib.threading_layer == "pthreads":
+        try:
+            get = lib._get_symbol("openblas_get_num_threads")
+            put = lib._get_symbol("openblas_set_num_threads")
+        except AttributeError:  # another threadpoolctl
+            get = put = None
+        if get is not None and put is not None:
+            return get, put
+    return lib.get_num_threads, lib.set_num_threads
 
 
 def single_threaded(func: F) -> F:
