@@ -273,6 +273,14 @@ def _kernel_hessians(
     return out
 
 
+STRAIGHT_MAX_TERMS = 10_000
+"""Most terms for which :func:`_assemble` sums the Hessian by straight-line code: up to 12
+spheres with all pairs (the validation chain has 6192 terms, 12 spheres 9114). Longer chains
+keep the sparse product: the code grows as the terms (26 322 at 20 spheres), and a KKT function
+that large is compiled without optimization or not at all
+(``magchain.solve.codegen.OPTIMIZE_MAX_INSTRUCTIONS``, ``AUTO_MAX_INSTRUCTIONS``)."""
+
+
 def _assemble(
     fams: Sequence[Family],
     weights: Sequence[Any],
@@ -288,10 +296,11 @@ def _assemble(
     gives each block entry's variable (:func:`_selection`); SX or MX alike. None when no
     family has a Hessian.
 
-    The weighting and the sums are one SX function of the kernels' values and the weights
-    (:func:`_scatter_function`): called from an MX graph it is straight-line code, each entry
-    a sum of its terms, instead of a sparse product with a 0/1 matrix and the copies around
-    it (43 % of the validation chain's compiled KKT function went to those).
+    Up to :data:`STRAIGHT_MAX_TERMS` terms, the weighting and the sums are one SX function of
+    the kernels' values and the weights: called from an MX graph it is straight-line code,
+    each entry a sum of its terms, instead of a sparse product with a 0/1 matrix and the copies
+    around it (43 % of the validation chain's compiled KKT function went to those). Beyond it
+    they stay the product (the same sums, in the same order).
     """
     bs, nb = blocks.shape
     hessians = _kernel_hessians(fams) if hessians is None else hessians
@@ -314,41 +323,57 @@ def _assemble(
         return None
     nz_total = int(bs * nb)
     nx = int(jac.shape[1])
-    scatter = _scatter_function(terms, nz_total, select, nx)
-    out = scatter(*args_in)
+    scatter, size = _scatter_matrix(terms, nz_total, select, nx)
+    if scatter.nnz() <= STRAIGHT_MAX_TERMS:
+        symbols = []
+        for k, (grow, _, n_weights) in enumerate(terms):
+            symbols += [
+                ca.SX.sym(f"v{k}", grow.shape[1], grow.shape[0]),
+                ca.SX.sym(f"w{k}", n_weights),
+            ]
+        summed = ca.reshape(ca.mtimes(scatter, _weighted(terms, symbols)), size, size)
+        out = ca.Function("hessian_scatter", symbols, [summed])(*args_in)
+    else:
+        out = ca.reshape(ca.mtimes(scatter, _weighted(terms, args_in)), size, size)
     return out if select is not None else ca.mtimes(jac.T, ca.mtimes(out, jac))
 
 
-def _scatter_function(
+def _weighted(
+    terms: Sequence[tuple[NDArray[np.intp], NDArray[np.intp], int]], args: Sequence[Any]
+) -> Any:
+    """The weighted values of every family (``args``: its values (nnz, m) and weights, m or
+    1 of them, in turn; SX or MX), each family's followed by the mirrors of its strict lower
+    half: the terms :func:`_scatter_matrix` places."""
+    entries = []
+    for k, (grow, gcol, n_weights) in enumerate(terms):
+        m, nnz = grow.shape
+        vals, w = args[2 * k], args[2 * k + 1]
+        rep = ca.repmat(w.T if n_weights == m else w, nnz, 1 if n_weights == m else m)
+        weighted = ca.vec(vals * rep)  # column-major: instance t, entry r at t * nnz + r
+        entries.append(weighted)
+        off = np.flatnonzero((grow != gcol).ravel())
+        if off.size:
+            entries.append(weighted[off.tolist()])
+    return ca.vertcat(*entries)
+
+
+def _scatter_matrix(
     terms: Sequence[tuple[NDArray[np.intp], NDArray[np.intp], int]],
     nz_total: int,
     select: NDArray[np.intp] | None,
     nx: int,
-) -> ca.Function:
-    """``f(values_1, weights_1, values_2, ...)``: the weighted values (nnz, m) of each family
-    (``terms``: its entries' rows and columns among the stacked blocks, (m, nnz) each, and the
-    number of weights, m or 1) summed into x's Hessian (nx, nx) through ``select``, or into the
-    blocks' Hessian (``nz_total``, ``nz_total``) without it. Each entry is the sum of its
-    terms in the order of the families, each value followed by the mirrors of the strict lower
-    half."""
-    inputs: list[ca.SX] = []
-    entries: list[ca.SX] = []
+) -> tuple[ca.DM, int]:
+    """The 0/1 matrix that sums the terms of :func:`_weighted` (``terms``: each family's
+    entries' rows and columns among the stacked blocks, (m, nnz) each, and its number of
+    weights) into x's Hessian (nx, nx) through ``select``, or into the blocks' Hessian
+    (``nz_total``, ``nz_total``) without it, and that size."""
     targets: list[NDArray[np.intp]] = []
-    for k, (grow, gcol, n_weights) in enumerate(terms):
-        m, nnz = grow.shape
-        vals = ca.SX.sym(f"v{k}", nnz, m)
-        w = ca.SX.sym(f"w{k}", n_weights)
-        inputs += [vals, w]
-        rep = ca.repmat(w.T if n_weights == m else w, nnz, 1 if n_weights == m else m)
-        weighted = ca.vec(vals * rep)
-        entries.append(weighted)
+    for grow, gcol, _ in terms:
         targets.append((gcol * nz_total + grow).ravel())  # column-major, matching vec(vals)
         off = np.flatnonzero((grow != gcol).ravel())  # and the mirror of the strict lower half
         if off.size:
-            entries.append(weighted[off.tolist()])
             targets.append((grow * nz_total + gcol).ravel()[off])
     target = np.concatenate(targets)
-    values = ca.vertcat(*entries)
     if select is not None:
         # every block entry is one variable or a constant: straight into x's Hessian (the
         # products with J would only pick entries), without the blocks' own Hessian
@@ -357,12 +382,11 @@ def _scatter_function(
         to, size = col[keep] * nx + row[keep], nx
     else:
         keep, to, size = np.arange(target.shape[0]), target, nz_total
-    # a 0/1 matrix times symbols: CasADi writes each entry as the sum of its terms in order
+    # a 0/1 matrix times the terms: each entry the sum of its terms in order
     scatter = ca.DM(
         ca.Sparsity.triplet(size * size, target.shape[0], to.tolist(), keep.tolist()), 1.0
     )
-    out = ca.reshape(ca.mtimes(scatter, values), size, size)
-    return ca.Function("hessian_scatter", inputs, [out])
+    return scatter, size
 
 
 def _selection(jac: Any) -> NDArray[np.intp] | None:
