@@ -67,17 +67,6 @@ typedef struct {
     double *hnz, *jnz, *gradnz, *gnz; /* nonzeros of the outputs */
 } mc_state;
 
-/* dense[i] of a vector output from its nonzeros */
-static void mc_scatter_vector(const mc_int *sp, const double *nz, double *dense) {
-    if (sp[2] == 1) {
-        memcpy(dense, nz, (size_t)(sp[0] * sp[1]) * sizeof(double));
-        return;
-    }
-    memset(dense, 0, (size_t)sp[0] * sizeof(double));
-    const mc_int *colind = sp + 2, *row = sp + 3 + sp[1];
-    for (mc_int k = colind[0]; k < colind[1]; ++k) dense[row[k]] = nz[k];
-}
-
 static int mc_call(const mc_function *f, mc_state *s) {
     return mc_evaluate(f, s->arg, s->res, s->iw, s->w);
 }
@@ -91,8 +80,8 @@ static int mc_residual(mc_state *s, const double *x, const double *lam, double *
     s->res[0] = s->gradnz;
     s->res[1] = s->gnz;
     if (mc_call(&s->o.residual, s)) return 1;
-    mc_scatter_vector(s->o.residual.sparsity_out(0), s->gradnz, grad);
-    mc_scatter_vector(s->o.residual.sparsity_out(1), s->gnz, g);
+    mc_dense(s->o.residual.sparsity_out(0), s->gradnz, grad);
+    mc_dense(s->o.residual.sparsity_out(1), s->gnz, g);
     return 0;
 }
 
@@ -469,19 +458,9 @@ static int mc_certify(mc_state *s, const double *set, double *m, double *ata, do
     mc_int hn = mc_nnz(hsp);
     for (mc_int k = 0; k < hn; ++k)
         if (!isfinite(s->hnz[k])) return 0;
-    memset(m, 0, (size_t)nx * nx * sizeof(double));
-    mc_scatter_matrix(hsp, s->hnz, m, nx, 0, 0, 0);
-    double scale = 1.0;
-    for (int i = 0; i < nx; ++i) {
-        double d = fabs(m[i + (size_t)i * nx]);
-        if (d > scale) scale = d;
-    }
-    for (int j = 0; j < nx; ++j) /* 0.5 (H + H') */
-        for (int i = j + 1; i < nx; ++i) {
-            double v = 0.5 * (m[i + (size_t)j * nx] + m[j + (size_t)i * nx]);
-            m[i + (size_t)j * nx] = v;
-            m[j + (size_t)i * nx] = v;
-        }
+    mc_dense(hsp, s->hnz, m);
+    double scale = mc_hessian_scale(m, nx);
+    mc_symmetrize(m, nx);
     /* the active rows, row by row (a[q * nx + j]), their smallest squared norm and A'A */
     memset(a, 0, (size_t)na * nx * sizeof(double));
     const mc_int *jsp = s->o.kkt.sparsity_out(1);
@@ -560,7 +539,7 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     /* the start's KKT matrix, its active rows (ForwardSolver.predict), factorized */
     s.p = p_from;
     if (fresh && mc_kkt(&s, x, lam, gknz)) return MC_LEG_BAD;
-    mc_scatter_vector(s.o.kkt.sparsity_out(2), gknz, gk);
+    mc_dense(s.o.kkt.sparsity_out(2), gknz, gk);
     int na = mc_active_set(gk, lbg, lam, ng, n_eq, set, idx);
     if (na > nx) return MC_LEG_ACTIVE;
     s.na = na;
@@ -642,7 +621,7 @@ MC_EXPORT int magchain_leg(void *const *pointers, int nx, int ng, int n_eq, doub
     if (!certify) {
         mc_dense(s.o.kkt.sparsity_out(0), s.hnz, out[5]);
         mc_dense(s.o.kkt.sparsity_out(1), s.jnz, out[6]);
-        mc_scatter_vector(s.o.kkt.sparsity_out(2), gknz, out[7]);
+        mc_dense(s.o.kkt.sparsity_out(2), gknz, out[7]);
     }
     for (int k = 0; k < na; ++k) rows[k] = idx[k];
     *n_rows = na;
@@ -701,6 +680,6 @@ MC_EXPORT int magchain_newton(void *const *pointers, int nx, int ng, int n_eq, i
         mc_dense(s.o.shape.sparsity_out(k), shnz[k], out[k]);
     mc_dense(s.o.kkt.sparsity_out(0), s.hnz, out[5]);
     mc_dense(s.o.kkt.sparsity_out(1), s.jnz, out[6]);
-    mc_scatter_vector(s.o.kkt.sparsity_out(2), gknz, out[7]);
+    mc_dense(s.o.kkt.sparsity_out(2), gknz, out[7]);
     return MC_CONVERGED;
 }

@@ -299,17 +299,10 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         for (int k = 1; k < 4; ++k) s.res[k] = 0;
         if (mc_dcall(&s.kkt, &s)) return MC_D_BAD_CALL;
         mc_dense(s.kkt.sparsity_out(0), s.hnz, h);
-        for (int j = 0; j < n; ++j)
-            for (int i = j + 1; i < n; ++i) {
-                double v = 0.5 * (h[i + (size_t)j * n] + h[j + (size_t)i * n]);
-                h[i + (size_t)j * n] = v;
-                h[j + (size_t)i * n] = v;
-            }
+        mc_symmetrize(h, n);
         /* _tangent_step: M = H + rho A'A, the smallest delta making M + delta I definite */
         if (!(row_sq > 0.0)) return MC_D_NOT_REGULARIZED;
-        double scale = fabs(h[0]); /* stability.hessian_scale: max(max |H_ii|, 1) */
-        for (int i = 1; i < n; ++i) scale = np_max(scale, fabs(h[i + (size_t)i * n]));
-        if (1.0 > scale) scale = 1.0;
+        double scale = mc_hessian_scale(h, n);
         double rho = set[MC_D_PENALTY] * scale / row_sq;
         np_ata(&s, a, m, n, chol);
         for (size_t k = 0; k < (size_t)n * n; ++k) mm[k] = h[k] + rho * chol[k];

@@ -76,4 +76,22 @@ static void np_btv(const mc_blas *b, const double *bm, int m, int n, const doubl
 static double np_min(double acc, double v) { return isnan(v) || v < acc ? v : acc; }
 static double np_max(double acc, double v) { return isnan(v) || v > acc ? v : acc; }
 
+/* 0.5 (H + H') of a square (n, n) in place */
+static void mc_symmetrize(double *h, int n) {
+    for (int j = 0; j < n; ++j)
+        for (int i = j + 1; i < n; ++i) {
+            double v = 0.5 * (h[i + (size_t)j * n] + h[j + (size_t)i * n]);
+            h[i + (size_t)j * n] = v;
+            h[j + (size_t)i * n] = v;
+        }
+}
+
+/* magchain.solve.stability.hessian_scale of a square (n, n), n at least 1: the largest |H_ii|
+ * (NumPy's max, a NaN wins), at least 1 (Python's max(s, 1.0)) */
+static double mc_hessian_scale(const double *h, int n) {
+    double scale = fabs(h[0]);
+    for (int i = 1; i < n; ++i) scale = np_max(scale, fabs(h[i + (size_t)i * n]));
+    return 1.0 > scale ? 1.0 : scale;
+}
+
 #endif

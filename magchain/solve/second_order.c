@@ -21,8 +21,6 @@ enum { MC_TEST_POINTERS = 3 + MC_BLAS_POINTERS };
 
 enum { MC_T_DONE = 0, MC_T_REFUSED = 1 };
 
-static int mc_max_int(int a, int b) { return a > b ? a : b; }
-
 /* Reals, integers and pointers of the work arrays for nx variables (as chord.c's
  * magchain_work reports them). */
 MC_EXPORT int magchain_test_work(void *const *p, int nx, mc_int *n_real, mc_int *n_int,
@@ -54,7 +52,7 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
     double *tau = hzc + nn, *w = tau + n, *v = w + n, *work = v + n;
     /* null_space: the QR factorization of A' (nx, na) column-major, which is A row-major */
     memcpy(q, a, (size_t)na * n * sizeof(double));
-    int lwork = mc_max_int(3 * na, 1);
+    int lwork = (int)mc_max(3 * na, 1);
     geqrf(&n, &na, q, &n, tau, work, &lwork, &info);
     if (info != 0) return MC_T_REFUSED;
     double dmin = fabs(q[0]), dmax = dmin;
@@ -65,7 +63,7 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
     }
     if (!(dmin > rank_tol * (1.0 > dmax ? 1.0 : dmax))) return MC_T_REFUSED;
     memset(q + (size_t)na * n, 0, (size_t)k * n * sizeof(double));
-    lwork = mc_max_int(3 * n, 1);
+    lwork = (int)mc_max(3 * n, 1);
     orgqr(&n, &n, &na, q, &n, tau, work, &lwork, &info);
     if (info != 0) return MC_T_REFUSED;
     const double *z = q + (size_t)na * n; /* (nx, k) column-major */
@@ -82,7 +80,7 @@ MC_EXPORT int magchain_reduced_hessian(void *const *p, int nx, int na, const dou
     /* the smallest eigenpair, as scipy.linalg.lapack.dsyevr(range="I", il=1, iu=1) */
     char jobz = 'V', range = 'I', uplo = 'U';
     double vl = 0.0, vu = 1.0, abstol = 0.0;
-    int il = 1, iu = 1, m = 0, ldz = k, lw = mc_max_int(26 * k, 1), liw = mc_max_int(1, 10 * k);
+    int il = 1, iu = 1, m = 0, ldz = k, lw = (int)mc_max(26 * k, 1), liw = (int)mc_max(1, 10 * k);
     int *isuppz = wi, *iwork = wi + 2;
     syevr(&jobz, &range, &uplo, &k, hzc, &k, &vl, &vu, &il, &iu, &abstol, &m, w, v, &ldz, isuppz,
           work, &lw, iwork, &liw, &info);
