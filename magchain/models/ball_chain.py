@@ -428,10 +428,14 @@ def _families(
     # sphere-sphere: the dipole coupling of unit dipoles at scaled distance, in units of E0
     chain = kernel("pair", [za, zb], dipole_coupling_sym(zb[:3] - za[:3], za[3:], zb[3:]))
     # its Hessian written out in (X_b − X_a, u_a, u_b), pulled back to the two blocks
-    chain_hessian = kernel(
-        "pair_hessian",
-        [za, zb],
-        pull_back(dipole_coupling_hessian_sym(zb[:3] - za[:3], za[3:], zb[3:]), _PAIR_MAP),
+    chain_hessian = (
+        kernel(
+            "pair_hessian",
+            [za, zb],
+            pull_back(dipole_coupling_hessian_sym(zb[:3] - za[:3], za[3:], zb[3:]), _PAIR_MAP),
+        )
+        if written
+        else None
     )
 
     # external: -m u.(B + B_magnet(p)) in units of E0 (sphere 1's term is a constant, kept so
@@ -455,13 +459,17 @@ def _families(
 
     # skin: the bend between the links X_b - X_a and X_c - X_b at sphere b (1..n-1)
     skin = kernel("bend", [za, zb, zc], bend_energy_sym(zb[:3] - za[:3], zc[:3] - zb[:3]))
-    skin_hessian = kernel(
-        "bend_hessian",
-        [za, zb, zc],
-        pull_back(bend_energy_hessian_sym(zb[:3] - za[:3], zc[:3] - zb[:3]), _BEND_MAP),
-    )
     joints = [(n, 0, 1)] + [(k - 1, k, k + 1) for k in range(1, n - 1)]
     with_skin = robot.skin_bending_stiffness > 0.0 and rung.skin
+    skin_hessian = (
+        kernel(
+            "bend_hessian",
+            [za, zb, zc],
+            pull_back(bend_energy_hessian_sym(zb[:3] - za[:3], zc[:3] - zb[:3]), _BEND_MAP),
+        )
+        if written and with_skin
+        else None
+    )
     with_gravity = robot.sphere_mass > 0.0 and rung.gravity
     gravity = kernel(
         "gravity", [za], gravity_energy_sym(robot.sphere_mass / e0, par["gravity"], p_world)
@@ -479,11 +487,9 @@ def _families(
     window = n if rung.contact_window is None else rung.contact_window
     far = [(i, j) for i in range(n) for j in range(i + 2, min(n, i + window + 1))]
     return {
-        "chain": Family(chain, rows(pairs, 2), hessian=chain_hessian if written else None),
+        "chain": Family(chain, rows(pairs, 2), hessian=chain_hessian),
         "external": Family(external, rows([(i,) for i in range(n)], 1), per_sphere),
-        "skin": Family(
-            skin, rows(joints if with_skin else [], 3), hessian=skin_hessian if written else None
-        ),
+        "skin": Family(skin, rows(joints if with_skin else [], 3), hessian=skin_hessian),
         "gravity": Family(gravity, rows([(i,) for i in range(n)] if with_gravity else [], 1)),
         "contact": Family(apart, rows([(k, k + 1) for k in range(n - 1)], 2)),
         "unit": Family(unit, rows([(k,) for k in range(1, n)], 1)),
