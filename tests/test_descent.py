@@ -12,11 +12,13 @@ import pytest
 
 from magchain.bench.loads import uniform_path, validation_path
 from magchain.models.base import pack_params
+from magchain.models.factory import build_model
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, UniformField
 from magchain.scenes.solvers import solver_for
 from magchain.solve.descent import PROJECTION_TOL, descend, descent_pays
-from magchain.solve.forward import ForwardSolver, SolverOptions
+from magchain.solve.fastcall import DenseCall
+from magchain.solve.forward import ForwardSolver, SolverOptions, kernel_graph, model_functions
 from magchain.solve.methods import make_method
 from magchain.solve.newton import DESCENT_STATUS
 
@@ -115,6 +117,25 @@ def test_cold_solves_of_the_validation_path_equal_ipopt(angle):
     assert eq.min_eigenvalue == pytest.approx(want.min_eigenvalue, rel=1e-6)
     assert eq.iterations < want.iterations
     assert eq.energy["total"] == pytest.approx(want.energy["total"], rel=1e-12)
+
+
+@pytest.mark.parametrize("spheres", [10, 20])
+def test_the_descents_hessian_is_the_kkt_functions_first_output_bit_for_bit(spheres, rng):
+    """The Python descent evaluates the model's ``hessian`` function, the KKT function's
+    Hessian without its other outputs: the same bits at random points and multipliers, for
+    the graph with the kernels inlined (10 spheres) and the one that calls them (20)."""
+    path = validation_path(VALIDATION, 10) if spheres == 10 else uniform_path(VALIDATION, 20)
+    model = build_model(path.robot)
+    funcs = model_functions(model)
+    assert kernel_graph(model) == (spheres == 20)
+    hessian, kkt = DenseCall(funcs["hessian"]), DenseCall(funcs["kkt"])
+    p, one = path.params(30.0), np.ones(1)
+    for _ in range(4):
+        x = model.initial(p) + 0.2 * rng.normal(size=model.nx)
+        lam = rng.normal(size=model.g.numel())
+        (h,) = hessian(x, p, one, lam)
+        assert np.count_nonzero(h) > model.nx
+        np.testing.assert_array_equal(h, kkt(x, p, one, lam)[0])
 
 
 def test_problems_where_the_descent_does_not_pay_go_to_ipopt_directly():

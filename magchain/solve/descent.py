@@ -27,6 +27,7 @@ as it does with a point that is not a minimum (a straight chain stationary by sy
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -124,7 +125,7 @@ def _project(
         viol = float(np.abs(c).max())
         if viol <= PROJECTION_TOL:
             return x, a, slack
-        if not np.isfinite(viol):
+        if not math.isfinite(viol):
             return None
         _, y, info = lapack.dposv(a @ a.T, c, lower=0, overwrite_a=1)
         if info != 0:
@@ -142,7 +143,7 @@ def _multipliers(
     if a.shape[0] == 0:
         return np.zeros(0), 1.0
     gram = a @ a.T
-    row_sq = float(np.diagonal(gram).min())
+    row_sq = float(gram.diagonal().min())
     _, lam, info = lapack.dposv(gram, a @ gf, lower=0, overwrite_a=1, overwrite_b=1)
     return (-lam if info == 0 else np.full(a.shape[0], np.nan)), row_sq
 
@@ -153,11 +154,11 @@ def _cholesky_shift(
     """The smallest δ of step 3 (module doc) for which ``m`` + δI is positive definite, starting
     from a third of the ``last`` one, and its Cholesky factor; None when no δ up to
     1e8 × ``scale`` will do."""
-    diag = np.diag_indices(m.shape[0])
     delta = 0.0
     while delta <= 1e8 * scale:
         chol = np.array(m, order="F")
-        chol[diag] += delta
+        if delta:
+            chol[np.diag_indices(m.shape[0])] += delta
         chol, info = lapack.dpotrf(chol, lower=0, clean=0, overwrite_a=1)
         if info == 0:
             return delta, chol
@@ -247,7 +248,7 @@ def descend(
         lam, row_sq = _multipliers(a, gf)
         grad_l = gf + a.T @ lam
         res = float(np.abs(grad_l).max())
-        if not np.isfinite(res):
+        if not math.isfinite(res):
             return Descent(x, lam, f, it, "non-finite gradient")
         if res <= tol:
             return Descent(x, lam, f, it, "")
@@ -259,7 +260,7 @@ def descend(
             return Descent(x, lam, f, it, "Hessian cannot be regularized")
         dx, delta = step
         longest = float(np.abs(dx).max())
-        if not np.isfinite(longest):
+        if not math.isfinite(longest):
             return Descent(x, lam, f, it, "non-finite step")
         if longest > max_step:
             dx *= max_step / longest

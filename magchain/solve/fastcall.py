@@ -19,6 +19,7 @@ solver (``ca.conic``), a fraction of the cost of CasADi's keyword call for the p
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -70,11 +71,11 @@ class DenseCall:
         for i, (r, c) in enumerate(self._shapes):
             where = self._scatter[i]
             if where is None:
-                arr = np.zeros((c, r))  # CasADi stores column-major
-                outs.append((arr, c > 1, None))
+                arr = np.zeros((c, r)) if c > 1 else np.zeros(r)  # CasADi stores column-major
+                outs.append(arr.T.copy if c > 1 else arr.copy)
             else:
                 arr = np.zeros(where.shape[0])  # the nonzeros, column-major order
-                outs.append((arr, c > 1, (r, c, where)))
+                outs.append(_scatter(arr, r, c, where))
             buf.set_res(i, memoryview(arr))
         bound = (buf, trigger, args, outs)
         self._local.bound = bound
@@ -82,33 +83,37 @@ class DenseCall:
 
     def __call__(self, *args: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
         """Evaluate at ``args`` (flat arrays of the inputs' sizes)."""
-        bound = getattr(self._local, "bound", None) or self._bind()
-        _, trigger, bufs, outs = bound
+        try:
+            _, trigger, bufs, outs = self._local.bound
+        except AttributeError:
+            _, trigger, bufs, outs = self._bind()
         if len(args) != len(bufs):
             raise TypeError(f"{self.function.name()} takes {len(bufs)} arguments")
         for buf, a in zip(bufs, args, strict=True):
             if type(a) is not np.ndarray or a.ndim != 1:
                 a = np.asarray(a, dtype=float).ravel()
-            if a.shape[0] != buf.shape[0]:
+            if a.shape != buf.shape:
                 raise ValueError(
                     f"{self.function.name()}: argument of size {a.shape[0]}, not {buf.shape[0]}"
                 )
             buf[:] = a
         trigger()
-        return tuple(_dense(o, mat, where) for o, mat, where in outs)
+        return tuple([out() for out in outs])
 
 
-def _dense(
-    arr: NDArray[np.float64],
-    mat: bool,
-    where: tuple[int, int, NDArray[np.intp]] | None,
-) -> NDArray[np.float64]:
-    if where is None:
-        return arr.T.copy() if mat else arr.ravel().copy()
-    r, c, flat = where
-    out = np.zeros(r * c)
-    out[flat] = arr
-    return out.reshape(r, c) if mat else out
+def _scatter(
+    arr: NDArray[np.float64], r: int, c: int, flat: NDArray[np.intp]
+) -> Callable[[], NDArray[np.float64]]:
+    """A function returning the nonzeros ``arr`` as a new dense array, (r, c) or (r,) for a
+    column, each at its row-major index in ``flat``."""
+    size, mat = r * c, c > 1
+
+    def dense() -> NDArray[np.float64]:
+        out = np.zeros(size)
+        out[flat] = arr
+        return out.reshape(r, c) if mat else out
+
+    return dense
 
 
 class NamedCall:

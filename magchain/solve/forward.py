@@ -278,12 +278,15 @@ def model_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
     ``shape(x, p) -> (positions, dipoles, tip, terms, g)``; ``hess_lag(x, p, σ, λ)``, the upper
     triangle of the Hessian of σ·f + λᵀg in IPOPT's convention (given to every IPOPT instance,
     which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g,
-    gradient of the Lagrangian)``; ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
+    gradient of the Lagrangian)``; ``hessian(x, p, σ, λ)``, the same Hessian alone (the same
+    graph without the other outputs: the same bits in three quarters of the interpreted
+    instructions, for the descent's steps); ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
     ``constraints(x, p) -> (g, ∂c/∂x)``, c the equalities; ``objective(x, p) -> (f, ∇f)``.
     Hessians and Jacobians keep their sparsity (:class:`~magchain.solve.fastcall.DenseCall`
     returns them dense). Generating the Hessian is most of the cost of building a solver for a
     long chain, so the methods of one model share them (the cache lives as long as the model);
-    ``hess_lag`` is built when first looked up (only IPOPT needs it).
+    ``hess_lag`` and ``hessian`` are built when first looked up (only IPOPT needs the first,
+    only an interpreted descent the second).
     """
     graph = kernel_graph(model)
     return _FUNCTIONS.of(model, lambda: _build_functions(model, graph), graph)
@@ -343,16 +346,20 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
         args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
         hess_mx = hess_fn(*args)
         kkt = ca.Function("kkt", args, [hess_mx, *kkt_rest(*args)])
-        lag = args, ca.triu(hess_mx)
+        lag, alone = (args, ca.triu(hess_mx)), (args, hess_mx)
     else:
         hess = model.hessian(lam_f, lam)
         kkt = ca.Function("kkt", symbols, [hess, *rest])
-        lag = symbols, ca.triu(hess)
+        lag, alone = (symbols, ca.triu(hess)), (symbols, hess)
 
     def hess_lag() -> ca.Function:
         inputs, triu = lag
         names = ["x", "p", "lam_f", "lam_g"]
         return ca.Function("nlp_hess_l", inputs, [triu], names, ["triu_hess_gamma_x_x"])
+
+    def hessian() -> ca.Function:
+        inputs, hess = alone
+        return ca.Function("hessian", inputs, [hess])
 
     built = {
         "shape": shape,
@@ -361,7 +368,7 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
         "constraints": constraints,
         "objective": objective,
     }
-    return _Functions(built, {"hess_lag": hess_lag}, kernels)
+    return _Functions(built, {"hess_lag": hess_lag, "hessian": hessian}, kernels)
 
 
 KernelCompiler = Callable[[list[ca.Function], int], list[ca.Function] | None]

@@ -20,6 +20,7 @@ does not know minima from saddles.
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
@@ -31,7 +32,7 @@ from ..results import Equilibrium
 from .chord import LEG_SETTINGS, LegOutcome, NewtonOutcome
 from .descent import Descent, descend, descent_pays
 from .fastcall import DenseCall
-from .forward import ForwardSolver, Found, NlpOutcome, model_functions
+from .forward import _ONE, ForwardSolver, Found, NlpOutcome, model_functions
 from .kkt import DenseLU, independent_rows
 from .stability import (
     ACTIVE_GAP,
@@ -80,6 +81,13 @@ class NewtonSolver(ForwardSolver):
     DescentKernel`), built where the model's functions are compiled, the descent pays
     (:func:`~magchain.solve.descent.descent_pays`) and ``SolverOptions.compiled_descent``
     does not turn it off; None: the descent in Python."""
+
+    @functools.cached_property
+    def _hessian_call(self) -> DenseCall:
+        """The Python descent's Hessian of the Lagrangian: the model's ``hessian`` function
+        (built at the first descent), which evaluates the KKT function's first output alone;
+        where the functions are compiled, the compiled KKT function."""
+        return DenseCall(model_functions(self.model)["hessian"])
 
     def _own_solve(
         self,
@@ -184,7 +192,7 @@ class NewtonSolver(ForwardSolver):
 
         def hessian(x: NDArray[np.float64], lam_eq: NDArray[np.float64]) -> NDArray[np.float64]:
             lam[:n_eq] = lam_eq
-            return self.kkt(x, p, lam)[0]
+            return self._hessian_call(x, p, _ONE, lam)[0]
 
         settings = {
             "tol": o.newton_tol,
