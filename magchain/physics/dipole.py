@@ -121,9 +121,11 @@ def dipole_coupling_hessian_sym(r: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
     - ∂²f/∂r² = 15 q⁷ (v rᵀ + r vᵀ) − 3 q⁵ (a bᵀ + b aᵀ) + (15 A q⁷ − 105 B C q⁹) r rᵀ
       + (15 B C q⁷ − 3 A q⁵) I, with v = C a + B b.
 
-    About 250 operations, against the 410 of differentiating the expression twice (the same
-    values, rounded differently); ``tests/test_physics.py`` checks it against CasADi's Hessian.
-    The blocks a–a and b–b are structural zeros.
+    Each block is symmetric in its two indices, so each of its entries is computed once, for
+    i ≥ j (x·y = y·x and x + y = y + x exactly: the same bits as computing both): about 220
+    operations, against the 410 of differentiating the expression twice (the same values,
+    rounded differently); ``tests/test_physics.py`` checks it against CasADi's Hessian. The
+    blocks a–a and b–b are structural zeros.
     """
     s = ca.dot(r, r)
     q = 1.0 / ca.sqrt(s)
@@ -139,27 +141,25 @@ def dipole_coupling_hessian_sym(r: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
     l_rr = 15.0 * big_a * q7 - 105.0 * big_b * big_c * q9
     h = ca.SX(9, 9)
     for i in range(3):
-        for j in range(3):
+        for j in range(i + 1):  # every block is symmetric in (i, j): each entry once
             rr = r[i] * r[j]
             ab = q3 + t5 * rr if i == j else t5 * rr
             ar = t5 * (b[i] * r[j] + r[i] * b[j]) + c7 * rr
             br = t5 * (a[i] * r[j] + r[i] * a[j]) + b7 * rr
+            vr = 15.0 * q7 * (v[i] * r[j] + r[i] * v[j])
+            rr_ij = vr + t5 * (a[i] * b[j] + b[i] * a[j]) + l_rr * rr
             if i == j:
                 ar = ar + t5 * big_c
                 br = br + t5 * big_b
-            h[3 + i, 6 + j] = ab
-            h[6 + j, 3 + i] = ab
-            h[3 + i, j] = ar
-            h[j, 3 + i] = ar
-            h[6 + i, j] = br
-            h[j, 6 + i] = br
-            if j <= i:
-                vr = 15.0 * q7 * (v[i] * r[j] + r[i] * v[j])
-                rr_ij = vr + t5 * (a[i] * b[j] + b[i] * a[j]) + l_rr * rr
-                if i == j:
-                    rr_ij = rr_ij + k_rr
-                h[i, j] = rr_ij
-                h[j, i] = rr_ij
+                rr_ij = rr_ij + k_rr
+            for k, m in ((i, j), (j, i)):
+                h[3 + k, 6 + m] = ab
+                h[6 + m, 3 + k] = ab
+                h[3 + k, m] = ar
+                h[m, 3 + k] = ar
+                h[6 + k, m] = br
+                h[m, 6 + k] = br
+                h[k, m] = rr_ij
     return h
 
 
