@@ -35,6 +35,7 @@ from pathlib import Path
 
 from magchain.bench.loads import SpeedRow, measure, reference_path, uniform_path, validation_path
 from magchain.bench.runner import csv_text
+from magchain.bench.timing import machine_reference
 from magchain.models.factory import build_model
 from magchain.outputs import save_figure, write_text
 from magchain.solve.codegen import COMPILE_ENV, NEWTON_FUNCTIONS, cache_dir, graph_size
@@ -344,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    reference = machine_reference()
     t0 = time.perf_counter()
     only = set(args.methods) if args.methods else None
     rows, model_build, compiles = run(args.quick, only, max(args.passes, 1))
@@ -351,7 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     header = (
         f"Measured by `scripts/bench_forward.py{' --quick' if args.quick else ''}` in"
         f" {wall:.0f} s on {os.cpu_count()} cores (1-minute load average {load:.1f} at the"
-        " start; wall times). The validation chain's methods took turns over"
+        f" start; {reference}; wall times). The validation chain's methods took turns over"
         f" {max(args.passes, 1)} passes; each of its rows gives the fastest pass's cold and warm"
         " times, the first pass's build and the largest error.\n"
     )
