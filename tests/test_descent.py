@@ -120,10 +120,14 @@ def test_cold_solves_of_the_validation_path_equal_ipopt(angle):
 
 
 @pytest.mark.parametrize("spheres", [10, 20])
-def test_the_descents_hessian_is_the_kkt_functions_first_output_bit_for_bit(spheres, rng):
+def test_the_descents_hessian_is_the_kkt_functions_first_output_bit_for_bit(
+    spheres, rng, monkeypatch
+):
     """The Python descent evaluates the model's ``hessian`` function, the KKT function's
     Hessian without its other outputs: the same bits at random points and multipliers, for
-    the graph with the kernels inlined (10 spheres) and the one that calls them (20)."""
+    the graph with the kernels inlined (10 spheres, interpreted) and the one that calls them
+    (20)."""
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
     path = validation_path(VALIDATION, 10) if spheres == 10 else uniform_path(VALIDATION, 20)
     model = build_model(path.robot)
     funcs = model_functions(model)

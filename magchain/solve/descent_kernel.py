@@ -20,7 +20,6 @@ from __future__ import annotations
 import ctypes
 import threading
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,15 +108,15 @@ class DescentKernel(CheckedKernel):
         self._at = int(self._pointers.ctypes.data)
         self.nx, self.ng, self.n_eq = int(nx), int(ng), int(n_eq)
         self._lbg = np.array(lbg, dtype=float)
+        self._lbg_at = int(self._lbg.ctypes.data)
         vp, i = ctypes.c_void_p, ctypes.c_int
         self._descend.restype = i
         self._descend.argtypes = [vp, i, i, i, vp, vp, vp, vp, i, vp, vp, vp, vp, vp, vp]
         self._sizes = work_sizes(work, self._at, self.nx, self.ng, self.n_eq)
         self._local = threading.local()
 
-    def _work_arrays(self) -> tuple[NDArray[Any], ...]:
-        n_real, n_int, n_ptr = self._sizes
-        return np.zeros(n_real), np.zeros(n_int, dtype=np.int64), np.zeros(n_ptr, np.uintp)
+    def _arrays(self) -> _DescentArrays:
+        return _DescentArrays(self.nx, self.n_eq, self._sizes)
 
     def __call__(
         self,
@@ -134,47 +133,29 @@ class DescentKernel(CheckedKernel):
         evaluate)."""
         if x0.shape[0] != self.nx:
             return None
-        wr, wi, wp = per_thread(self._local, "buffers", self._work_arrays)
-        x = np.array(x0, dtype=float)
-        p = np.ascontiguousarray(p, dtype=float)
-        settings = np.array(
-            [
-                tol,
-                max_step,
-                slack_tol,
-                PROJECTION_TOL,
-                PROJECTION_MAX_ITER,
-                DELTA_MIN,
-                ARMIJO,
-                LINE_SEARCH_MAX,
-                CERTIFY_PENALTIES[0],
-            ]
-        )
-        lam = np.zeros(self.n_eq)
-        f = np.zeros(1)
-        it = np.zeros(1, dtype=np.intc)
+        b = per_thread(self._local, "arrays", self._arrays)
+        b.x[:] = x0
+        b.settings[:3] = (tol, max_step, slack_tol)
+        b.lam[:] = 0.0
+        b.f[0] = 0.0
+        b.it[0] = 0
         status = self._descend(
             self._at,
             self.nx,
             self.ng,
             self.n_eq,
-            x.ctypes.data,
-            p.ctypes.data,
-            self._lbg.ctypes.data,
-            settings.ctypes.data,
+            b.at[0],
+            b.params(p),
+            self._lbg_at,
+            b.at[1],
             max_iter,
-            lam.ctypes.data,
-            f.ctypes.data,
-            it.ctypes.data,
-            wr.ctypes.data,
-            wi.ctypes.data,
-            wp.ctypes.data,
+            *b.at[2:],
         )
         if status not in _REASONS:
             return None
         if status == 1:
             return Descent(np.array(x0, dtype=float), np.zeros(0), float("nan"), 0, _REASONS[1])
-        return Descent(x, lam, float(f[0]), int(it[0]), _REASONS[status])
+        return Descent(b.x.copy(), b.lam.copy(), float(b.f[0]), int(b.it[0]), _REASONS[status])
 
     @staticmethod
     def same(compiled: Descent, python: Descent) -> bool:
@@ -186,6 +167,48 @@ class DescentKernel(CheckedKernel):
             and (not python.converged or same_bits(compiled.lam, python.lam))
             and same_bits(np.array(compiled.f), np.array(python.f))
         )
+
+
+class _DescentArrays:
+    """One thread's arrays for ``magchain_descend`` and their addresses, taken once: the point,
+    the settings (the first three set at each call, the others the descent's constants), the
+    multipliers, the energy, the iteration count, the loads and the work arrays (``sizes``:
+    reals, integers, pointers, as ``magchain_descent_work`` reports them)."""
+
+    def __init__(self, nx: int, n_eq: int, sizes: tuple[int, int, int]) -> None:
+        n_real, n_int, n_ptr = sizes
+        self.x = np.zeros(nx)
+        self.settings = np.array(
+            [
+                0.0,
+                0.0,
+                0.0,
+                PROJECTION_TOL,
+                PROJECTION_MAX_ITER,
+                DELTA_MIN,
+                ARMIJO,
+                LINE_SEARCH_MAX,
+                CERTIFY_PENALTIES[0],
+            ]
+        )
+        self.lam = np.zeros(n_eq)
+        self.f = np.zeros(1)
+        self.it = np.zeros(1, dtype=np.intc)
+        work = (np.zeros(n_real), np.zeros(n_int, dtype=np.int64), np.zeros(n_ptr, np.uintp))
+        self._work = work
+        self.p = np.zeros(0)
+        self._p_at = 0
+        arrays = (self.x, self.settings, self.lam, self.f, self.it, *work)
+        self.at = tuple(int(a.ctypes.data) for a in arrays)
+        """Addresses of x, settings, λ, f, the iteration count and the work arrays."""
+
+    def params(self, p: NDArray[np.float64]) -> int:
+        """``p`` copied into the loads' array; its address."""
+        if p.shape != self.p.shape:
+            self.p = np.zeros(p.shape[0])
+            self._p_at = int(self.p.ctypes.data)
+        self.p[:] = p
+        return self._p_at
 
 
 def descent_kernel(

@@ -38,6 +38,19 @@ SECOND_ORDER_SOURCE = Path(__file__).with_name("second_order.c")
 """The C source of the compiled second-order test."""
 
 
+class _TestArrays:
+    """One thread's arrays for ``magchain_reduced_hessian`` on ``nx`` variables and their
+    addresses, taken once: the eigenvalue, the direction and the work arrays (``sizes``: reals,
+    integers, as ``magchain_test_work`` reports them)."""
+
+    def __init__(self, nx: int, sizes: tuple[int, int, int]) -> None:
+        self.w = np.zeros(1)
+        self.direction = np.zeros(nx)
+        self._work = (np.zeros(sizes[0]), np.zeros(sizes[1], dtype=np.intc))
+        arrays = (self.w, self.direction, *self._work)
+        self.at = tuple(int(a.ctypes.data) for a in arrays)
+
+
 class SecondOrderKernel(CheckedKernel):
     """The full second-order test as one C call (module doc).
 
@@ -71,12 +84,11 @@ class SecondOrderKernel(CheckedKernel):
         self._work = work
         self._local = threading.local()
 
-    def _buffers(self, nx: int) -> tuple[NDArray[np.float64], NDArray[np.intc]]:
-        """This thread's work arrays for ``nx`` variables."""
+    def _buffers(self, nx: int) -> _TestArrays:
+        """This thread's arrays for ``nx`` variables."""
         made = per_thread(self._local, "buffers", dict)
         if nx not in made:
-            n_real, n_int, _ = work_sizes(self._work, self._at, nx)
-            made[nx] = (np.zeros(n_real), np.zeros(n_int, dtype=np.intc))
+            made[nx] = _TestArrays(nx, work_sizes(self._work, self._at, nx))
         return made[nx]
 
     def __call__(
@@ -92,22 +104,11 @@ class SecondOrderKernel(CheckedKernel):
         rows = np.ascontiguousarray(a, dtype=float)
         if rows.shape != (na, nx) or h.shape != (nx, nx):
             return None
-        wr, wi = self._buffers(nx)
-        w = np.zeros(1)
-        direction = np.zeros(nx)
-        status = self._test(
-            self._at,
-            nx,
-            na,
-            h.ctypes.data,
-            rows.ctypes.data,
-            rank_tol,
-            w.ctypes.data,
-            direction.ctypes.data,
-            wr.ctypes.data,
-            wi.ctypes.data,
-        )
-        return (float(w[0]), direction) if status == 0 else None
+        b = self._buffers(nx)
+        b.w[0] = 0.0
+        b.direction[:] = 0.0
+        status = self._test(self._at, nx, na, h.ctypes.data, rows.ctypes.data, rank_tol, *b.at)
+        return (float(b.w[0]), b.direction.copy()) if status == 0 else None
 
     @staticmethod
     def same(
