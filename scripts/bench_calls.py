@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from magchain.bench.loads import validation_path
-from magchain.bench.timing import per_call
+from magchain.bench.timing import machine_reference, per_call
 from magchain.models.factory import build_model
 from magchain.outputs import write_text
 from magchain.plan.blocks import qp_for
@@ -261,7 +261,7 @@ def main() -> None:
     r, c = (np.asarray(v, dtype=np.intp) for v in sp.get_triplet())
     nr, nc = f.size_out(0)
     flat = r * nc + c
-    vals = np.asarray(solver._kkt_call._local.bound[3][0][0])
+    vals = hess[r, c]  # its nonzeros, in the function's order
 
     def by_flat() -> np.ndarray:
         out = np.zeros(nr * nc)
@@ -350,7 +350,8 @@ def main() -> None:
     lines += [
         "",
         f"Measured by `scripts/bench_calls.py` on {os.cpu_count()} cores (1-minute load average "
-        f"{os.getloadavg()[0]:.1f} at the end): the validation chain's functions compiled; "
+        f"{os.getloadavg()[0]:.1f} at the end; {machine_reference()}): the validation chain's"
+        " functions compiled; "
         f"fastest of {args.rounds} rounds, the two variants of a row alternating. *bare*: the "
         "compiled evaluation alone, on arguments already in its buffers.",
         "",

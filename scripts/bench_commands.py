@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from magchain.bench.timing import machine_reference
+
 ROOT = Path(__file__).resolve().parent.parent
 
 CHAIN_SCENE = """name = "chain-{n}"
@@ -114,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
 
     marker = cache_dir() / "pending" / ".worker"
 
+    reference = machine_reference()
     t_run = time.perf_counter()
     lines = [
         "| command | runs | fastest (s) | median (s) | exit | load before |",
@@ -136,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(
         [
             f"Measured by `scripts/bench_commands.py{' --long' if args.long else ''}` in "
-            f"{time.perf_counter() - t_run:.0f} s on {os.cpu_count()} cores: wall time of each "
+            f"{time.perf_counter() - t_run:.0f} s on {os.cpu_count()} cores ({reference}): wall"
+            " time of each "
             "command from start to exit in a new process, the compile cache warm (a user's "
             "second run). The chain scenes are those of the module doc.",
             "",

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from magchain.bench.timing import machine_reference
 from magchain.outputs import write_json, write_text
 from magchain.plan.exact import ExactFieldPlanner, ExactStart
 from magchain.plan.planner import Planner
@@ -172,6 +173,7 @@ def main() -> None:
     }
     load = os.getloadavg()[0]
     print(f"load average at start: {load:.2f} on {os.cpu_count()} cores")
+    reference = machine_reference()
 
     scene = load_scene(SCENE)
     env = scene.steps[0]
@@ -212,6 +214,7 @@ def main() -> None:
             "load_average": load,
             "cores": os.cpu_count(),
             "python": platform.python_version(),
+            "reference": reference,
         },
         "build_s": {
             "forward_solver": build_forward,
@@ -262,7 +265,9 @@ def table(out: dict) -> str:
     m = out["machine"]
     lines = [
         f"Validation chain + N52 magnet (`{out['scene']}`); load average {m['load_average']:.1f} "
-        f"on {m['cores']} cores at the start of the run. Forward solver functions: "
+        f"on {m['cores']} cores at the start of the run"
+        + (f" ({m['reference']})" if "reference" in m else "")
+        + ". Forward solver functions: "
         f"{out['codegen']['dipole']}; path steps Newton gives up on: "
         f"{'solved by IPOPT' if out.get('step_fallback', True) else 'refused'}. "
         "Trajectories: the fastest of "

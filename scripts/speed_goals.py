@@ -188,8 +188,22 @@ def goals() -> str:
     ]
     return "\n".join(rows) + (
         "\n\nWritten by `scripts/speed_goals.py` from the committed benchmark outputs named in "
-        "the source column, each from one run on 2 cores (the files give the load).\n"
+        "the source column, each from one run on 2 cores (the files give the load). The same "
+        "machine runs up to twice as slowly on some days; where a run recorded how fast the "
+        "machine was (`magchain.bench.timing.machine_reference`), it is here:\n\n"
+        + _references()
+        + "\n"
     )
+
+
+def _references() -> str:
+    """One line per source of the table: the machine reference its run recorded, or that it
+    recorded none (a run before the reference existed)."""
+    lines = []
+    for name in ("forward.md", "commands.md", "plan.md", "cost_scaling.md"):
+        m = re.search(r"machine reference: ([^;)]*)", (BENCH / name).read_text())
+        lines.append(f"- `bench/{name}`: " + (m.group(1) if m else "no reference recorded"))
+    return "\n".join(lines)
 
 
 def main() -> None:
