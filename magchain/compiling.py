@@ -91,8 +91,9 @@ def cache_dir() -> Path:
 
 @dataclass(frozen=True)
 class Part:
-    """One function's C code, compiled as its own object file: ``stem.c`` at ``opt``; ``size``:
-    its instructions, what compiling it costs."""
+    """One piece of C code, compiled as its own object file: ``stem.c`` at ``opt``; ``size``:
+    what compiling it costs, in any unit shared by the parts of one build (the length of the
+    code), by which the build balances its queues."""
 
     stem: str
     source: str

@@ -256,6 +256,43 @@ def test_one_object_per_function_at_its_level_and_a_failing_part_reported(tmp_pa
     assert not target.exists()
 
 
+@needs_cc
+def test_a_long_generated_helper_compiles_in_a_file_of_its_own_with_the_same_bits(
+    tmp_path, monkeypatch
+):
+    """A Function whose graph calls a long SX Function (as the KKT function calls its Hessian
+    sum): the helper's generated code moves to a file of its own, the pieces link into one
+    library, and its results are the unsplit library's bit for bit."""
+    import casadi as ca
+
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x", 4)
+    terms = [
+        ca.sin(x[i % 4]) * ca.cos(x[(i + 1) % 4]) + ca.exp(x[i % 3]) / (i + 1) for i in range(40)
+    ]
+    inner = ca.Function("t_inner", [x], [ca.vertcat(*terms)])
+    xm = ca.MX.sym("x", 4)
+    outer = ca.Function("t_outer", [xm], [2.0 * inner(xm) + ca.sum1(xm)])
+    whole = codegen._generate([outer], "t_whole")
+    assert len(whole) == 1  # shorter than SPLIT_MIN_LINES
+    monkeypatch.setattr(codegen, "SPLIT_MIN_LINES", 20)
+    split = codegen._generate([outer], "t_split")
+    assert split[0].stem == "t_split_0"
+    assert len(split) == 2 and split[1].stem.startswith("t_split_0_casadi_f")
+    assert all(q.size == len(q.source) for q in split)
+    libs = [
+        codegen._compile(parts, name)[0] for parts, name in ((whole, "t_whole"), (split, "t_split"))
+    ]
+    got = [ca.external("t_outer", str(lib)) for lib in libs]
+    for v in np.random.default_rng(3).normal(size=(20, 4)):
+        a, b = (np.array(f(v)) for f in got)
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, np.array(outer(v)), rtol=1e-13)
+    assert codegen.split_generated("int f(void) { return 0; }", "t") == [
+        ("t", "int f(void) { return 0; }")
+    ]
+
+
 def test_a_shipped_source_is_keyed_and_compiled_with_its_local_headers(tmp_path):
     """compile_source writes a header included from the source's own folder into the text it
     compiles and keys the cache by: a change to the header is a new library. The shipped

@@ -24,9 +24,10 @@ graph generated as C and compiled evaluates several times faster. Two uses:
   compiler they fall back to the graphs and say so in :attr:`CompiledMixin.codegen`.
 
 Libraries live under :func:`cache_dir` (``$MAGCHAIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/magchain``,
-else ``~/.cache/magchain``). Each function of a library is generated as its own C file and the
-files are compiled in parallel (at ``-Og`` up to :data:`OPTIMIZE_MAX_INSTRUCTIONS` each, else
-``-O0``), then linked: a build takes about as long as its largest function. A library is written to
+else ``~/.cache/magchain``). Each function of a library is generated as its own C file, the long
+straight-line functions it calls in files of their own (:func:`split_generated`), and the files
+are compiled in parallel (at ``-Og`` up to :data:`OPTIMIZE_MAX_INSTRUCTIONS` per function, else
+``-O0``), then linked: a build takes about as long as its largest piece. A library is written to
 a temporary file in that directory and renamed into place, so processes that build the same one
 concurrently do not race. The default method's libraries are named by a *probe key*
 (:func:`probe_key`): a hash of the functions' names and sparsity, their values at a fixed pseudo-
@@ -44,6 +45,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -88,6 +90,7 @@ __all__ = [
     "MAX_INSTRUCTIONS",
     "NEWTON_FUNCTIONS",
     "POLICIES",
+    "SPLIT_MIN_LINES",
     "AutoNewton",
     "CodegenIpopt",
     "CodegenNewton",
@@ -104,6 +107,7 @@ __all__ = [
     "load_library",
     "newton_functions",
     "probe_key",
+    "split_generated",
 ]
 
 MAX_INSTRUCTIONS = 400_000
@@ -148,8 +152,9 @@ def _levels(functions: list[ca.Function]) -> tuple[str, ...]:
 
 def _generate(functions: list[ca.Function], name: str, opt: str | None = None) -> list[_Part]:
     """C code of ``functions``, one file each (the functions they call repeated, static), at
-    ``opt`` or at the level their size allows (:func:`_opt`): compiled in parallel and linked
-    into one library, a build takes the time of its largest function rather than of all."""
+    ``opt`` or at the level their size allows (:func:`_opt`), the long straight-line functions
+    they call in files of their own (:func:`split_generated`): compiled in parallel and linked
+    into one library, a build takes the time of its largest piece rather than of all."""
     parts = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, f in enumerate(functions):
@@ -158,8 +163,66 @@ def _generate(functions: list[ca.Function], name: str, opt: str | None = None) -
             gen.add(f)
             gen.generate(tmp + os.sep)
             source = Path(tmp, f"{stem}.c").read_text()
-            parts.append(_Part(stem, source, opt or _opt(f), graph_size(f)))
+            level = opt or _opt(f)
+            for piece, text in split_generated(source, stem, SPLIT_MIN_LINES):
+                # gcc's time goes with the length of the code, what the build's queues balance
+                parts.append(_Part(piece, text, level, len(text)))
     return parts
+
+
+SPLIT_MIN_LINES = 2000
+"""Fewest lines of a generated helper function that :func:`split_generated` moves to a file of
+its own."""
+
+_HELPER = re.compile(
+    r"^static int (casadi_f\d+)\((const casadi_real\*\* arg, casadi_real\*\* res, "
+    r"casadi_int\* iw, casadi_real\* w, int mem)\) \{$",
+    re.MULTILINE,
+)
+"""The first line of a function CasADi's code generator writes for a called Function."""
+
+
+def split_generated(
+    source: str, stem: str, min_lines: int = SPLIT_MIN_LINES
+) -> list[tuple[str, str]]:
+    """CasADi-generated C ``source`` of ``stem`` as (stem, text) pieces, the first the file
+    itself: each helper function of at least ``min_lines`` lines that calls no other generated
+    function (the straight-line code of an SX Function, such as the KKT function's Hessian sum
+    and its Jacobian and gradient) moves to a file of its own, after the same preamble (the
+    includes, macros, auxiliary routines and constants the generator writes before the first
+    function, its routines renamed after the piece), under the global name ``{stem}_{name}``;
+    the file keeps a static function of the old name that calls it. A source not laid out as
+    this expects is left whole.
+
+    gcc's time for one function grows faster than its length, and one file compiles on one
+    core: the validation chain's KKT function took as long as all its other functions together.
+    Split, its pieces compile in parallel; the code of each function is the same, so are its
+    results, bit for bit (the library is checked against the graphs when it is loaded).
+    """
+    lines = source.split("\n")
+    starts = [(i, m) for i, line in enumerate(lines) if (m := _HELPER.match(line))]
+    if not starts:
+        return [(stem, source)]
+    preamble = "\n".join(lines[: starts[0][0]])
+    prefix = f"  #define CASADI_PREFIX(ID) {stem}_ ## ID\n"
+    if preamble.count(prefix) != 1:
+        return [(stem, source)]  # not the layout this reads
+    pieces: list[tuple[str, str]] = []
+    for i, m in reversed(starts):
+        end = lines.index("}", i)  # the generator closes a function at column 0
+        body = "\n".join(lines[i + 1 : end + 1])
+        if end - i < min_lines or re.search(r"\bcasadi_f\d+\(", body):
+            continue
+        name, signature = m.group(1), m.group(2)
+        glob = f"{stem}_{name}"
+        # the preamble's routines and its few exported ones are global: named after the piece
+        own = preamble.replace(f"{stem}_", f"{glob}_")
+        pieces.append((glob, f"{own}\nint {glob}({signature}) {{\n{body}\n"))
+        lines[i : end + 1] = [
+            f"int {glob}({signature});",
+            f"static int {name}({signature}) {{ return {glob}(arg, res, iw, w, mem); }}",
+        ]
+    return [(stem, "\n".join(lines)), *reversed(pieces)]
 
 
 def _compile(parts: list[_Part], name: str) -> tuple[Path, bool]:
