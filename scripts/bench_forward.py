@@ -15,7 +15,8 @@ minute to the next, and taking turns gives every method the same chances.
 
 The default method ``newton`` is run twice, interpreted (``MAGCHAIN_COMPILE=off``) and compiled
 (``newton (compiled)``, where :mod:`magchain.solve.codegen` compiles it): its first compile is
-timed in an empty cache directory, and the row's build is then the start with that cache warm.
+timed in an empty cache directory (the fastest of :data:`COMPILE_TRIES`), and the row's build is
+then the start with that cache warm.
 The explicit ``*-codegen`` methods, which compile IPOPT's functions too (minutes for the
 validation chain), run only when named with ``--methods``.
 """
@@ -120,31 +121,41 @@ def plan(quick: bool, only: set[str] | None = None) -> list[tuple[str, int, list
     return runs
 
 
+COMPILE_TRIES = 2
+"""First compiles timed per model (each in an empty cache), the fastest kept: one compile is a
+few seconds, long enough for a slow minute of the machine to fall on it alone."""
+
+
 def first_compile(model) -> tuple[float, str, int]:
-    """Build the compiled default method in an empty cache: (wall s, its codegen, the compiled
-    functions' instructions, :func:`~magchain.solve.codegen.graph_size`)."""
+    """Build the compiled default method in an empty cache, :data:`COMPILE_TRIES` times: (the
+    fastest wall s, its codegen, the compiled functions' instructions,
+    :func:`~magchain.solve.codegen.graph_size`)."""
     size = sum(graph_size(model_functions(model)[n]) for n in NEWTON_FUNCTIONS)
-    with tempfile.TemporaryDirectory() as tmp:
-        old = os.environ.get("MAGCHAIN_CACHE_DIR")
-        os.environ["MAGCHAIN_CACHE_DIR"] = tmp
-        os.environ[COMPILE_ENV] = "on"  # compile now and wait (auto would queue larger graphs)
-        try:
-            t = time.perf_counter()
-            solver = make_method("newton", model)
-            secs = time.perf_counter() - t
-        finally:
-            os.environ[COMPILE_ENV] = "auto"
-            if old is None:
-                del os.environ["MAGCHAIN_CACHE_DIR"]
-            else:
-                os.environ["MAGCHAIN_CACHE_DIR"] = old
-        cache_dir().mkdir(parents=True, exist_ok=True)
-        for lib in Path(tmp).glob("*.so"):  # into the run's cache: compiled once per run
-            dest = cache_dir() / lib.name
-            if not dest.exists():  # never over a library this process has mapped
-                shutil.copy2(lib, dest.with_suffix(".part"))
-                os.replace(dest.with_suffix(".part"), dest)
-    return secs, solver.codegen, size
+    best = float("inf")
+    for attempt in range(COMPILE_TRIES):
+        with tempfile.TemporaryDirectory() as tmp:
+            old = os.environ.get("MAGCHAIN_CACHE_DIR")
+            os.environ["MAGCHAIN_CACHE_DIR"] = tmp
+            os.environ[COMPILE_ENV] = "on"  # compile now and wait (auto would queue larger graphs)
+            try:
+                t = time.perf_counter()
+                solver = make_method("newton", model)
+                best = min(best, time.perf_counter() - t)
+            finally:
+                os.environ[COMPILE_ENV] = "auto"
+                if old is None:
+                    del os.environ["MAGCHAIN_CACHE_DIR"]
+                else:
+                    os.environ["MAGCHAIN_CACHE_DIR"] = old
+            if attempt:
+                continue
+            cache_dir().mkdir(parents=True, exist_ok=True)
+            for lib in Path(tmp).glob("*.so"):  # into the run's cache: compiled once per run
+                dest = cache_dir() / lib.name
+                if not dest.exists():  # never over a library this process has mapped
+                    shutil.copy2(lib, dest.with_suffix(".part"))
+                    os.replace(dest.with_suffix(".part"), dest)
+    return best, solver.codegen, size
 
 
 def _fastest(rows: list[SpeedRow]) -> SpeedRow:
@@ -235,7 +246,8 @@ def markdown(rows: list[SpeedRow], model_build: dict, header: str, compiles: dic
     if compiles:
         out.write(
             "\nFirst compile of the default method's functions (empty cache; generating, compiling"
-            " and loading the C code), then a start with the cache warm is the row's build:\n\n"
+            f" and loading the C code; the fastest of {COMPILE_TRIES}), then a start with the cache"
+            " warm is the row's build:\n\n"
         )
         for (family, n), (secs, how, size) in sorted(compiles.items()):
             start = next(

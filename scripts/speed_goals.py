@@ -124,7 +124,7 @@ def goals() -> str:
         ),
         _row(
             "interpreted cold ≥ 30× SLSQP",
-            f"{ratio_i:.1f}× ({float(interp['cold_ms']):.1f} ms)",
+            f"{ratio_i:.2f}× ({float(interp['cold_ms']):.1f} ms)",
             "bench/forward.csv",
             ratio_i >= 30,
         ),
