@@ -208,8 +208,11 @@ def split_generated(
     if preamble.count(prefix) != 1:
         return [(stem, source)]  # not the layout this reads
     pieces: list[tuple[str, str]] = []
+    closing = [k for k, line in enumerate(lines) if line == "}"]  # at column 0: a function's
     for i, m in reversed(starts):
-        end = lines.index("}", i)  # the generator closes a function at column 0
+        end = next((k for k in closing if k > i), None)
+        if end is None:
+            return [(stem, source)]
         body = "\n".join(lines[i + 1 : end + 1])
         if end - i < min_lines or re.search(r"\bcasadi_f\d+\(", body):
             continue
