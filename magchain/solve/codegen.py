@@ -591,7 +591,6 @@ class AutoNewton(NewtonSolver):
         for n in NEWTON_FUNCTIONS:
             setattr(self, f"_{n}", funcs[n])
             setattr(self, f"_{n}_call", DenseCall(funcs[n]))
-        self._hessian_call = self._kkt_call  # the Hessian is its first output
         step = solver_library()
         self.chord_kernel = chord_kernel(self.model, funcs, step)
         if self.options.compiled_descent and descent_pays(self.model.nx, self.model.n_eq):

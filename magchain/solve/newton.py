@@ -84,10 +84,14 @@ class NewtonSolver(ForwardSolver):
 
     @functools.cached_property
     def _hessian_call(self) -> DenseCall:
-        """The Python descent's Hessian of the Lagrangian: the model's ``hessian`` function
-        (built at the first descent), which evaluates the KKT function's first output alone;
-        where the functions are compiled, the compiled KKT function."""
-        return DenseCall(model_functions(self.model)["hessian"])
+        """The Python descent's Hessian of the Lagrangian (its first output): where the solver
+        evaluates the model's own KKT graph, the model's ``hessian`` function (built at the
+        first descent), that graph's first output alone; where it evaluates a compiled KKT
+        function, that one."""
+        funcs = model_functions(self.model)
+        if self._kkt is not funcs["kkt"]:
+            return self._kkt_call
+        return DenseCall(funcs["hessian"])
 
     def _own_solve(
         self,
