@@ -273,6 +273,11 @@ def _kernel_hessians(
     return out
 
 
+_Term = tuple[NDArray[np.intp], NDArray[np.intp], int, NDArray[np.intp]]
+"""One family's terms in :func:`_assemble`: the rows and columns of its entries among the
+stacked blocks, (m, nnz) each, its number of weights (m or 1) and the flat indices of its
+off-diagonal entries (each also placed at its mirror)."""
+
 STRAIGHT_MAX_TERMS = 10_000
 """Most terms for which :func:`_assemble` sums the Hessian by straight-line code: up to 12
 spheres with all pairs (the validation chain has 6192 terms, 12 spheres 9114). Longer chains
@@ -304,7 +309,7 @@ def _assemble(
     """
     bs, nb = blocks.shape
     hessians = _kernel_hessians(fams) if hessians is None else hessians
-    terms: list[tuple[NDArray[np.intp], NDArray[np.intp], int]] = []
+    terms: list[_Term] = []
     args_in: list[Any] = []
     for fam, w, inst in zip(fams, weights, insts, strict=True):
         m = fam.size
@@ -317,7 +322,8 @@ def _assemble(
         # local row r of instance t sits in block index[t, r // bs], entry r % bs
         grow = fam.index[:, rows // bs] * bs + rows % bs  # (m, nnz)
         gcol = fam.index[:, cols // bs] * bs + cols % bs
-        terms.append((grow, gcol, int(w.numel())))
+        off = np.flatnonzero((grow != gcol).ravel())  # the strict lower half, mirrored
+        terms.append((grow, gcol, int(w.numel()), off))
         args_in += [fun.map(m)(*args, inst, shared), w]  # values (nnz, m), weights
     if not terms:
         return None
@@ -326,7 +332,7 @@ def _assemble(
     scatter, size = _scatter_matrix(terms, nz_total, select, nx)
     if scatter.nnz() <= STRAIGHT_MAX_TERMS:
         symbols = []
-        for k, (grow, _, n_weights) in enumerate(terms):
+        for k, (grow, _, n_weights, _) in enumerate(terms):
             symbols += [
                 ca.SX.sym(f"v{k}", grow.shape[1], grow.shape[0]),
                 ca.SX.sym(f"w{k}", n_weights),
@@ -338,40 +344,35 @@ def _assemble(
     return out if select is not None else ca.mtimes(jac.T, ca.mtimes(out, jac))
 
 
-def _weighted(
-    terms: Sequence[tuple[NDArray[np.intp], NDArray[np.intp], int]], args: Sequence[Any]
-) -> Any:
+def _weighted(terms: Sequence[_Term], args: Sequence[Any]) -> Any:
     """The weighted values of every family (``args``: its values (nnz, m) and weights, m or
     1 of them, in turn; SX or MX), each family's followed by the mirrors of its strict lower
     half: the terms :func:`_scatter_matrix` places."""
     entries = []
-    for k, (grow, gcol, n_weights) in enumerate(terms):
+    for k, (grow, _, n_weights, off) in enumerate(terms):
         m, nnz = grow.shape
         vals, w = args[2 * k], args[2 * k + 1]
         rep = ca.repmat(w.T if n_weights == m else w, nnz, 1 if n_weights == m else m)
         weighted = ca.vec(vals * rep)  # column-major: instance t, entry r at t * nnz + r
         entries.append(weighted)
-        off = np.flatnonzero((grow != gcol).ravel())
         if off.size:
             entries.append(weighted[off.tolist()])
     return ca.vertcat(*entries)
 
 
 def _scatter_matrix(
-    terms: Sequence[tuple[NDArray[np.intp], NDArray[np.intp], int]],
+    terms: Sequence[_Term],
     nz_total: int,
     select: NDArray[np.intp] | None,
     nx: int,
 ) -> tuple[ca.DM, int]:
-    """The 0/1 matrix that sums the terms of :func:`_weighted` (``terms``: each family's
-    entries' rows and columns among the stacked blocks, (m, nnz) each, and its number of
-    weights) into x's Hessian (nx, nx) through ``select``, or into the blocks' Hessian
-    (``nz_total``, ``nz_total``) without it, and that size."""
+    """The 0/1 matrix that sums the terms of :func:`_weighted` (:data:`_Term`) into x's
+    Hessian (nx, nx) through ``select``, or into the blocks' Hessian (``nz_total``,
+    ``nz_total``) without it, and that size."""
     targets: list[NDArray[np.intp]] = []
-    for grow, gcol, _ in terms:
+    for grow, gcol, _, off in terms:
         targets.append((gcol * nz_total + grow).ravel())  # column-major, matching vec(vals)
-        off = np.flatnonzero((grow != gcol).ravel())  # and the mirror of the strict lower half
-        if off.size:
+        if off.size:  # and the mirror of the strict lower half
             targets.append((grow * nz_total + gcol).ravel()[off])
     target = np.concatenate(targets)
     if select is not None:
