@@ -346,19 +346,16 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
         args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
         hess_mx = hess_fn(*args)
         kkt = ca.Function("kkt", args, [hess_mx, *kkt_rest(*args)])
-        lag, alone = (args, ca.triu(hess_mx)), (args, hess_mx)
+        inputs, hess = args, hess_mx
     else:
-        hess = model.hessian(lam_f, lam)
+        inputs, hess = symbols, model.hessian(lam_f, lam)
         kkt = ca.Function("kkt", symbols, [hess, *rest])
-        lag, alone = (symbols, ca.triu(hess)), (symbols, hess)
 
     def hess_lag() -> ca.Function:
-        inputs, triu = lag
         names = ["x", "p", "lam_f", "lam_g"]
-        return ca.Function("nlp_hess_l", inputs, [triu], names, ["triu_hess_gamma_x_x"])
+        return ca.Function("nlp_hess_l", inputs, [ca.triu(hess)], names, ["triu_hess_gamma_x_x"])
 
     def hessian() -> ca.Function:
-        inputs, hess = alone
         return ca.Function("hessian", inputs, [hess])
 
     built = {
