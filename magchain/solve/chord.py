@@ -34,7 +34,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .kernels import KernelUnavailable, function_pointers, lapack_pointer, per_thread, work_sizes
+from .kernels import (
+    KernelUnavailable,
+    Loads,
+    addresses,
+    function_pointers,
+    lapack_pointer,
+    per_thread,
+    work_sizes,
+)
 from .kkt import DenseLU
 
 __all__ = [
@@ -131,7 +139,7 @@ class _Arrays:
         n_real, n_int, n_ptr = sizes
         self.x = np.zeros(nx)
         self.lam = np.zeros(ng)
-        self.p = [np.zeros(0), np.zeros(0)]
+        self.p = [Loads(), Loads()]
         self.lu = np.zeros((nx + ng) ** 2)
         self.piv = np.zeros(nx + ng, dtype=np.intc)
         self.iterations = np.zeros(1, dtype=np.intc)
@@ -142,15 +150,12 @@ class _Arrays:
 
     def _address(self, *names: str) -> None:
         """Record the addresses of these arrays and of the common ones."""
-        common = ("x", "lam", "lu", "piv", "iterations", "wr", "wi", "wp")
-        self.addr = {k: getattr(self, k).ctypes.data for k in (*common, *names)}
+        keys = ("x", "lam", "lu", "piv", "iterations", "wr", "wi", "wp", *names)
+        self.addr = dict(zip(keys, addresses(*(getattr(self, k) for k in keys)), strict=True))
 
     def params(self, p: NDArray[np.float64], which: int = 0) -> int:
         """``p`` copied into the parameter array ``which`` (0 or 1); its address."""
-        if p.shape[0] != self.p[which].shape[0]:
-            self.p[which] = np.zeros(p.shape[0])
-        self.p[which][:] = p
-        return self.p[which].ctypes.data
+        return self.p[which].put(p)
 
     def factors(self, lu: DenseLU) -> None:
         """The chord's LU factors ``lu`` copied in, column-major with LAPACK's 1-based
@@ -177,7 +182,7 @@ class _LegBuffers(_Arrays):
         self.g_end = np.zeros(ng)
         self.outs = [np.zeros((c, r)) for r, c in shapes]  # column-major, as CasADi's
         self.matrix = [c > 1 for _, c in shapes]
-        self.out_at = np.array([o.ctypes.data for o in self.outs], dtype=np.uintp)
+        self.out_at = np.array(addresses(*self.outs), dtype=np.uintp)
         self.at: tuple[bytes, ...] | None = None
         self._address("settings", "moved", "rows", "n_rows", "g_end", "out_at")
 
@@ -414,9 +419,9 @@ class ChordKernel:
         buf = self._leg_buffers()
         buf.x[:] = x
         buf.lam[:] = lam
-        buf.p[0] = np.array(p_from, dtype=float)  # to compare it by its bytes
+        p_from_at = buf.params(p_from, 0)  # compared by its bytes
         at, buf.at = buf.at, None
-        fresh = at != (buf.x.tobytes(), buf.lam.tobytes(), buf.p[0].tobytes())
+        fresh = at != (buf.x.tobytes(), buf.lam.tobytes(), buf.p[0].array.tobytes())
         buf.settings[:] = settings
         a = buf.addr
         status = self._leg(
@@ -426,7 +431,7 @@ class ChordKernel:
             n_eq,
             a["x"],
             a["lam"],
-            buf.p[0].ctypes.data,
+            p_from_at,
             buf.params(p_to, 1),
             self._lbg_at,
             a["settings"],
@@ -443,7 +448,7 @@ class ChordKernel:
         )
         if status != LEG_DONE:
             return int(status)
-        buf.at = (buf.x.tobytes(), buf.lam.tobytes(), buf.p[1].tobytes())
+        buf.at = (buf.x.tobytes(), buf.lam.tobytes(), buf.p[1].array.tobytes())
         x_new, lam_new = buf.x.copy(), buf.lam.copy()
         outs = buf.outputs(5 if settings[_CERTIFY] else 8)
         rows = buf.rows[: int(buf.n_rows[0])].astype(np.intp)

@@ -37,6 +37,8 @@ from .descent import (
 from .kernels import (
     CheckedKernel,
     KernelUnavailable,
+    Loads,
+    addresses,
     function_pointers,
     lapack_pointer,
     numpy_blas_pointers,
@@ -145,7 +147,7 @@ class DescentKernel(CheckedKernel):
             self.ng,
             self.n_eq,
             b.at[0],
-            b.params(p),
+            b.p.put(p),
             self._lbg_at,
             b.at[1],
             max_iter,
@@ -196,19 +198,9 @@ class _DescentArrays:
         self.it = np.zeros(1, dtype=np.intc)
         work = (np.zeros(n_real), np.zeros(n_int, dtype=np.int64), np.zeros(n_ptr, np.uintp))
         self._work = work
-        self.p = np.zeros(0)
-        self._p_at = 0
-        arrays = (self.x, self.settings, self.lam, self.f, self.it, *work)
-        self.at = tuple(int(a.ctypes.data) for a in arrays)
+        self.p = Loads()
+        self.at = addresses(self.x, self.settings, self.lam, self.f, self.it, *work)
         """Addresses of x, settings, λ, f, the iteration count and the work arrays."""
-
-    def params(self, p: NDArray[np.float64]) -> int:
-        """``p`` copied into the loads' array; its address."""
-        if p.shape != self.p.shape:
-            self.p = np.zeros(p.shape[0])
-            self._p_at = int(self.p.ctypes.data)
-        self.p[:] = p
-        return self._p_at
 
 
 def descent_kernel(

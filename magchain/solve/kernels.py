@@ -23,11 +23,14 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = [
     "BLAS_ROUTINES",
     "CheckedKernel",
     "KernelUnavailable",
+    "Loads",
+    "addresses",
     "function_pointers",
     "lapack_pointer",
     "numpy_blas_pointers",
@@ -144,6 +147,30 @@ class CheckedKernel:
         if found is not None:
             self.verified = self.same(found, reference) and self.verified is not False
         return reference
+
+
+def addresses(*arrays: NDArray[Any]) -> tuple[int, ...]:
+    """The data addresses of ``arrays`` (NumPy's ``ctypes`` attribute costs about 1.5 µs each:
+    a kernel takes them once for the arrays it keeps)."""
+    return tuple(int(a.ctypes.data) for a in arrays)
+
+
+class Loads:
+    """A kernel's array of a parameter vector, reused while the vector's length stays, and its
+    address."""
+
+    def __init__(self) -> None:
+        self.array = np.zeros(0)
+        self._at = 0
+
+    def put(self, p: NDArray[np.float64]) -> int:
+        """``p`` copied into the array (a new one for a new length); its address."""
+        p = np.asarray(p, dtype=float)
+        if p.shape != self.array.shape:
+            self.array = np.zeros(p.shape[0])
+            self._at = int(self.array.ctypes.data)
+        self.array[:] = p
+        return self._at
 
 
 def function_pointers(library: ctypes.CDLL, *names: str) -> list[int]:

@@ -26,6 +26,7 @@ from ..cache import same_bits
 from .kernels import (
     CheckedKernel,
     KernelUnavailable,
+    addresses,
     lapack_pointer,
     numpy_blas_pointers,
     per_thread,
@@ -47,8 +48,7 @@ class _TestArrays:
         self.w = np.zeros(1)
         self.direction = np.zeros(nx)
         self._work = (np.zeros(sizes[0]), np.zeros(sizes[1], dtype=np.intc))
-        arrays = (self.w, self.direction, *self._work)
-        self.at = tuple(int(a.ctypes.data) for a in arrays)
+        self.at = addresses(self.w, self.direction, *self._work)
 
 
 class SecondOrderKernel(CheckedKernel):
