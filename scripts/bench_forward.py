@@ -129,33 +129,46 @@ few seconds, long enough for a slow minute of the machine to fall on it alone.""
 def first_compile(model) -> tuple[float, str, int]:
     """Build the compiled default method in an empty cache, :data:`COMPILE_TRIES` times: (the
     fastest wall s, its codegen, the compiled functions' instructions,
-    :func:`~magchain.solve.codegen.graph_size`)."""
+    :func:`~magchain.solve.codegen.graph_size`). The first build's libraries go into the
+    run's cache: compiled once per run."""
     size = sum(graph_size(model_functions(model)[n]) for n in NEWTON_FUNCTIONS)
-    best = float("inf")
+    times = []
     for attempt in range(COMPILE_TRIES):
         with tempfile.TemporaryDirectory() as tmp:
-            old = os.environ.get("MAGCHAIN_CACHE_DIR")
-            os.environ["MAGCHAIN_CACHE_DIR"] = tmp
-            os.environ[COMPILE_ENV] = "on"  # compile now and wait (auto would queue larger graphs)
-            try:
-                t = time.perf_counter()
-                solver = make_method("newton", model)
-                best = min(best, time.perf_counter() - t)
-            finally:
-                os.environ[COMPILE_ENV] = "auto"
-                if old is None:
-                    del os.environ["MAGCHAIN_CACHE_DIR"]
-                else:
-                    os.environ["MAGCHAIN_CACHE_DIR"] = old
-            if attempt:
-                continue
-            cache_dir().mkdir(parents=True, exist_ok=True)
-            for lib in Path(tmp).glob("*.so"):  # into the run's cache: compiled once per run
-                dest = cache_dir() / lib.name
-                if not dest.exists():  # never over a library this process has mapped
-                    shutil.copy2(lib, dest.with_suffix(".part"))
-                    os.replace(dest.with_suffix(".part"), dest)
-    return best, solver.codegen, size
+            secs, solver = _build_in(model, tmp)
+            times.append(secs)
+            if attempt == 0:
+                _keep_libraries(Path(tmp))
+    return min(times), solver.codegen, size
+
+
+def _build_in(model, cache: str) -> tuple[float, object]:
+    """The wall time of building the compiled default method with the cache directory
+    ``cache`` (compiling now and waiting: ``auto`` would queue larger graphs), and the solver."""
+    old = os.environ.get("MAGCHAIN_CACHE_DIR")
+    os.environ["MAGCHAIN_CACHE_DIR"] = cache
+    os.environ[COMPILE_ENV] = "on"
+    try:
+        t = time.perf_counter()
+        solver = make_method("newton", model)
+        return time.perf_counter() - t, solver
+    finally:
+        os.environ[COMPILE_ENV] = "auto"
+        if old is None:
+            del os.environ["MAGCHAIN_CACHE_DIR"]
+        else:
+            os.environ["MAGCHAIN_CACHE_DIR"] = old
+
+
+def _keep_libraries(built: Path) -> None:
+    """The libraries in ``built`` copied into the run's cache, never over one there (this
+    process may have mapped it)."""
+    cache_dir().mkdir(parents=True, exist_ok=True)
+    for lib in built.glob("*.so"):
+        dest = cache_dir() / lib.name
+        if not dest.exists():
+            shutil.copy2(lib, dest.with_suffix(".part"))
+            os.replace(dest.with_suffix(".part"), dest)
 
 
 def _fastest(rows: list[SpeedRow]) -> SpeedRow:
