@@ -36,6 +36,7 @@ __all__ = [
     "compile_policy",
     "compile_source",
     "compiler",
+    "library_path",
     "recipe",
     "source_text",
     "writable_cache",
@@ -181,6 +182,25 @@ def build(parts: list[Part], target: Path) -> None:
         raise CodegenUnavailable(f"cannot write the compile cache {target.parent}: {exc}") from None
 
 
+def library_path(parts: list[Part], name: str, salt: str = "") -> Path:
+    """Where :func:`compile_parts` keeps the library of ``parts``: in the cache, named ``name``
+    and a hash of the compiler, ``salt`` and each part's flags and text.
+
+    Raises
+    ------
+    CodegenUnavailable
+        There is no compiler.
+    """
+    cc = compiler()
+    if cc is None:
+        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
+    h = hashlib.sha256("\0".join([cc, salt]).encode())
+    for part in parts:
+        h.update(f"\0{part.opt}\0".encode())
+        h.update(part.source.encode())
+    return cache_dir() / f"{name}-{h.hexdigest()[:24]}.so"
+
+
 def compile_parts(parts: list[Part], name: str, salt: str = "") -> tuple[Path, bool]:
     """The library of ``parts`` in the cache, named ``name`` and a hash of the compiler,
     ``salt`` (what else the code depends on, such as the version of its generator) and each
@@ -191,14 +211,7 @@ def compile_parts(parts: list[Part], name: str, salt: str = "") -> tuple[Path, b
     CodegenUnavailable
         There is no compiler, compiling failed, or the cache cannot be written.
     """
-    cc = compiler()
-    if cc is None:
-        raise CodegenUnavailable("no C compiler (set CC or install gcc)")
-    h = hashlib.sha256("\0".join([cc, salt]).encode())
-    for part in parts:
-        h.update(f"\0{part.opt}\0".encode())
-        h.update(part.source.encode())
-    target = cache_dir() / f"{name}-{h.hexdigest()[:24]}.so"
+    target = library_path(parts, name, salt)
     cached = target.exists()
     if not cached:
         build(parts, target)

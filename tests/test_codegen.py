@@ -165,6 +165,8 @@ def test_larger_graphs_compile_in_the_background_for_the_next_run(model, cache, 
         time.sleep(0.1)
     assert not marker.exists()
     assert [job for job in (cache / "pending").iterdir() if job.name[0] != "."] == []
+    # the solver kernels were queued with the library: the next run compiles nothing
+    assert codegen._solver_job() is None and len(list(cache.glob("magchain_solver-*.so"))) == 1
     later = make_method("newton", model)
     assert later.codegen == "compiled" and later.library_cached
 

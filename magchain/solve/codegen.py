@@ -50,6 +50,7 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -67,6 +68,7 @@ from ..compiling import (
     compile_policy,
     compile_source,
     compiler,
+    library_path,
     source_text,
     writable_cache,
 )
@@ -338,20 +340,28 @@ their ``build.sh``, :func:`_recipe`) one after the other, moving each library in
 when it is complete, until the queue is empty."""
 
 
-def _queue(parts: list[_Part], target: Path) -> None:
-    """Queue ``parts`` to be compiled into ``target`` by the background compiler, and start
-    it unless it runs: one compiler at a time per cache, detached, so that it outlives this
-    process and a machine is not flooded by the workers of a study."""
-    pending = writable_cache(target.parent / "pending")
-    try:
-        tmp = Path(tempfile.mkdtemp(dir=pending, prefix=".part-"))  # hidden until complete
-        _write_job(parts, tmp)
-    except OSError as exc:
-        raise CodegenUnavailable(f"cannot write the compile cache {pending}: {exc}") from None
-    try:
-        os.rename(tmp, pending / target.stem)
-    except OSError:  # queued already
-        shutil.rmtree(tmp, ignore_errors=True)
+Job = tuple[list[_Part], Path]
+"""The parts of a library and where it goes."""
+
+
+def _queue(jobs: list[Job]) -> None:
+    """Queue each job's parts to be compiled into its target by the background compiler, then
+    start it unless it runs: one compiler at a time per cache, detached, so that it outlives
+    this process and a machine is not flooded by the workers of a study. The targets share
+    one cache directory."""
+    if not jobs:
+        return
+    pending = writable_cache(jobs[0][1].parent / "pending")
+    for parts, target in jobs:
+        try:
+            tmp = Path(tempfile.mkdtemp(dir=pending, prefix=".part-"))  # hidden until complete
+            _write_job(parts, tmp)
+        except OSError as exc:
+            raise CodegenUnavailable(f"cannot write the compile cache {pending}: {exc}") from None
+        try:
+            os.rename(tmp, pending / target.stem)
+        except OSError:  # queued already
+            shutil.rmtree(tmp, ignore_errors=True)
     marker = pending / ".worker"
     try:
         if time.time() - marker.stat().st_mtime > WORKER_STALE_S:  # left by a killed worker
@@ -364,7 +374,7 @@ def _queue(parts: list[_Part], target: Path) -> None:
         return  # a worker runs and will find the source
     script = f'(sh -c {shlex.quote(_WORKER)} sh "$0" "$1") </dev/null >/dev/null 2>&1 &'
     subprocess.run(
-        ["sh", "-c", script, str(target.parent), str(compiler())],
+        ["sh", "-c", script, str(pending.parent), str(compiler())],
         check=False,
         start_new_session=True,
         stdin=subprocess.DEVNULL,
@@ -383,6 +393,32 @@ planners' sensitivities of the forward solver's KKT function) gets the same Func
 unless the file has been replaced since."""
 
 
+def _build_quietly(parts: list[_Part], target: Path) -> None:
+    """Build a library, leaving a failure to whoever loads it (it is then built again and the
+    failure reported there)."""
+    try:
+        _build(parts, target)
+    except (OSError, CodegenUnavailable):
+        pass
+
+
+def _build_with(
+    functions: list[ca.Function], name: str, target: Path, companion: Job | None
+) -> None:
+    """The library of ``functions`` built into ``target``, the ``companion`` library in a thread
+    at the same time (:func:`load_library`): the compilers of both share the cores, and the
+    companion's run while this one's code is generated."""
+    thread = None
+    if companion is not None:
+        thread = threading.Thread(target=_build_quietly, args=companion, daemon=True)
+        thread.start()
+    try:
+        _build(_generate(functions, name), target)
+    finally:
+        if thread is not None:
+            thread.join()
+
+
 def _identity(path: Path) -> tuple[int, int, int]:
     st = path.stat()
     return st.st_ino, st.st_mtime_ns, st.st_size
@@ -393,11 +429,16 @@ def load_library(
     name: str,
     max_instructions: int = MAX_INSTRUCTIONS,
     wait: bool = True,
+    companion: Job | None = None,
 ) -> tuple[list[ca.Function], bool]:
     """``functions`` compiled (or loaded from the cache, by :func:`probe_key`).
 
     With ``wait`` False, a library not in the cache is queued for the background compiler
     and :class:`CodegenUnavailable` is raised (the caller runs on the graphs this time).
+    ``companion``: another library the caller will need with this one (:func:`_solver_job`),
+    built at the same time as this one is (queued with it, or compiled while this one's code
+    is generated and compiled), so that neither a first compile nor the next start waits for
+    it on its own.
 
     Returns
     -------
@@ -418,7 +459,7 @@ def load_library(
     target = cache_dir() / f"{name}-{probe_key(functions, _levels(functions))}.so"
     cached = target.exists()
     if not cached and not wait:
-        _queue(_generate(functions, name), target)
+        _queue([(_generate(functions, name), target), *([companion] if companion else [])])
         raise CodegenUnavailable("compiling in the background, compiled from the next run on")
     names = tuple(f.name() for f in functions)
     seen = _LOADED.get((str(target), names))
@@ -430,7 +471,8 @@ def load_library(
     why = ""
     for attempt in range(2):
         if not target.exists():
-            _build(_generate(functions, name), target)
+            _build_with(functions, name, target, companion)
+            companion = None
         try:
             loaded = _load(functions, target, fresh=attempt > 0 or stale)
         except RuntimeError as exc:  # not a library (a truncated or damaged file)
@@ -451,12 +493,13 @@ def _policy_limit(policy: str) -> int:
 
 
 def compiled_by_policy(
-    functions: list[ca.Function], name: str
+    functions: list[ca.Function], name: str, companion: Job | None = None
 ) -> tuple[list[ca.Function] | None, str, bool]:
     """``functions`` compiled as the policy says (module doc: ``auto`` compiles small graphs
     now, queues larger ones for the background compiler, leaves the largest interpreted;
     ``on`` compiles up to :data:`MAX_INSTRUCTIONS` now; ``off`` never): (the compiled
-    functions or None, why not, whether the library came from the cache)."""
+    functions or None, why not, whether the library came from the cache). ``companion``: as
+    :func:`load_library`'s."""
     policy = compile_policy()
     if policy == "off":
         return None, f"switched off ({COMPILE_ENV}=off)", False
@@ -464,7 +507,7 @@ def compiled_by_policy(
     size = sum(graph_size(f) for f in functions)
     wait = policy == "on" or size <= SYNC_MAX_INSTRUCTIONS
     try:
-        loaded, cached = load_library(functions, name, limit, wait)
+        loaded, cached = load_library(functions, name, limit, wait, companion)
     except CodegenUnavailable as exc:
         return None, str(exc), False
     return loaded, "", cached
@@ -612,17 +655,34 @@ SOLVER_SOURCES = (CHORD_SOURCE, DESCENT_SOURCE, SECOND_ORDER_SOURCE)
 cold descent, the second-order test."""
 
 
+SOLVER_LIBRARY = "magchain_solver"
+
+
+def _solver_parts() -> list[_Part]:
+    texts = [source_text(src) for src in SOLVER_SOURCES]
+    return [
+        _Part(f"{SOLVER_LIBRARY}_{k}", text, EXACT_FLAGS, len(text)) for k, text in enumerate(texts)
+    ]
+
+
 def solver_library() -> Path | None:
     """:data:`SOLVER_SOURCES` compiled in parallel into one library (once per machine, in the
     cache; :data:`~magchain.compiling.EXACT_FLAGS`), or None where they do not compile."""
-    texts = [source_text(src) for src in SOLVER_SOURCES]
-    parts = [
-        _Part(f"magchain_solver_{k}", text, EXACT_FLAGS, len(text)) for k, text in enumerate(texts)
-    ]
     try:
-        return compile_parts(parts, "magchain_solver")[0]
+        return compile_parts(_solver_parts(), SOLVER_LIBRARY)[0]
     except (OSError, CodegenUnavailable):
         return None
+
+
+def _solver_job() -> Job | None:
+    """The solver library's parts and target (:func:`solver_library`) where it is not in the
+    cache yet, else None."""
+    try:
+        parts = _solver_parts()
+        target = library_path(parts, SOLVER_LIBRARY)
+    except (OSError, CodegenUnavailable):
+        return None
+    return None if target.exists() else (parts, target)
 
 
 def chord_kernel(
@@ -666,7 +726,9 @@ def newton_functions(model: Any) -> tuple[dict[str, ca.Function], str, bool]:
     the planners' sensitivities) ask for it."""
     shared = model_functions(model)
     funcs = [shared[n] for n in NEWTON_FUNCTIONS]
-    loaded, why, cached = compiled_by_policy(funcs, "magchain_newton")
+    # the solver library (its kernels) is built with the first of these libraries
+    companion = _solver_job() if compile_policy() != "off" else None
+    loaded, why, cached = compiled_by_policy(funcs, "magchain_newton", companion)
     if loaded is None and getattr(shared, "kernels", "") == "compiled":
         why += "; its kernels compiled"
     return dict(zip(NEWTON_FUNCTIONS, loaded or funcs, strict=True)), why, cached
