@@ -215,26 +215,37 @@ def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung):
 
 
 def test_the_straight_line_sum_is_the_sparse_products_bit_for_bit(monkeypatch):
-    """Up to STRAIGHT_MAX_TERMS terms the kernel Hessians are summed by an SX function, beyond
-    it by the sparse product: the same sums in the same order, the same bits."""
+    """Up to STRAIGHT_MAX_TERMS terms the kernel Hessians are summed by SX functions (the
+    columns in SCATTER_PARTS ranges of about as many terms), beyond it by the sparse product:
+    the same sums in the same order, the same bits, however many functions write them."""
     from magchain.models import assembly
 
     m = build_ball_chain(ROBOT)
     sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", m.g.numel())
     straight, _ = m.hessian_function(sigma, lam)
+    monkeypatch.setattr(assembly, "SCATTER_PARTS", 3)
+    thirds, _ = m.hessian_function(sigma, lam)
+    monkeypatch.setattr(assembly, "SCATTER_PARTS", 1)
+    whole, _ = m.hessian_function(sigma, lam)
     monkeypatch.setattr(assembly, "STRAIGHT_MAX_TERMS", 0)
     product, _ = m.hessian_function(sigma, lam)
 
-    def called(f: ca.Function) -> set[str]:
-        return {g.name() for g in f.find_functions()}
+    def called(f: ca.Function) -> list[ca.Function]:
+        return [g for g in f.find_functions() if g.name().startswith("hessian_scatter")]
 
-    assert "hessian_scatter" in called(straight) and "hessian_scatter" not in called(product)
+    assert len(called(straight)) == 2 and len(called(thirds)) == 3 and len(called(whole)) == 1
+    assert called(product) == []
+    sizes = [int(f.n_instructions()) for f in called(straight)]
+    assert max(sizes) < 0.6 * sum(sizes)  # halves of about as many terms
     rng = np.random.default_rng(4)
     p = rng.normal(size=m.p.numel()) * 1e-2
     p[3:6] = [0.0, 0.6, 0.8]
-    x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
-    args = (x, p, 0.7, rng.normal(size=m.g.numel()))
-    np.testing.assert_array_equal(straight(*args).full(), product(*args).full())
+    for _ in range(20):
+        x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
+        args = (x, p, 0.7, rng.normal(size=m.g.numel()))
+        want = product(*args).full()
+        for f in (straight, thirds, whole):
+            np.testing.assert_array_equal(f(*args).full(), want)
 
 
 def test_which_graph_a_kernel_model_gets(monkeypatch):

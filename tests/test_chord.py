@@ -75,7 +75,7 @@ def test_compiled_prediction_is_the_python_one_bit_for_bit(
 def kkt_point(compiled_solver, gimbal_path):
     p = gimbal_path.params(30.0)
     eq = compiled_solver.solve(p)
-    hess, jac, g, _ = compiled_solver.kkt(eq.x, p, eq.lam_g)
+    hess, jac, g = compiled_solver.kkt(eq.x, p, eq.lam_g)
     idx = np.flatnonzero(
         active_set(g, compiled_solver.model.lbg, eq.lam_g, compiled_solver.model.n_eq)
     )

@@ -204,7 +204,7 @@ def test_the_default_leg_returns_the_kkt_matrices_the_python_step_evaluates(
     eq = compiled_solver.solve(pa)
     done = _leg(compiled_solver, eq, pa, pb, certify=False)
     assert isinstance(done, LegOutcome) and done.kkt is not None
-    hess, jac, g, _ = compiled_solver.kkt(done.x, pb, done.lam)
+    hess, jac, g = compiled_solver.kkt(done.x, pb, done.lam)
     for got, want in zip(done.kkt, (hess, jac, g), strict=True):
         np.testing.assert_array_equal(got, want)
     rows = np.flatnonzero(
@@ -241,7 +241,7 @@ def test_the_compiled_newton_step_is_the_python_one_bit_for_bit(compiled_solver,
     forced into the active set (its contact is far: the steps are too long)."""
     p = gimbal_path.params(30.0)
     eq = compiled_solver.solve(p)
-    hess, jac, g, _ = compiled_solver.kkt(eq.x, p, eq.lam_g)
+    hess, jac, g = compiled_solver.kkt(eq.x, p, eq.lam_g)
     active = active_set(g, compiled_solver.model.lbg, eq.lam_g, compiled_solver.model.n_eq)
     x = eq.x + 1e-4 * np.cos(np.arange(eq.x.size))
     if case == "an open pair held shut":

@@ -22,6 +22,7 @@ Hessian in x is Tᵀ·H_z·T with T = ∂z/∂x and H_z the Hessian in the stack
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -286,6 +287,12 @@ that large is compiled without optimization or not at all
 (``magchain.solve.codegen.OPTIMIZE_MAX_INSTRUCTIONS``, ``AUTO_MAX_INSTRUCTIONS``)."""
 
 
+SCATTER_PARTS = 2
+"""Functions the straight-line sum of :func:`_assemble` is written as in a graph (columns of the
+Hessian in equal ranges): the validation chain's sum was the longest file of its compiled
+library, compiled on one core while the other had finished."""
+
+
 def _assemble(
     fams: Sequence[Family],
     weights: Sequence[Any],
@@ -338,10 +345,30 @@ def _assemble(
                 ca.SX.sym(f"w{k}", n_weights),
             ]
         summed = ca.reshape(ca.mtimes(scatter, _weighted(terms, symbols)), size, size)
-        out = ca.Function("hessian_scatter", symbols, [summed])(*args_in)
+        # in a graph (MX) that may be compiled, the columns in SCATTER_PARTS functions: C
+        # files of their own that compile in parallel (each entry the same sum, so the same
+        # bits); an SX caller inlines one function (a split would repeat the shared products)
+        parts = SCATTER_PARTS if isinstance(args_in[0], ca.MX) else 1
+        bounds = _balanced_columns(scatter, size, parts)
+        out = ca.horzcat(
+            *[
+                ca.Function(f"hessian_scatter_{k}", symbols, [summed[:, int(a) : int(b)]])(*args_in)
+                for k, (a, b) in enumerate(itertools.pairwise(bounds))
+            ]
+        )
     else:
         out = ca.reshape(ca.mtimes(scatter, _weighted(terms, args_in)), size, size)
     return out if select is not None else ca.mtimes(jac.T, ca.mtimes(out, jac))
+
+
+def _balanced_columns(scatter: ca.DM, size: int, parts: int) -> NDArray[np.intp]:
+    """Bounds of ``parts`` ranges of the columns of the (``size``, ``size``) sum of
+    ``scatter`` (:func:`_scatter_matrix`) with about as many terms each: 0, ..., size."""
+    rows = np.asarray(scatter.sparsity().get_triplet()[0], dtype=np.intp)
+    per_column = np.bincount(rows // size, minlength=size)  # column-major entries
+    cum = np.cumsum(per_column)
+    cuts = np.searchsorted(cum, cum[-1] * np.arange(1, parts) / parts) + 1
+    return np.unique(np.concatenate([[0], np.minimum(cuts, size), [size]]))
 
 
 def _weighted(terms: Sequence[_Term], args: Sequence[Any]) -> Any:

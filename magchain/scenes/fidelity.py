@@ -295,7 +295,7 @@ def _kkt_at(solver: Any, eq: Equilibrium, p18: NDArray[np.float64]):
         kkt = solver.kkt3 if solver.kkt3 is not None else _kkt_function(solver.inner)
     else:
         model, pm, kkt = solver.model, p18, _kkt_function(solver)
-    hess, jac, g, _ = kkt(eq.x, pm, eq.lam_g)
+    hess, jac, g = kkt(eq.x, pm, eq.lam_g)
     return model, pm, np.asarray(hess), np.asarray(jac), np.asarray(g).ravel()
 
 

@@ -109,7 +109,7 @@ def needs_wrapper(model: SymbolicModel) -> bool:
 
 
 class SpatialKKT:
-    """Hessian of the Lagrangian, constraint Jacobian, g and the Lagrangian's gradient of a 3-D
+    """Hessian of the Lagrangian, constraint Jacobian and g of a 3-D
     model, for stability tests and error estimates of solutions found some other way (the
     model's shared :func:`~magchain.solve.forward.model_functions`, not a graph of its own)."""
 
@@ -120,7 +120,7 @@ class SpatialKKT:
     def __call__(
         self, x: NDArray[np.float64], p: NDArray[np.float64], lam: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], ...]:
-        """(hess (nx, nx), jac (ng, nx), g (ng,), grad_L (nx,)) in the model's scaled units."""
+        """(hess (nx, nx), jac (ng, nx), g (ng,)) in the model's scaled units."""
         return self._call(x, p, _ONE, lam)
 
     def stability(

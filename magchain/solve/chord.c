@@ -151,7 +151,6 @@ static int mc_kkt(mc_state *s, const double *x, const double *lam, double *gk) {
     s->res[0] = s->hnz;
     s->res[1] = s->jnz;
     s->res[2] = gk;
-    s->res[3] = 0;
     return mc_call(&s->o.kkt, s);
 }
 

@@ -133,7 +133,7 @@ OPT_LEVEL = "-Og"
 NEWTON_FUNCTIONS = ("kkt", "shape", "residual", "constraints", "objective")
 """The functions of :func:`magchain.solve.forward.model_functions` the default method compiles."""
 PROBE_SEED = 20_261_217
-GRAPH_REVISION = "3"
+GRAPH_REVISION = "4"
 """Part of every probe key: raised when the graphs magchain builds change their structure but
 not their values (a faster assembly of the same sums), so that a cache filled by an earlier
 version is not taken for the new code."""

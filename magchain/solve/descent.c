@@ -296,7 +296,7 @@ MC_EXPORT int magchain_descend(void *const *pointers, int nx, int ng, int ne, do
         s.arg[2] = &unit;
         s.arg[3] = lam_full;
         s.res[0] = s.hnz;
-        for (int k = 1; k < 4; ++k) s.res[k] = 0;
+        for (int k = 1; k < 3; ++k) s.res[k] = 0; /* the Hessian alone */
         if (mc_dcall(&s.kkt, &s)) return MC_D_BAD_CALL;
         mc_dense(s.kkt.sparsity_out(0), s.hnz, h);
         mc_symmetrize(h, n);

@@ -277,11 +277,12 @@ def model_functions(model: SymbolicModel) -> Mapping[str, ca.Function]:
 
     ``shape(x, p) -> (positions, dipoles, tip, terms, g)``; ``hess_lag(x, p, σ, λ)``, the upper
     triangle of the Hessian of σ·f + λᵀg in IPOPT's convention (given to every IPOPT instance,
-    which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g,
-    gradient of the Lagrangian)``; ``hessian(x, p, σ, λ)``, the same Hessian alone (the same
-    graph without the other outputs: the same bits in three quarters of the interpreted
-    instructions, for the descent's steps); ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``;
-    ``constraints(x, p) -> (g, ∂c/∂x)``, c the equalities; ``objective(x, p) -> (f, ∇f)``.
+    which then does not generate its own); ``kkt(x, p, σ, λ) -> (hessian, jacobian, g)``
+    (what the Newton steps and the second-order test use; no gradient, which the residual
+    has); ``hessian(x, p, σ, λ)``, the same Hessian alone (the same graph without the other
+    outputs: the same bits in fewer interpreted instructions, for the descent's steps);
+    ``residual(x, p, λ) -> (∇f + Jᵀλ, g)``; ``constraints(x, p) -> (g, ∂c/∂x)``, c the
+    equalities; ``objective(x, p) -> (f, ∇f)``.
     Hessians and Jacobians keep their sparsity (:class:`~magchain.solve.fastcall.DenseCall`
     returns them dense). Generating the Hessian is most of the cost of building a solver for a
     long chain, so the methods of one model share them (the cache lives as long as the model);
@@ -323,10 +324,9 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
     )
     lam_f = ca.SX.sym("lam_f")
     lam = ca.SX.sym("lam", g.numel())
-    grad = ca.gradient(lam_f * model.objective + ca.dot(lam, g), x)
     symbols = [x, p, lam_f, lam]
     # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
-    rest = [model.jacobian(), g, grad]
+    rest = [model.jacobian(), g]
     grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
     residual = ca.Function("residual", [x, p, lam], [grad1, g])
     c = g[: model.n_eq]
@@ -522,8 +522,8 @@ class ForwardSolver:
     def kkt(
         self, x: NDArray[np.float64], p: NDArray[np.float64], lam_g: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], ...]:
-        """Hessian of the Lagrangian (nx, nx), constraint Jacobian (ng, nx), g (ng,) and the
-        gradient of the Lagrangian (nx,) at ``x`` (scaled units, Lagrangian f + λᵀg)."""
+        """Hessian of the Lagrangian (nx, nx), constraint Jacobian (ng, nx) and g (ng,) at ``x``
+        (scaled units, Lagrangian f + λᵀg)."""
         return self._kkt_call(x, p, _ONE, lam_g)
 
     @functools.cached_property
@@ -549,7 +549,7 @@ class ForwardSolver:
         if kept is not None:
             return kept
         at = (x, p, lam_g)
-        hess, jac, g, _ = self._kkt_call(x, p, _ONE, lam_g)
+        hess, jac, g = self._kkt_call(x, p, _ONE, lam_g)
         self._last_kkt = (*(np.array(v, dtype=float) for v in at), hess, jac, g)
         return hess, jac, g
 

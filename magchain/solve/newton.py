@@ -271,7 +271,7 @@ class NewtonSolver(ForwardSolver):
         elif chord is not None and same_bits(chord[0], x):  # predicted from it
             hess, jac, g = chord[1:4]
         else:
-            hess, jac, g, _ = self.kkt(x, p, lam)
+            hess, jac, g = self.kkt(x, p, lam)
         active = active_set(g, lbg, lam, n_eq)
         if np.count_nonzero(active) > model.nx:
             # the KKT matrix is singular whatever the rows (rank at most twice the variables),
@@ -289,7 +289,7 @@ class NewtonSolver(ForwardSolver):
             closes = ineq & ~active & (g - lbg < -o.feasibility_tol)
             active = (active & ~opens) | closes
             lam[opens] = 0.0
-            hess, jac, g, _ = self.kkt(x, p, lam)
+            hess, jac, g = self.kkt(x, p, lam)
         return None, "active set changed"
 
     def _newton_on(
@@ -506,7 +506,7 @@ class NewtonSolver(ForwardSolver):
     ) -> Any:
         """The KKT matrix of the active rows ``idx`` at (``x``, ``p``, ``lam``), factorized
         (None: singular)."""
-        hess, jac, _, _ = self.kkt(x, p, lam)
+        hess, jac, _ = self.kkt(x, p, lam)
         return self.factor_kkt(hess, jac, idx)
 
     def _chord_factor(

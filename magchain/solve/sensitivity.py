@@ -197,7 +197,7 @@ class KKTSensitivity:
         x = np.asarray(x, dtype=float).ravel()
         p = np.asarray(p, dtype=float).ravel()
         lam_g = np.asarray(lam_g, dtype=float).ravel()
-        hess, jac, g = kkt if kkt is not None else self._kkt(x, p, 1.0, lam_g)[:3]
+        hess, jac, g = kkt if kkt is not None else self._kkt(x, p, 1.0, lam_g)
         lxp, gp, tip, tip_x, tip_p, pos, pos_x, pos_p = self._fn(x, p, lam_g)
         hess = 0.5 * (hess + hess.T)
         if verdict is None:
