@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Equilibrium", "equilibrium_json"]
+__all__ = ["Equilibrium", "equilibrium_json", "updated"]
 
 ENERGY_TERMS = ("chain", "external", "skin", "gravity")
 
@@ -70,6 +70,25 @@ class Equilibrium:
     method: str = "ipopt"
     model: str = "full"
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def updated(eq: Equilibrium, **changes: Any) -> Equilibrium:
+    """``eq`` with the fields ``changes`` changed: :func:`dataclasses.replace` without a call of
+    the generated ``__init__`` (a sixth of its time; a continuation step makes one), which
+    :class:`Equilibrium` does nothing in but set its fields.
+
+    Raises
+    ------
+    TypeError
+        A name in ``changes`` is not a field.
+    """
+    unknown = changes.keys() - Equilibrium.__dataclass_fields__.keys()
+    if unknown:
+        raise TypeError(f"Equilibrium has no field {', '.join(sorted(unknown))}")
+    new = object.__new__(Equilibrium)
+    new.__dict__.update(eq.__dict__)
+    new.__dict__.update(changes)
+    return new
 
 
 def _number(v: float) -> float | None:

@@ -21,6 +21,7 @@ energy) so that IPOPT sees numbers near one; models convert back to SI in ``posi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -197,7 +198,8 @@ class SymbolicModel:
         args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
         return ca.Function("lagrangian_hessian", args, [core(*args) + rest(*args)]), compiled
 
-    @property
+    @functools.cached_property
     def nx(self) -> int:
-        """Number of decision variables."""
+        """Number of decision variables (asked of CasADi once: the solvers' hot paths read
+        it)."""
         return int(self.x.numel())

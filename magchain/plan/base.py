@@ -3,7 +3,6 @@ a magnet path (each equilibrium continued from the previous one)."""
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -11,7 +10,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..models.base import PARAM_SLICES, pack_params
-from ..results import Equilibrium
+from ..results import Equilibrium, updated
 from ..scene import Base, Environment
 from ..solve.forward import ForwardSolver
 from ..solve.threads import single_threaded
@@ -79,7 +78,7 @@ class PlannerBase:
                 if kkt is not None:
                     verdict = solver.kept_verdict(eq.x, p, eq.lam_g, sym)
         sens = self._sens.evaluate(eq.x, p, eq.lam_g, sym, kkt, verdict)
-        eq = replace(eq, stable=sens.verdict.stable, min_eigenvalue=sens.verdict.min_eigenvalue)
+        eq = updated(eq, stable=sens.verdict.stable, min_eigenvalue=sens.verdict.min_eigenvalue)
         return PlanState(pose, p, eq, sens)
 
     @single_threaded

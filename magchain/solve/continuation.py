@@ -19,13 +19,13 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..models.base import PARAM_SLICES
-from ..results import Equilibrium
+from ..results import Equilibrium, updated
 from .forward import GAVE_UP_STATUS, ForwardSolver
 from .threads import single_threaded
 
@@ -145,7 +145,7 @@ def continue_to(
     t0 = time.perf_counter()
     if not start.success:  # not an equilibrium: no branch to follow, no multipliers to trust
         sol = solver.solve(np.asarray(p_to, float), start.x)
-        return replace(sol, substeps=1, solve_time_s=time.perf_counter() - t0)
+        return updated(sol, substeps=1, solve_time_s=time.perf_counter() - t0)
     length = solver.model.length_scale
     pa0, pb0 = np.asarray(p_from, float), np.asarray(p_to, float)
     min_span = 2.0**-opts.max_depth
@@ -252,8 +252,8 @@ def continue_to(
         state["snap"] = True
     if opts.eigenvalue and sol.success and sol.stable and np.isnan(sol.min_eigenvalue):
         verdict = solver.stability(sol.x, pb0, sol.lam_g)
-        sol = replace(sol, stable=verdict.stable, min_eigenvalue=verdict.min_eigenvalue)
-    return replace(
+        sol = updated(sol, stable=verdict.stable, min_eigenvalue=verdict.min_eigenvalue)
+    return updated(
         sol, snap=state["snap"], substeps=state["solves"], solve_time_s=time.perf_counter() - t0
     )
 

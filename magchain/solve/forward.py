@@ -703,7 +703,7 @@ class ForwardSolver:
         (positions, dipoles, tip, energy terms in E0, g)."""
         pos, dip, tip, terms, g = outputs
         e = self.model.energy_scale * terms
-        energy = {k: float(v) for k, v in zip(ENERGY_TERMS, e, strict=True)}
+        energy = dict(zip(ENERGY_TERMS, e.tolist(), strict=True))
         energy["total"] = float(sum(energy.values()))
         return {"positions": pos, "dipoles": dip, "tip": tip, "energy": energy, "g": g}
 
