@@ -66,7 +66,7 @@ def measure(spheres: int, rung: str, repeats: int) -> dict[str, object]:
     if not (eq.success and eq.stable):
         raise SystemExit(f"{spheres} spheres at {rung}: the cold solve failed")
     inner = getattr(solver, "inner", solver)
-    hess, jac, g, _ = inner.kkt(eq.x, p, eq.lam_g)
+    hess, jac, g = inner.kkt(eq.x, p, eq.lam_g)
     act = active_set(g, inner.model.lbg, eq.lam_g, inner.model.n_eq)
     a = jac[act]
     h = 0.5 * (hess + hess.T)

@@ -132,7 +132,7 @@ class SpatialKKT:
     ) -> StabilityVerdict:
         """The reduced-Hessian test (modulo the axial symmetry when the loads have it;
         ``certify``: only the verdict is needed)."""
-        hess, jac, g, _ = self(x, p, lam)
+        hess, jac, g = self(x, p, lam)
         act = active_set(g, self.model.lbg, np.asarray(lam, float), self.model.n_eq)
         return reduced_hessian(hess, jac[act], axial_generator(self.model, x, p), act, certify)
 
