@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from magchain.models.base import pack_params
 from magchain.models.factory import build_model
-from magchain.results import equilibrium_json
+from magchain.results import Equilibrium, equilibrium_json, updated
 from magchain.robots import BallChain
 from magchain.scene import Base, Environment, Gravity, Magnet, UniformField
 from magchain.scenes.solvers import solver_for
@@ -526,3 +526,34 @@ def test_solve_path_stops_where_asked(chain_factory):
     assert len(out) == 2 and seen == [0, 1]
     full = solve_path(solver, params)
     np.testing.assert_allclose(out[1].positions, full[1].positions, atol=1e-12)
+
+
+def test_updated_is_dataclasses_replace_and_refuses_unknown_fields():
+    import dataclasses
+
+    eq = Equilibrium(
+        positions=np.zeros((2, 3)),
+        dipoles=np.eye(3)[:2],
+        tip=np.ones(3),
+        energy={"total": 1.0},
+        success=True,
+        status="Newton_Converged",
+        iterations=3,
+        solve_time_s=0.1,
+        stable=True,
+        min_eigenvalue=2.0,
+        x=np.arange(4.0),
+        lam_g=np.zeros(2),
+        extra={"codegen": "compiled"},
+    )
+    changes = {"snap": True, "substeps": 4, "min_eigenvalue": float("nan")}
+    got, want = updated(eq, **changes), dataclasses.replace(eq, **changes)
+    assert type(got) is Equilibrium and got is not eq
+    for f in dataclasses.fields(Equilibrium):
+        a, b = getattr(got, f.name), getattr(want, f.name)
+        assert a is b or a == b or (a != a and b != b), f.name
+    assert eq.snap is False and eq.substeps == 1  # the original is untouched
+    with pytest.raises(TypeError, match="no field snapped"):
+        updated(eq, snapped=True)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        got.snap = False
