@@ -288,9 +288,10 @@ that large is compiled without optimization or not at all
 
 
 SCATTER_PARTS = 2
-"""Functions the straight-line sum of :func:`_assemble` is written as in a graph (columns of the
-Hessian in equal ranges): the validation chain's sum was the longest file of its compiled
-library, compiled on one core while the other had finished."""
+"""Functions the straight-line sum of :func:`_assemble` is written as in a graph (ranges of the
+Hessian's columns with about as many terms each, :func:`_balanced_columns`): the validation
+chain's sum was the longest file of its compiled library, compiled on one core while the other
+had finished."""
 
 
 def _assemble(
