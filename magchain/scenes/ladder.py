@@ -109,9 +109,9 @@ def needs_wrapper(model: SymbolicModel) -> bool:
 
 
 class SpatialKKT:
-    """Hessian of the Lagrangian, constraint Jacobian and g of a 3-D
-    model, for stability tests and error estimates of solutions found some other way (the
-    model's shared :func:`~magchain.solve.forward.model_functions`, not a graph of its own)."""
+    """Hessian of the Lagrangian, constraint Jacobian and g of a 3-D model, for stability tests
+    and error estimates of solutions found some other way (the model's shared
+    :func:`~magchain.solve.forward.model_functions`, not a graph of its own)."""
 
     def __init__(self, model: SymbolicModel) -> None:
         self.model = model

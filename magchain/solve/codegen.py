@@ -52,6 +52,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -349,8 +350,6 @@ def _queue(jobs: list[Job]) -> None:
     start it unless it runs: one compiler at a time per cache, detached, so that it outlives
     this process and a machine is not flooded by the workers of a study. The targets share
     one cache directory."""
-    if not jobs:
-        return
     pending = writable_cache(jobs[0][1].parent / "pending")
     for parts, target in jobs:
         try:
@@ -402,6 +401,11 @@ def _build_quietly(parts: list[_Part], target: Path) -> None:
         pass
 
 
+Companion = Callable[[], Job | None]
+"""Another library a caller of :func:`load_library` will need with its own: its job, or None
+where it is in the cache already (asked only where the caller's library is built)."""
+
+
 def _build_with(
     functions: list[ca.Function], name: str, target: Path, companion: Job | None
 ) -> None:
@@ -429,16 +433,16 @@ def load_library(
     name: str,
     max_instructions: int = MAX_INSTRUCTIONS,
     wait: bool = True,
-    companion: Job | None = None,
+    companion: Companion | None = None,
 ) -> tuple[list[ca.Function], bool]:
     """``functions`` compiled (or loaded from the cache, by :func:`probe_key`).
 
     With ``wait`` False, a library not in the cache is queued for the background compiler
     and :class:`CodegenUnavailable` is raised (the caller runs on the graphs this time).
-    ``companion``: another library the caller will need with this one (:func:`_solver_job`),
-    built at the same time as this one is (queued with it, or compiled while this one's code
-    is generated and compiled), so that neither a first compile nor the next start waits for
-    it on its own.
+    ``companion``: another library the caller will need with this one (:data:`Companion`,
+    :func:`_solver_job`), built at the same time as this one is (queued with it, or compiled
+    while this one's code is generated and compiled), so that neither a first compile nor the
+    next start waits for it on its own.
 
     Returns
     -------
@@ -459,7 +463,8 @@ def load_library(
     target = cache_dir() / f"{name}-{probe_key(functions, _levels(functions))}.so"
     cached = target.exists()
     if not cached and not wait:
-        _queue([(_generate(functions, name), target), *([companion] if companion else [])])
+        extra = companion() if companion is not None else None
+        _queue([(_generate(functions, name), target), *([extra] if extra else [])])
         raise CodegenUnavailable("compiling in the background, compiled from the next run on")
     names = tuple(f.name() for f in functions)
     seen = _LOADED.get((str(target), names))
@@ -471,7 +476,7 @@ def load_library(
     why = ""
     for attempt in range(2):
         if not target.exists():
-            _build_with(functions, name, target, companion)
+            _build_with(functions, name, target, companion() if companion else None)
             companion = None
         try:
             loaded = _load(functions, target, fresh=attempt > 0 or stale)
@@ -493,7 +498,7 @@ def _policy_limit(policy: str) -> int:
 
 
 def compiled_by_policy(
-    functions: list[ca.Function], name: str, companion: Job | None = None
+    functions: list[ca.Function], name: str, companion: Companion | None = None
 ) -> tuple[list[ca.Function] | None, str, bool]:
     """``functions`` compiled as the policy says (module doc: ``auto`` compiles small graphs
     now, queues larger ones for the background compiler, leaves the largest interpreted;
@@ -658,7 +663,9 @@ cold descent, the second-order test."""
 SOLVER_LIBRARY = "magchain_solver"
 
 
+@functools.cache
 def _solver_parts() -> list[_Part]:
+    """The parts of the solver library: its sources as shipped, read once per process."""
     texts = [source_text(src) for src in SOLVER_SOURCES]
     return [
         _Part(f"{SOLVER_LIBRARY}_{k}", text, EXACT_FLAGS, len(text)) for k, text in enumerate(texts)
@@ -727,8 +734,7 @@ def newton_functions(model: Any) -> tuple[dict[str, ca.Function], str, bool]:
     shared = model_functions(model)
     funcs = [shared[n] for n in NEWTON_FUNCTIONS]
     # the solver library (its kernels) is built with the first of these libraries
-    companion = _solver_job() if compile_policy() != "off" else None
-    loaded, why, cached = compiled_by_policy(funcs, "magchain_newton", companion)
+    loaded, why, cached = compiled_by_policy(funcs, "magchain_newton", _solver_job)
     if loaded is None and getattr(shared, "kernels", "") == "compiled":
         why += "; its kernels compiled"
     return dict(zip(NEWTON_FUNCTIONS, loaded or funcs, strict=True)), why, cached
