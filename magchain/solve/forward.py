@@ -549,7 +549,7 @@ class ForwardSolver:
         if kept is not None:
             return kept
         at = (x, p, lam_g)
-        hess, jac, g = self._kkt_call(x, p, _ONE, lam_g)
+        hess, jac, g = self.kkt(x, p, lam_g)
         self._last_kkt = (*(np.array(v, dtype=float) for v in at), hess, jac, g)
         return hess, jac, g
 
