@@ -74,3 +74,22 @@ def test_solving_loads_neither_the_planners_nor_the_workspace_study(tmp_path):
 
 def test_mu0_is_scipy_codata_value():
     assert MU_0 == scipy.constants.mu_0
+
+
+def test_a_chain_scene_is_solved_without_importing_scipy_linalg(tmp_path):
+    """The validation chain's solve (model choice, continuation, verdicts) calls SciPy's LAPACK
+    through :mod:`magchain.solve.lapack` and so never imports ``scipy.linalg`` (a few tenths
+    of a second), compiled or interpreted; the probe does see it once it is imported."""
+    watched = ("scipy.linalg", "scipy.sparse")
+    for policy in ("off", "auto"):
+        out = tmp_path / f"{policy}.json"
+        args = ["solve", str(ROOT / "problems" / "validation_down.toml"), "--out", str(out)]
+        code = (
+            f"import os\nos.environ['MAGCHAIN_COMPILE'] = {policy!r}\n"
+            f"from magchain.cli import main\nassert main({args!r}) == 0"
+        )
+        assert _loaded_after(code, watched) == []
+        assert json.loads(out.read_text())["steps"][0]["success"]
+    assert _loaded_after("import magchain.solve.lapack\nimport scipy.linalg", watched) == [
+        "scipy.linalg"
+    ]

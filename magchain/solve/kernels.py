@@ -25,6 +25,8 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from . import lapack
+
 __all__ = [
     "BLAS_ROUTINES",
     "CheckedKernel",
@@ -48,21 +50,12 @@ class KernelUnavailable(RuntimeError):
 
 
 def lapack_pointer(name: str) -> int:
-    """The address of SciPy's LAPACK routine ``name`` (what its own wrappers call)."""
-    from scipy.linalg import cython_lapack
-
-    capsule = cython_lapack.__pyx_capi__.get(name)
-    if capsule is None:
-        raise KernelUnavailable(f"SciPy exports no LAPACK routine {name}")
-    get_name = ctypes.pythonapi.PyCapsule_GetName
-    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
-    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
-    get_pointer.restype = ctypes.c_void_p
-    get_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    address = get_pointer(capsule, get_name(capsule))
-    if not address:
-        raise KernelUnavailable(f"no address for LAPACK's {name}")
-    return int(address)
+    """The address of SciPy's LAPACK routine ``name`` (what its own wrappers call,
+    :func:`magchain.solve.lapack.pointer`)."""
+    try:
+        return lapack.pointer(name)
+    except lapack.LapackUnavailable as exc:
+        raise KernelUnavailable(str(exc)) from None
 
 
 BLAS_ROUTINES = ("ddot", "dgemv", "dgemm", "dsyrk")

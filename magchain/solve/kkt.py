@@ -21,11 +21,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
-import scipy.sparse
 from numpy.typing import NDArray
-from scipy.linalg import lapack
 
+from . import lapack
 from .stability import (
     CERTIFY_PENALTIES,
     certificate_shift,
@@ -66,6 +64,8 @@ def independent_rows(a: NDArray[np.float64]) -> NDArray[np.intp]:
     segments of a bend, both active in the piece that holds the corner) are such a pair."""
     if a.shape[0] == 0:
         return np.arange(0)
+    import scipy.linalg  # walls' rows only
+
     r, piv = scipy.linalg.qr(a.T, mode="r", pivoting=True)
     d = np.abs(np.diag(r))
     rank = int(np.count_nonzero(d > RANK_RTOL * max(float(d[0]), 1e-300)))
@@ -84,7 +84,8 @@ def kkt_factor(
     several times faster than the dense LU (``bench/kkt.md``, from ``scripts/bench_kkt.py``).
     """
     if sparse_hessian(hess):
-        from scipy.sparse.linalg import splu  # long sparse models only: 15 ms to import
+        import scipy.sparse  # long sparse models only
+        from scipy.sparse.linalg import splu  # 15 ms to import
 
         h = scipy.sparse.csc_array(hess)
         rows = scipy.sparse.csc_array(a)
@@ -395,6 +396,8 @@ def _ordering(
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """The reverse Cuthill–McKee ordering of the symmetrized pattern (``rows``, ``cols``) of an
     n × n matrix, and its inverse (the new place of each row)."""
+    import scipy.sparse
+
     pattern = scipy.sparse.csr_array((np.ones(rows.size), (rows, cols)), shape=(n, n))
     from scipy.sparse.csgraph import reverse_cuthill_mckee  # only where a band may pay
 
@@ -437,8 +440,11 @@ def null_space_response(
     z = null_space(a, nx) if a.shape[0] else np.eye(nx)
     if z.shape[1] == 0:
         return np.zeros_like(r)
-    try:
-        chol = scipy.linalg.cho_factor(z.T @ (0.5 * (hess + hess.T)) @ z)
-    except scipy.linalg.LinAlgError:
+    reduced = z.T @ (0.5 * (hess + hess.T)) @ z
+    if not np.all(np.isfinite(reduced)):
         return None
-    return -z @ scipy.linalg.cho_solve(chol, z.T @ r)
+    # what scipy.linalg.cho_factor and cho_solve call, with their arguments
+    chol, info = lapack.dpotrf(reduced, lower=0, clean=0)
+    if info != 0:
+        return None
+    return -z @ lapack.dpotrs(chol, z.T @ r, lower=0)[0]

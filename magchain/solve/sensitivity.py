@@ -33,9 +33,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import lapack
 
 from ..models.base import SymbolicModel
+from . import lapack
 from .codegen import compiled_by_policy, newton_functions
 from .fastcall import DenseCall
 from .stability import StabilityVerdict, reduced_hessian_test

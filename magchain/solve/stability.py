@@ -30,13 +30,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg
-import scipy.sparse
 from numpy.typing import NDArray
-from scipy.linalg import lapack
+
+from . import lapack
+
+if TYPE_CHECKING:
+    import scipy.sparse
 
 __all__ = [
     "CERTIFY_MIN_NX",
@@ -140,17 +142,24 @@ def null_space(a: NDArray[np.float64], nx: int) -> NDArray[np.float64]:
     if na == 0:
         return np.eye(nx)
     if na >= nx:
-        return scipy.linalg.null_space(a)
+        return _svd_null_space(a)
     qr, tau, _, info = lapack.dgeqrf(a.T)
     diag = np.abs(np.diag(qr))
     if info != 0 or not diag.min() > _RANK_TOL * max(diag.max(), 1.0):
-        return scipy.linalg.null_space(a)
+        return _svd_null_space(a)
     full = np.zeros((nx, nx), order="F")
     full[:, :na] = qr
     q, _, info = lapack.dorgqr(full, tau, overwrite_a=1)
     if info != 0:
-        return scipy.linalg.null_space(a)
+        return _svd_null_space(a)
     return q[:, na:]
+
+
+def _svd_null_space(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The null space of ``a`` by SciPy's SVD, where the QR route does not apply."""
+    import scipy.linalg  # rank-deficient rows only
+
+    return scipy.linalg.null_space(a)
 
 
 def _positive_definite(m: scipy.sparse.csr_array) -> bool:
@@ -218,6 +227,8 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     if scales is None:
         return False
     scale, row_sq = scales
+    import scipy.sparse  # 20 ms to import: where a certificate is asked for
+
     rows = scipy.sparse.csr_array(a)
     ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
     sparse = sparse_hessian(hess)

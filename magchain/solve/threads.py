@@ -12,7 +12,9 @@ count, so that solves in several threads do not undo each other's limit). It use
 ``threadpoolctl`` when it is installed and does nothing otherwise: the libraries it found at the
 first solve are set directly (OpenBLAS's own ``openblas_set_num_threads``, else threadpoolctl's
 ``set_num_threads``), not through threadpoolctl's ``limit``, which queries every library again on
-each entry (``bench/calls.md``, from ``scripts/bench_calls.py``).
+each entry (``bench/calls.md``, from ``scripts/bench_calls.py``). SciPy's LAPACK is loaded
+before that first look (:func:`magchain.solve.lapack.cython_lapack`): a solve may call it long
+after its first, and a BLAS loaded later would keep its threads (and round differently).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
+
+from .lapack import cython_lapack
 
 __all__ = ["single_threaded", "single_threaded_blas"]
 
@@ -45,6 +49,7 @@ def single_threaded_blas() -> Iterator[None]:
     with _lock:
         if _state["depth"] == 0:
             if _state["blas"] is None:
+                cython_lapack()  # SciPy's BLAS, loaded before its first call (module doc)
                 found = ThreadpoolController().lib_controllers
                 _state["blas"] = [_accessors(lib) for lib in found if lib.user_api == "blas"]
             counts = ((put, get()) for get, put in _state["blas"])
