@@ -369,7 +369,9 @@ def _balanced_columns(scatter: ca.DM, size: int, parts: int) -> NDArray[np.intp]
     per_column = np.bincount(rows // size, minlength=size)  # column-major entries
     cum = np.cumsum(per_column)
     cuts = np.searchsorted(cum, cum[-1] * np.arange(1, parts) / parts) + 1
-    return np.unique(np.concatenate([[0], np.minimum(cuts, size), [size]]))
+    bounds = np.concatenate([[0], np.minimum(cuts, size), [size]])
+    # not np.unique: NumPy's asks whether the array is masked, importing numpy.ma (19 ms)
+    return np.array(sorted(set(bounds.tolist())), dtype=bounds.dtype)
 
 
 def _weighted(terms: Sequence[_Term], args: Sequence[Any]) -> Any:
@@ -427,7 +429,7 @@ def _selection(jac: Any) -> NDArray[np.intp] | None:
     dm = ca.DM(jac)
     rows, cols = (np.asarray(v, dtype=np.intp) for v in dm.sparsity().get_triplet())
     vals = np.asarray(dm.nonzeros(), dtype=float)
-    if np.any(vals != 1.0) or np.unique(rows).size != rows.size:
+    if np.any(vals != 1.0) or np.bincount(rows, minlength=1).max() > 1:  # an entry twice
         return None
     out = np.full(int(jac.shape[0]), -1, dtype=np.intp)
     out[rows] = cols
