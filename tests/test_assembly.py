@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import casadi as ca
@@ -269,3 +270,37 @@ def build_rod_model():
     from magchain.robots import ParticleRod
 
     return build_rod(ParticleRod.from_remanence(5e-3, 1e-3, 1e5, 0.5), 4)
+
+
+def test_beyond_the_straight_sum_the_terms_are_added_as_the_product_sums_them(monkeypatch):
+    """Beyond STRAIGHT_MAX_TERMS an MX graph adds each term to its entry (CasADi's
+    add-nonzeros, no sparse product left in it) instead of multiplying by the 0/1 matrix:
+    the same sums in the same order, the same bits, with the base sphere's constant entries
+    dropped from both."""
+    from magchain.models import assembly
+
+    m = build_ball_chain(ROBOT)
+    sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", m.g.numel())
+    monkeypatch.setattr(assembly, "STRAIGHT_MAX_TERMS", 0)
+    added, _ = m.hessian_function(sigma, lam)
+
+    def product(to, keep, n, values):
+        return ca.mtimes(assembly._scatter_matrix(to, keep, math.isqrt(n), values.numel()), values)
+
+    monkeypatch.setattr(assembly, "_added", product)
+    multiplied, _ = m.hessian_function(sigma, lam)
+
+    def ops(f: ca.Function) -> set[int]:
+        return {f.instruction_MX(k).op() for k in range(f.n_instructions())}
+
+    assert ca.OP_ADDNONZEROS in ops(added) and ca.OP_MTIMES not in ops(added)
+    assert ca.OP_MTIMES in ops(multiplied)
+    assert added.sparsity_out(0) == multiplied.sparsity_out(0)
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=m.p.numel()) * 1e-2
+    p[3:6] = [0.0, 0.6, 0.8]
+    for _ in range(20):
+        x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
+        args = (x, p, 0.7, rng.normal(size=m.g.numel()))
+        a, b = added(*args).full(), multiplied(*args).full()
+        assert a.tobytes() == b.tobytes()

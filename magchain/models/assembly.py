@@ -313,7 +313,8 @@ def _assemble(
     the kernels' values and the weights: called from an MX graph it is straight-line code,
     each entry a sum of its terms, instead of a sparse product with a 0/1 matrix and the copies
     around it (43 % of the validation chain's compiled KKT function went to those). Beyond it
-    they stay the product (the same sums, in the same order).
+    an MX graph adds each term to its entry (:func:`_added`) and an SX one multiplies by the
+    0/1 matrix: the same sums, in the same order.
     """
     bs, nb = blocks.shape
     hessians = _kernel_hessians(fams) if hessians is None else hessians
@@ -337,8 +338,9 @@ def _assemble(
         return None
     nz_total = int(bs * nb)
     nx = int(jac.shape[1])
-    scatter, size = _scatter_matrix(terms, nz_total, select, nx)
-    if scatter.nnz() <= STRAIGHT_MAX_TERMS:
+    to, keep, size, n_terms = _destinations(terms, nz_total, select, nx)
+    if to.shape[0] <= STRAIGHT_MAX_TERMS:
+        scatter = _scatter_matrix(to, keep, size, n_terms)
         symbols = []
         for k, (grow, _, n_weights, _) in enumerate(terms):
             symbols += [
@@ -358,8 +360,32 @@ def _assemble(
             ]
         )
     else:
-        out = ca.reshape(ca.mtimes(scatter, _weighted(terms, args_in)), size, size)
+        weighted = _weighted(terms, args_in)
+        if isinstance(weighted, ca.MX) and weighted.is_dense():
+            summed = _added(to, keep, size * size, weighted)
+        else:
+            summed = ca.mtimes(_scatter_matrix(to, keep, size, n_terms), weighted)
+        out = ca.reshape(summed, size, size)
     return out if select is not None else ca.mtimes(jac.T, ca.mtimes(out, jac))
+
+
+def _added(to: NDArray[np.intp], keep: NDArray[np.intp], n: int, values: ca.MX) -> ca.MX:
+    """The sums of :func:`_scatter_matrix`'s product with the dense ``values``, made as
+    sums: each value ``keep[k]`` added in turn to entry ``to[k]`` of a column of ``n``, into
+    the product's sparsity (the entries some term reaches), by CasADi's add-nonzeros node
+    (the reverse mode of a gather). The sparse product makes the same sums (each entry starts
+    at zero and adds its terms in column order, each times 1) but walks the matrix's columns
+    and values: at 100 spheres with all pairs it took about a third of the interpreted KKT
+    function."""
+    reached = np.zeros(n, dtype=bool)
+    reached[to] = True
+    rows = np.flatnonzero(reached)
+    target = ca.Sparsity(n, 1, [0, int(rows.shape[0])], rows.tolist())
+    at = np.cumsum(reached)[to] - 1  # each term's entry among the target's nonzeros
+    acc = ca.MX.sym("acc", target)
+    every = np.array_equal(keep, np.arange(values.numel()))
+    picked = values if every else values.nz[keep.tolist()]
+    return ca.jtimes(acc.nz[at.tolist()], acc, picked, True)
 
 
 def _balanced_columns(scatter: ca.DM, size: int, parts: int) -> NDArray[np.intp]:
@@ -390,15 +416,16 @@ def _weighted(terms: Sequence[_Term], args: Sequence[Any]) -> Any:
     return ca.vertcat(*entries)
 
 
-def _scatter_matrix(
+def _destinations(
     terms: Sequence[_Term],
     nz_total: int,
     select: NDArray[np.intp] | None,
     nx: int,
-) -> tuple[ca.DM, int]:
-    """The 0/1 matrix that sums the terms of :func:`_weighted` (:data:`_Term`) into x's
-    Hessian (nx, nx) through ``select``, or into the blocks' Hessian (``nz_total``,
-    ``nz_total``) without it, and that size."""
+) -> tuple[NDArray[np.intp], NDArray[np.intp], int, int]:
+    """Where the terms of :func:`_weighted` (:data:`_Term`) go in x's Hessian (nx, nx)
+    through ``select``, or in the blocks' Hessian (``nz_total``, ``nz_total``) without it:
+    each kept term's entry (column-major) and the term's index, in the terms' order; that
+    size, and the number of terms."""
     targets: list[NDArray[np.intp]] = []
     for grow, gcol, _, off in terms:
         targets.append((gcol * nz_total + grow).ravel())  # column-major, matching vec(vals)
@@ -410,14 +437,14 @@ def _scatter_matrix(
         # products with J would only pick entries), without the blocks' own Hessian
         row, col = select[target % nz_total], select[target // nz_total]
         keep = np.flatnonzero((row >= 0) & (col >= 0))
-        to, size = col[keep] * nx + row[keep], nx
-    else:
-        keep, to, size = np.arange(target.shape[0]), target, nz_total
-    # a 0/1 matrix times the terms: each entry the sum of its terms in order
-    scatter = ca.DM(
-        ca.Sparsity.triplet(size * size, target.shape[0], to.tolist(), keep.tolist()), 1.0
-    )
-    return scatter, size
+        return col[keep] * nx + row[keep], keep, nx, int(target.shape[0])
+    return target, np.arange(target.shape[0]), nz_total, int(target.shape[0])
+
+
+def _scatter_matrix(to: NDArray[np.intp], keep: NDArray[np.intp], size: int, n_terms: int) -> ca.DM:
+    """The 0/1 matrix whose product with the terms sums each into its entry, in order
+    (:func:`_destinations`): (size², terms), one entry per kept term."""
+    return ca.DM(ca.Sparsity.triplet(size * size, n_terms, to.tolist(), keep.tolist()), 1.0)
 
 
 def _selection(jac: Any) -> NDArray[np.intp] | None:
