@@ -187,6 +187,12 @@ def measure_one(n: int) -> dict[str, float]:
     """Build, cold and warm wall times (s) of the default method, interpreted, on ``n`` spheres
     of the design-comparison chain, and the size of its graphs (module doc)."""
     os.environ["MAGCHAIN_COMPILE"] = "off"
+    # what a long chain's first solves import (SciPy's sparse and dense linear algebra, a few
+    # tenths of a second), imported before the timings: they time the solves, not imports
+    import scipy.linalg
+    import scipy.sparse.csgraph
+    import scipy.sparse.linalg  # noqa: F401
+
     from magchain.models.base import pack_params
     from magchain.models.factory import build_model
     from magchain.robots import BallChain

@@ -215,6 +215,17 @@ def test_hessian_graph_calling_the_kernels_equals_the_inlined_one(rung):
             np.testing.assert_array_equal(u.full(), v.full())
 
 
+def _hessian_arguments(m, seed: int, count: int = 20):
+    """``count`` random arguments (x, p, σ, λ) of ``m``'s Hessian function, x near the
+    straight chain in a field across it."""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=m.p.numel()) * 1e-2
+    p[3:6] = [0.0, 0.6, 0.8]
+    for _ in range(count):
+        x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
+        yield (x, p, 0.7, rng.normal(size=m.g.numel()))
+
+
 def test_the_straight_line_sum_is_the_sparse_products_bit_for_bit(monkeypatch):
     """Up to STRAIGHT_MAX_TERMS terms the kernel Hessians are summed by SX functions (the
     columns in SCATTER_PARTS ranges of about as many terms), beyond it by the sparse product:
@@ -238,12 +249,7 @@ def test_the_straight_line_sum_is_the_sparse_products_bit_for_bit(monkeypatch):
     assert called(product) == []
     sizes = [int(f.n_instructions()) for f in called(straight)]
     assert max(sizes) < 0.6 * sum(sizes)  # halves of about as many terms
-    rng = np.random.default_rng(4)
-    p = rng.normal(size=m.p.numel()) * 1e-2
-    p[3:6] = [0.0, 0.6, 0.8]
-    for _ in range(20):
-        x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
-        args = (x, p, 0.7, rng.normal(size=m.g.numel()))
+    for args in _hessian_arguments(m, seed=4):
         want = product(*args).full()
         for f in (straight, thirds, whole):
             np.testing.assert_array_equal(f(*args).full(), want)
@@ -296,11 +302,6 @@ def test_beyond_the_straight_sum_the_terms_are_added_as_the_product_sums_them(mo
     assert ca.OP_ADDNONZEROS in ops(added) and ca.OP_MTIMES not in ops(added)
     assert ca.OP_MTIMES in ops(multiplied)
     assert added.sparsity_out(0) == multiplied.sparsity_out(0)
-    rng = np.random.default_rng(5)
-    p = rng.normal(size=m.p.numel()) * 1e-2
-    p[3:6] = [0.0, 0.6, 0.8]
-    for _ in range(20):
-        x = np.asarray(m.initial(p)) + 0.3 * rng.normal(size=m.nx)
-        args = (x, p, 0.7, rng.normal(size=m.g.numel()))
+    for args in _hessian_arguments(m, seed=5):
         a, b = added(*args).full(), multiplied(*args).full()
         assert a.tobytes() == b.tobytes()
