@@ -19,6 +19,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import importlib
+import importlib.machinery
 import importlib.util
 import sys
 from pathlib import Path
@@ -43,7 +44,8 @@ def _extension(name: str) -> ModuleType:
             import scipy
 
             where = Path(scipy.__file__).parent / "linalg"
-            paths = sorted(where.glob(f"{name}.*"))
+            suffixes = importlib.machinery.EXTENSION_SUFFIXES
+            paths = [where / (name + s) for s in suffixes if (where / (name + s)).is_file()]
             spec = importlib.util.spec_from_file_location(full, paths[0]) if paths else None
             if spec is not None and spec.loader is not None:
                 module = importlib.util.module_from_spec(spec)
