@@ -352,7 +352,7 @@ def _assemble(
         # files of their own that compile in parallel (each entry the same sum, so the same
         # bits); an SX caller inlines one function (a split would repeat the shared products)
         parts = SCATTER_PARTS if isinstance(args_in[0], ca.MX) else 1
-        bounds = _balanced_columns(scatter, size, parts)
+        bounds = _balanced_columns(to, size, parts)
         out = ca.horzcat(
             *[
                 ca.Function(f"hessian_scatter_{k}", symbols, [summed[:, int(a) : int(b)]])(*args_in)
@@ -383,16 +383,16 @@ def _added(to: NDArray[np.intp], keep: NDArray[np.intp], n: int, values: ca.MX) 
     target = ca.Sparsity(n, 1, [0, int(rows.shape[0])], rows.tolist())
     at = np.cumsum(reached)[to] - 1  # each term's entry among the target's nonzeros
     acc = ca.MX.sym("acc", target)
-    every = np.array_equal(keep, np.arange(values.numel()))
-    picked = values if every else values.nz[keep.tolist()]
+    # keep: the kept terms' indices, ascending; all of them where none was dropped
+    picked = values if keep.shape[0] == values.numel() else values.nz[keep.tolist()]
     return ca.jtimes(acc.nz[at.tolist()], acc, picked, True)
 
 
-def _balanced_columns(scatter: ca.DM, size: int, parts: int) -> NDArray[np.intp]:
-    """Bounds of ``parts`` ranges of the columns of the (``size``, ``size``) sum of
-    ``scatter`` (:func:`_scatter_matrix`) with about as many terms each: 0, ..., size."""
-    rows = np.asarray(scatter.sparsity().get_triplet()[0], dtype=np.intp)
-    per_column = np.bincount(rows // size, minlength=size)  # column-major entries
+def _balanced_columns(to: NDArray[np.intp], size: int, parts: int) -> NDArray[np.intp]:
+    """Bounds of ``parts`` ranges of the columns of the (``size``, ``size``) sum of the terms
+    going to the column-major entries ``to`` (:func:`_destinations`) with about as many terms
+    each: 0, ..., size."""
+    per_column = np.bincount(to // size, minlength=size)
     cum = np.cumsum(per_column)
     cuts = np.searchsorted(cum, cum[-1] * np.arange(1, parts) / parts) + 1
     bounds = np.concatenate([[0], np.minimum(cuts, size), [size]])
