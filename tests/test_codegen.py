@@ -324,3 +324,97 @@ def test_the_graph_revision_is_part_of_the_key(model, monkeypatch):
     assert codegen.probe_key(funcs, ("-O2",)) == key
     monkeypatch.setattr(codegen, "GRAPH_REVISION", codegen.GRAPH_REVISION + "+")
     assert codegen.probe_key(funcs, ("-O2",)) != key
+
+
+def _long_chain_policy(tmp_path, monkeypatch):
+    """The kernel route of a long chain at six spheres: kernels compiled (the whole graph
+    "too large") and the residual from their gradients from any length."""
+    from magchain.solve import forward
+
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "auto")
+    monkeypatch.setattr(codegen, "AUTO_MAX_INSTRUCTIONS", 10)
+    monkeypatch.setattr(forward, "KERNEL_GRADIENT_MIN_NX", 0)
+
+
+_SIX = BallChain(
+    spheres=6,
+    sphere_diameter=0.9e-3,
+    sphere_moment=5e-4,
+    sphere_mass=3e-6,
+    skin_youngs_modulus=4e4,
+    skin_thickness=1e-4,
+)
+
+
+@needs_cc
+@pytest.mark.parametrize("rung", ["full", "exact", "k2-nogravity"])
+def test_long_chains_take_the_residual_from_the_compiled_kernel_gradients(
+    tmp_path, monkeypatch, rung
+):
+    # the residual ∇f + Jᵀλ from each family's kernel gradient compiled and mapped over its
+    # instances (the sums in another order than reverse-mode differentiation's): the expanded
+    # gradient's values to rounding, with rows appended to g and with term factors; the
+    # Hessian from compiled maps of the kernel Hessians the graphs' bit for bit
+    from dataclasses import replace
+
+    import casadi as ca
+
+    from magchain.fitting.parameters import factored_model
+    from magchain.models.ball_chain import build_ball_chain
+    from magchain.models.base import N_PARAMS
+    from magchain.solve import forward
+
+    _long_chain_policy(tmp_path, monkeypatch)
+    base = build_ball_chain(_SIX, rung=rung)
+    extra = ca.vertcat(ca.sin(base.x[0]) * base.x[5], base.x[3] ** 3)
+    walled = replace(base, g=ca.vertcat(base.g, extra), lbg=np.r_[base.lbg, 0, 0])
+    models = [walled] + ([factored_model(base)] if base.p.numel() == N_PARAMS else [])
+    rng = np.random.default_rng(8)
+    for m in models:
+        funcs = forward._build_functions(m, True)
+        assert funcs.kernels == "compiled"
+        names = {f.name() for f in funcs["residual"].find_functions()}
+        assert "lagrangian_gradient" in names
+        assert any(n.startswith("map") and n.endswith("_gradient") for n in names)
+        with monkeypatch.context() as plain_env:
+            plain_env.setattr(forward, "_KERNEL_COMPILER", [])
+            plain = forward._build_functions(m, True)
+        assert plain.kernels == "graphs" and plain["residual"].is_a("SXFunction")
+        p = rng.normal(size=m.p.numel()) * 1e-2
+        p[3:6] = [0.6, 0.0, 0.8]
+        if m.p.numel() > base.p.numel() and rung != "exact":
+            p[-4:] = [1.3, 0.8, 1.7, 1.1]
+        for _ in range(5):
+            x = m.initial(p) + 0.2 * rng.normal(size=m.nx)
+            lam = rng.normal(size=m.g.numel())
+            got, want = (f["residual"](x, p, lam) for f in (funcs, plain))
+            grad, grad_want = got[0].full(), want[0].full()
+            scale = np.max(np.abs(grad_want))
+            assert np.max(np.abs(grad - grad_want)) <= 1e-13 * scale
+            np.testing.assert_array_equal(got[1].full(), want[1].full())
+            for a, b in zip(
+                funcs["kkt"](x, p, 0.7, lam), plain["kkt"](x, p, 0.7, lam), strict=True
+            ):
+                np.testing.assert_array_equal(a.full(), b.full())
+
+
+@needs_cc
+def test_a_solve_on_the_kernel_residual_is_the_interpreted_solve(tmp_path, monkeypatch):
+    # the shape and the verdict of a solve on the kernel route within 1e-9 m of the
+    # interpreted path's (which differentiates the expanded sum)
+    from magchain.models.ball_chain import build_ball_chain
+
+    _long_chain_policy(tmp_path, monkeypatch)
+    a = np.radians(70.0)
+    env = Environment(
+        field=UniformField(0.01, (np.cos(a), np.sin(a), 0.0)), gravity=Gravity((0.0, 0.0, -9.81))
+    )
+    p = pack_params(Base(), env)
+    kernel = make_method("newton", build_ball_chain(_SIX)).solve(p)
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "off")
+    plain = make_method("newton", build_ball_chain(_SIX)).solve(p)
+    assert kernel.success and plain.success
+    assert np.max(np.abs(kernel.positions - plain.positions)) <= 1e-9
+    assert kernel.stable == plain.stable
+    assert plain.positions[-1][1] > 1e-3  # bent towards the field, not straight along x

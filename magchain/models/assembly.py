@@ -198,19 +198,120 @@ def lagrangian_hessian_function(
     bs, nb = blocks.shape
     blocks_mx = ca.reshape(got[0], bs, nb)
     hessians = _kernel_hessians(fams)
-    compiled = False
+    mapped = None
     if compiler is not None:
-        keys = [key for key, (_, rows, _) in hessians.items() if rows.shape[0]]
-        done = compiler[0]([hessians[k][0] for k in keys], compiler[1]) if keys else None
-        if done is not None:
-            compiled = True
-            for key, fun in zip(keys, done, strict=True):
-                hessians[key] = (fun, *hessians[key][1:])
+        funs = {key: fun for key, (fun, rows, _) in hessians.items() if rows.shape[0]}
+        mapped = _compiled_maps(fams, funs, compiler)
     out = _assemble(
-        fams, got[3 + k :], got[3 : 3 + k], blocks_mx, got[2], got[1], _selection(jac), hessians
+        fams,
+        got[3 + k :],
+        got[3 : 3 + k],
+        blocks_mx,
+        got[2],
+        got[1],
+        _selection(jac),
+        hessians,
+        mapped,
     )
+    compiled = mapped is not None
     n = int(x.numel())
     return ca.Function("lagrangian_hessian", args, [ca.MX(n, n) if out is None else out]), compiled
+
+
+def lagrangian_gradient_function(
+    weighted: Sequence[tuple[Family, ca.SX]],
+    blocks: ca.SX,
+    shared: ca.SX,
+    x: ca.SX,
+    symbols: Sequence[ca.SX],
+    compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int],
+) -> ca.Function | None:
+    """The gradient in ``x`` (dense, (nx,)) of Σ over families of Σₜ wₜ·kernel(instance t), as
+    a Function of ``symbols`` whose graph calls each family's kernel gradient compiled, mapped
+    over its instances, and adds each instance's entries into the variables they belong to.
+
+    The gradient of the expanded sum is an SX graph as long as the sum (600 000 instructions
+    at 100 spheres with all pairs, 4.6 ms a call interpreted, too long to compile in seconds);
+    called compiled, the kernels make the same terms in C and the graph only moves them. The
+    sums are the same but not in the same order as reverse-mode differentiation makes them,
+    so the results may differ from the expanded gradient's in the last bits.
+
+    ``compiler`` = (compile, size) as for :func:`lagrangian_hessian_function`. None where the
+    kernels are not compiled, or a block entry is not one variable or a constant (a planar
+    embedding): then differentiate the sum.
+    """
+    jac = ca.jacobian(ca.vec(blocks), x)
+    select = _selection(jac)
+    fams = [f for f, _ in weighted if f.size]
+    if select is None or not fams:
+        return None
+    grads = {id(f.kernel): _dense_gradient(f.kernel) for f in fams}
+    funs = {key: fun for key, (fun, rows) in grads.items() if rows.shape[0]}
+    mapped = _compiled_maps(fams, funs, compiler)
+    if mapped is None:
+        return None
+    pre_out = [ca.vec(blocks), shared]
+    pre_out += [f._inst() for f, _ in weighted if f.size]
+    pre_out += [ca.SX(w) for f, w in weighted if f.size]
+    pre = ca.Function("gradient_inputs", list(symbols), pre_out)
+    args = [ca.MX.sym(f"in{i}", sym.sparsity()) for i, sym in enumerate(symbols)]
+    got = pre(*args)
+    bs, nb = blocks.shape
+    blocks_mx = ca.reshape(got[0], bs, nb)
+    k = len(fams)
+    values, targets = [], []
+    for fam, inst, w in zip(fams, got[2 : 2 + k], got[2 + k :], strict=True):
+        _, rows = grads[id(fam.kernel)]
+        if rows.shape[0] == 0:
+            continue
+        m = fam.size
+        cols = [_columns(blocks_mx, fam.index[:, c]) for c in range(fam.index.shape[1])]
+        vals = mapped[id(fam.kernel), m](*cols, inst, got[1])  # (nnz, m)
+        rep = ca.repmat(w.T if w.numel() == m else w, rows.shape[0], 1 if w.numel() == m else m)
+        values.append(ca.vec(vals * rep))  # instance t, entry r at t * nnz + r
+        targets.append(select[fam.index[:, rows // bs] * bs + rows % bs].ravel())
+    n = int(x.numel())
+    if not values:
+        return ca.Function("lagrangian_gradient", args, [ca.MX.zeros(n)])
+    to = np.concatenate(targets)
+    keep = np.flatnonzero(to >= 0)  # a constant block entry (the base sphere) has no variable
+    summed = _added(to[keep], keep, n, ca.vertcat(*values))
+    return ca.Function("lagrangian_gradient", args, [ca.densify(summed)])
+
+
+def _compiled_maps(
+    fams: Sequence[Family],
+    funs: dict[int, ca.Function],
+    compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int],
+) -> dict[tuple[int, int], ca.Function] | None:
+    """Each function of ``funs`` (by its family's kernel) mapped over each family's instances
+    and compiled, by (kernel, instances); None where ``compiler`` keeps them graphs.
+
+    Compiled as maps, the loop over the instances is C: a graph calling a compiled kernel
+    through CasADi's map spends about 0.35 µs a call around it, at 100 spheres more than the
+    4950 pair kernels' own work. The maps are the same code for every call, so the values are
+    those of the kernels called one by one."""
+    wanted: dict[tuple[int, int], ca.Function] = {}
+    for fam in fams:
+        key = (id(fam.kernel), fam.size)
+        if fam.size and id(fam.kernel) in funs and key not in wanted:
+            wanted[key] = funs[id(fam.kernel)].map(fam.size)
+    if not wanted:
+        return None
+    done = compiler[0](list(wanted.values()), compiler[1])
+    if done is None:
+        return None
+    return dict(zip(wanted, done, strict=True))
+
+
+def _dense_gradient(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp]]:
+    """The structural nonzeros of :func:`_kernel_gradient` as a dense column, a Function of
+    the kernel's inputs, and their rows in the stacked local blocks."""
+    local, inst, shared, value = _kernel_symbols(kernel)
+    grad = ca.jacobian(value, ca.vertcat(*local)).T
+    rows = np.asarray(grad.sparsity().row(), dtype=np.intp)
+    nz = ca.vertcat(*grad.nonzeros()) if grad.nnz() else ca.SX(0, 1)
+    return ca.Function(kernel.name() + "_gradient", [*local, inst, shared], [nz]), rows
 
 
 def _kernel_gradient(kernel: ca.Function) -> ca.Function:
@@ -303,6 +404,7 @@ def _assemble(
     jac: Any,
     select: NDArray[np.intp] | None,
     hessians: dict[int, tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]] | None = None,
+    mapped: dict[tuple[int, int], ca.Function] | None = None,
 ) -> Any:
     """Σ over families of the weighted kernel Hessians scattered into their blocks, mapped to
     x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x), or straight into x's Hessian when ``select``
@@ -333,7 +435,8 @@ def _assemble(
         gcol = fam.index[:, cols // bs] * bs + cols % bs
         off = np.flatnonzero((grow != gcol).ravel())  # the strict lower half, mirrored
         terms.append((grow, gcol, int(w.numel()), off))
-        args_in += [fun.map(m)(*args, inst, shared), w]  # values (nnz, m), weights
+        call = mapped[id(fam.kernel), m] if mapped else fun.map(m)
+        args_in += [call(*args, inst, shared), w]  # values (nnz, m), weights
     if not terms:
         return None
     nz_total = int(bs * nb)

@@ -74,6 +74,7 @@ from .assembly import (
     Family,
     constraint_jacobian,
     family_values,
+    lagrangian_gradient_function,
     lagrangian_hessian,
     lagrangian_hessian_function,
     pull_back,
@@ -316,10 +317,11 @@ def build_ball_chain(
     lbg = np.zeros(g.numel())
     ubg = np.concatenate([np.zeros(n_eq), np.full(g.numel() - n_eq, np.inf)])
 
-    def hessian(
-        sigma: ca.SX, lam: ca.SX, factors: Any = None, symbols: Any = None, compiler: Any = None
-    ) -> Any:
-        """Hessian in x of σ·f + λᵀg, assembled from the kernels (SymbolicModel doc)."""
+    def weighted_families(
+        sigma: ca.SX, lam: ca.SX, factors: Any, linear: bool
+    ) -> list[tuple[Family, ca.SX]]:
+        """The families of σ·f + λᵀg with their weights (gravity, linear in the blocks, only
+        where ``linear``: it has no Hessian)."""
 
         def scaled(term: str, w: ca.SX) -> ca.SX:
             return w * factors[term] if factors and term in factors else w
@@ -327,13 +329,27 @@ def build_ball_chain(
         weighted = [(fam["chain"], scaled("chain", sigma))]
         weighted.append((fam["external"], scaled("external", sigma)))
         weighted.append((fam["skin"], scaled("skin", sigma * skin_scale)))
+        if linear and has_gravity:
+            weighted.append((fam["gravity"], scaled("gravity", sigma)))
         start = 0
         for k in order:
             weighted.append((fam[k], lam[start : start + fam[k].size]))
             start += fam[k].size
+        return weighted
+
+    def hessian(
+        sigma: ca.SX, lam: ca.SX, factors: Any = None, symbols: Any = None, compiler: Any = None
+    ) -> Any:
+        """Hessian in x of σ·f + λᵀg, assembled from the kernels (SymbolicModel doc)."""
+        weighted = weighted_families(sigma, lam, factors, linear=False)
         if symbols is None:
             return lagrangian_hessian(weighted, blocks, p, x)
         return lagrangian_hessian_function(weighted, blocks, p, x, symbols, compiler)
+
+    def gradient(lam: ca.SX, factors: Any, symbols: Any, compiler: Any) -> ca.Function | None:
+        """Gradient in x of f + λᵀg from the compiled kernels (SymbolicModel doc)."""
+        weighted = weighted_families(ca.SX(1.0), lam, factors, linear=True)
+        return lagrangian_gradient_function(weighted, blocks, p, x, symbols, compiler)
 
     def jacobian() -> ca.SX | None:
         """∂g/∂x from the constraint kernels (SymbolicModel doc), for the chains whose rows
@@ -370,6 +386,7 @@ def build_ball_chain(
         )
     return SymbolicModel(
         lagrangian_hessian=hessian,
+        lagrangian_gradient=gradient,
         kernel_jacobian=jacobian,
         hessian_rows=int(g.numel()),
         name="ball_chain",

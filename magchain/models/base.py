@@ -110,6 +110,12 @@ class SymbolicModel:
         :meth:`hessian` or :meth:`hessian_function`, which add the rows an augmentation appended
         to ``g``. A model derived with other ``terms`` must set it to None, or, when its terms
         are the model's scaled, say so in ``hessian_factors``.
+    lagrangian_gradient : callable or None
+        ``lagrangian_gradient(λ, factors, symbols, compiler) -> Function or None``, the gradient
+        in ``x`` of objective + λᵀg₀ (λ and g₀ as for ``lagrangian_hessian``) as a Function of
+        ``symbols`` whose graph calls the model's kernel gradients compiled by ``compiler``
+        (:func:`~magchain.models.assembly.lagrangian_gradient_function`); None where they are
+        not compiled. None: differentiate the expression. Use :meth:`gradient_function`.
     kernel_jacobian : callable or None
         ``kernel_jacobian() -> J``, ∂g₀/∂x of the first ``hessian_rows`` rows of ``g``
         assembled from the constraint kernels (:func:`~magchain.models.assembly.
@@ -139,6 +145,7 @@ class SymbolicModel:
     initial: Callable[[NDArray[np.float64]], NDArray[np.float64]]
     meta: dict[str, object] = field(default_factory=dict)
     lagrangian_hessian: Callable[..., Any] | None = None
+    lagrangian_gradient: Callable[..., Any] | None = None
     kernel_jacobian: Callable[[], ca.SX | None] | None = None
     hessian_rows: int = 0
     hessian_factors: Mapping[str, ca.SX] | None = None
@@ -197,6 +204,32 @@ class SymbolicModel:
         )
         args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
         return ca.Function("lagrangian_hessian", args, [core(*args) + rest(*args)]), compiled
+
+    def gradient_function(
+        self,
+        lam: ca.SX,
+        compile_kernels: Callable[[list[ca.Function], int], list[ca.Function] | None],
+        size: int = 0,
+    ) -> ca.Function | None:
+        """The gradient in ``x`` of objective + λᵀg for a symbol λ (ng,), a Function of
+        (x, p, λ) whose graph calls the model's kernel gradients compiled by
+        ``compile_kernels`` (as for :meth:`hessian_function`), the rows of ``g`` beyond the
+        kernels' differentiated; None where the model has no kernel gradient or they are not
+        compiled."""
+        if self.lagrangian_gradient is None:
+            return None
+        n = self.hessian_rows
+        symbols = (self.x, self.p, lam)
+        core = self.lagrangian_gradient(
+            lam[:n], self.hessian_factors, symbols, (compile_kernels, size)
+        )
+        if core is None or self.g.numel() <= n:
+            return core
+        rest = ca.Function(
+            "gradient_rest", symbols, [ca.gradient(ca.dot(lam[n:], self.g[n:]), self.x)]
+        )
+        args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
+        return ca.Function("lagrangian_gradient", args, [core(*args) + rest(*args)])
 
     @functools.cached_property
     def nx(self) -> int:

@@ -258,16 +258,38 @@ def compile_functions(functions: list[ca.Function], name: str) -> Path:
     return _compile(_generate(functions, name, "-O1"), name)[0]
 
 
-def _probe_inputs(functions: list[ca.Function]) -> list[list[ca.DM]]:
+def _probe_inputs(functions: list[ca.Function]) -> list[list[np.ndarray]]:
+    """Each function's inputs at the probe point: pseudo-random values in [0.5, 1.5], each
+    input's entries in CasADi's (column-major) order."""
     rng = np.random.default_rng(PROBE_SEED)
-    return [
-        [ca.DM(rng.uniform(0.5, 1.5, int(f.numel_in(i)))) for i in range(f.n_in())]
-        for f in functions
-    ]
+    return [[rng.uniform(0.5, 1.5, int(f.numel_in(i))) for i in range(f.n_in())] for f in functions]
 
 
-def _outputs(f: ca.Function, args: list[ca.DM]) -> list[np.ndarray]:
-    return [np.asarray(v.nonzeros(), dtype=float) for v in f.call(args)]
+def _outputs(f: ca.Function, args: list[np.ndarray]) -> list[np.ndarray]:
+    """The nonzeros of ``f``'s outputs at ``args`` (:func:`_probe_inputs`), evaluated through
+    the function's buffers: a mapped kernel's inputs and outputs have hundreds of thousands of
+    entries, which CasADi's ``DM`` conversions take a tenth of a second to pass."""
+    buf, trigger = f.buffer()
+    ins = [np.array(a, dtype=float) for a in args]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    outs = [np.zeros(int(f.nnz_out(i))) for i in range(f.n_out())]
+    for i, out in enumerate(outs):
+        buf.set_res(i, memoryview(out))
+    trigger()
+    return outs
+
+
+def _pattern(sp: ca.Sparsity) -> bytes:
+    """A sparsity pattern for a cache key: serialized, or its shape where it is dense and
+    large (a mapped kernel's output of 400 000 entries serializes to megabytes)."""
+    if sp.is_dense() and sp.nnz() > DENSE_PATTERN_MIN:
+        return f"dense {sp.size1()}x{sp.size2()}".encode()
+    return sp.serialize().encode()
+
+
+DENSE_PATTERN_MIN = 10_000
+"""Entries from which :func:`_pattern` names a dense pattern by its shape."""
 
 
 def probe_key(functions: list[ca.Function], flags: tuple[str, ...]) -> str:
@@ -283,9 +305,9 @@ def probe_key(functions: list[ca.Function], flags: tuple[str, ...]) -> str:
     for f, args in zip(functions, _probe_inputs(functions), strict=True):
         h.update(f.name().encode())
         for i in range(f.n_in()):
-            h.update(f.sparsity_in(i).serialize().encode())
+            h.update(_pattern(f.sparsity_in(i)))
         for i, out in enumerate(_outputs(f, args)):
-            h.update(f.sparsity_out(i).serialize().encode())
+            h.update(_pattern(f.sparsity_out(i)))
             h.update(out.tobytes())
     return h.hexdigest()[:24]
 

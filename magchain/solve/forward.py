@@ -314,6 +314,22 @@ def kernel_graph(model: SymbolicModel) -> bool:
     return compile_policy() != "off" and compiler() is not None
 
 
+KERNEL_GRADIENT_MIN_NX = 200
+"""Fewest variables (34 spheres) from which a model whose KKT Hessian calls compiled kernels
+has its residual's gradient from the compiled kernel gradients too
+(:func:`~magchain.models.assembly.lagrangian_gradient_function`), not the interpreted
+gradient of the expanded sum: 1.3 against 4.6 ms a call at 100 spheres. The sums are made in
+another order, so the residual may differ in the last bits; from this length on no shipped
+scene runs (the design comparison's longest chain has 23 spheres)."""
+
+
+def _kernel_residual(grad: ca.Function, g: ca.Function) -> ca.Function:
+    """``residual(x, p, λ) -> (∇f + Jᵀλ, g)`` from the kernel gradient ``grad`` (x, p, λ)
+    and the constraints ``g`` (x, p)."""
+    args = [ca.MX.sym(f"in{i}", grad.sparsity_in(i)) for i in range(3)]
+    return ca.Function("residual", args, [grad(*args), g(args[0], args[1])])
+
+
 def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Function]:
     x, p, g = model.x, model.p, model.g
     terms = ca.vertcat(*[model.terms[k] for k in ENERGY_TERMS])
@@ -327,22 +343,38 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
     symbols = [x, p, lam_f, lam]
     # sparse outputs: densified in the graph, a 40-segment rod's functions had 3x the instructions
     rest = [model.jacobian(), g]
-    grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
-    residual = ca.Function("residual", [x, p, lam], [grad1, g])
+
+    def expanded_residual() -> ca.Function:
+        grad1 = ca.gradient(model.objective + ca.dot(lam, g), x)
+        return ca.Function("residual", [x, p, lam], [grad1, g])
+
     c = g[: model.n_eq]
     constraints = ca.Function("constraints", [x, p], [g, ca.jacobian(c, x)])
     objective = ca.Function("objective", [x, p], [model.objective, ca.gradient(model.objective, x)])
     # the Hessian assembled from the model's kernels where it has them (O(n²) for all pairs,
     # not O(n³)), by a graph that calls them (kernel_graph) or with them inlined
     kernels = "inlined"
+    residual: ca.Function | None = None
     if graph:
         kkt_rest = ca.Function("kkt_rest", symbols, rest)
         # the graph's size without the kernels: what a compiler of the whole would be given
-        others = (shape, kkt_rest, residual, constraints, objective)
-        size = sum(graph_size(f) for f in others)
+        others = [shape, kkt_rest, constraints, objective]
+        kernel_gradient = (
+            model.nx >= KERNEL_GRADIENT_MIN_NX and model.lagrangian_gradient is not None
+        )
+        if kernel_gradient:  # the residual, ∇f + Jᵀλ, taken as the size of ∇f and J
+            size = sum(graph_size(f) for f in others) + graph_size(objective)
+            size += graph_size(kkt_rest)
+        else:
+            residual = expanded_residual()
+            size = sum(graph_size(f) for f in [*others, residual])
         compile_kernels = _KERNEL_COMPILER[0] if _KERNEL_COMPILER else None
         hess_fn, compiled = model.hessian_function(lam_f, lam, compile_kernels, size)
         kernels = "compiled" if compiled else "graphs"
+        if compiled and kernel_gradient:
+            grad_fn = model.gradient_function(lam, compile_kernels, size)
+            if grad_fn is not None:
+                residual = _kernel_residual(grad_fn, ca.Function("g", [x, p], [g]))
         args = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(symbols)]
         hess_mx = hess_fn(*args)
         kkt = ca.Function("kkt", args, [hess_mx, *kkt_rest(*args)])
@@ -361,7 +393,7 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
     built = {
         "shape": shape,
         "kkt": kkt,
-        "residual": residual,
+        "residual": expanded_residual() if residual is None else residual,
         "constraints": constraints,
         "objective": objective,
     }
