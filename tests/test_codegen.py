@@ -376,7 +376,7 @@ def test_long_chains_take_the_residual_from_the_compiled_kernel_gradients(
         assert funcs.kernels == "compiled"
         names = {f.name() for f in funcs["residual"].find_functions()}
         assert "lagrangian_gradient" in names
-        assert any(n.startswith("map") and n.endswith("_gradient") for n in names)
+        assert any(n.endswith("_gradient_weighted") for n in names)  # the compiled maps
         with monkeypatch.context() as plain_env:
             plain_env.setattr(forward, "_KERNEL_COMPILER", [])
             plain = forward._build_functions(m, True)

@@ -201,7 +201,7 @@ def lagrangian_hessian_function(
     mapped = None
     if compiler is not None:
         funs = {key: fun for key, (fun, rows, _) in hessians.items() if rows.shape[0]}
-        mapped = _compiled_maps(fams, funs, compiler)
+        mapped = _compiled_maps(weighted, funs, compiler)
     out = _assemble(
         fams,
         got[3 + k :],
@@ -247,7 +247,7 @@ def lagrangian_gradient_function(
         return None
     grads = {id(f.kernel): _dense_gradient(f.kernel) for f in fams}
     funs = {key: fun for key, (fun, rows) in grads.items() if rows.shape[0]}
-    mapped = _compiled_maps(fams, funs, compiler)
+    mapped = _compiled_maps([(f, w) for f, w in weighted if f.size], funs, compiler)
     if mapped is None:
         return None
     pre_out = [ca.vec(blocks), shared]
@@ -264,11 +264,9 @@ def lagrangian_gradient_function(
         _, rows = grads[id(fam.kernel)]
         if rows.shape[0] == 0:
             continue
-        m = fam.size
         cols = [_columns(blocks_mx, fam.index[:, c]) for c in range(fam.index.shape[1])]
-        vals = mapped[id(fam.kernel), m](*cols, inst, got[1])  # (nnz, m)
-        rep = ca.repmat(w.T if w.numel() == m else w, rows.shape[0], 1 if w.numel() == m else m)
-        values.append(ca.vec(vals * rep))  # instance t, entry r at t * nnz + r
+        vals = _weighted_call(mapped, fam, cols, inst, got[1], w)  # (nnz, m)
+        values.append(ca.vec(vals))  # instance t, entry r at t * nnz + r
         targets.append(select[fam.index[:, rows // bs] * bs + rows % bs].ravel())
     n = int(x.numel())
     if not values:
@@ -280,28 +278,54 @@ def lagrangian_gradient_function(
 
 
 def _compiled_maps(
-    fams: Sequence[Family],
+    weighted: Sequence[tuple[Family, Any]],
     funs: dict[int, ca.Function],
     compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int],
-) -> dict[tuple[int, int], ca.Function] | None:
-    """Each function of ``funs`` (by its family's kernel) mapped over each family's instances
-    and compiled, by (kernel, instances); None where ``compiler`` keeps them graphs.
+) -> dict[tuple[int, int, bool], ca.Function] | None:
+    """Each function of ``funs`` (by its family's kernel) times the family's weight, mapped
+    over each family's instances and compiled, by (kernel, instances, whether the weight is
+    one per instance); None where ``compiler`` keeps them graphs. A map takes the blocks of
+    every instance, their per-instance numbers and weights, and the shared parameters once
+    (and a weight shared by every instance once): ``map(z..., inst, shared, w)``.
 
     Compiled as maps, the loop over the instances is C: a graph calling a compiled kernel
     through CasADi's map spends about 0.35 µs a call around it, at 100 spheres more than the
-    4950 pair kernels' own work. The maps are the same code for every call, so the values are
-    those of the kernels called one by one."""
-    wanted: dict[tuple[int, int], ca.Function] = {}
-    for fam in fams:
-        key = (id(fam.kernel), fam.size)
+    4950 pair kernels' own work, and a graph weighting the values afterwards copies the
+    weights out to every entry first. The weight times each value is the product the graph
+    makes, so the values are those of the kernels called one by one and weighted."""
+    wanted: dict[tuple[int, int, bool], ca.Function] = {}
+    for fam, w in weighted:
+        per_instance = int(w.numel()) == fam.size and fam.size > 1
+        key = (id(fam.kernel), fam.size, per_instance)
         if fam.size and id(fam.kernel) in funs and key not in wanted:
-            wanted[key] = funs[id(fam.kernel)].map(fam.size)
+            fun = funs[id(fam.kernel)]
+            ins = [ca.SX.sym(f"i{i}", fun.sparsity_in(i)) for i in range(fun.n_in())]
+            weight = ca.SX.sym("w")
+            value = weight * fun.call(ins)[0]
+            times = ca.Function(fun.name() + "_weighted", [*ins, weight], [value])
+            shared = [False] * (fun.n_in() - 1) + [True, not per_instance]
+            wanted[key] = times.map(fam.size, shared, [False])
     if not wanted:
         return None
     done = compiler[0](list(wanted.values()), compiler[1])
     if done is None:
         return None
     return dict(zip(wanted, done, strict=True))
+
+
+def _weighted_call(
+    mapped: dict[tuple[int, int, bool], ca.Function],
+    fam: Family,
+    args: Sequence[Any],
+    inst: Any,
+    shared: Any,
+    w: Any,
+) -> Any:
+    """The family's weighted values (nnz, m) from its compiled map (:func:`_compiled_maps`)."""
+    per_instance = int(w.numel()) == fam.size and fam.size > 1
+    return mapped[id(fam.kernel), fam.size, per_instance](
+        *args, inst, shared, w.T if per_instance else w
+    )
 
 
 def _dense_gradient(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp]]:
@@ -416,7 +440,9 @@ def _assemble(
     each entry a sum of its terms, instead of a sparse product with a 0/1 matrix and the copies
     around it (43 % of the validation chain's compiled KKT function went to those). Beyond it
     an MX graph adds each term to its entry (:func:`_added`) and an SX one multiplies by the
-    0/1 matrix: the same sums, in the same order.
+    0/1 matrix: the same sums, in the same order. ``mapped``: the kernel Hessians compiled as
+    weighted maps (:func:`_compiled_maps`), called instead of mapping those of ``hessians``
+    and weighting their values in the graph (the same products).
     """
     bs, nb = blocks.shape
     hessians = _kernel_hessians(fams) if hessians is None else hessians
@@ -434,9 +460,12 @@ def _assemble(
         grow = fam.index[:, rows // bs] * bs + rows % bs  # (m, nnz)
         gcol = fam.index[:, cols // bs] * bs + cols % bs
         off = np.flatnonzero((grow != gcol).ravel())  # the strict lower half, mirrored
-        terms.append((grow, gcol, int(w.numel()), off))
-        call = mapped[id(fam.kernel), m] if mapped else fun.map(m)
-        args_in += [call(*args, inst, shared), w]  # values (nnz, m), weights
+        if mapped:  # weighted in the compiled map: no weights left to apply
+            terms.append((grow, gcol, 0, off))
+            args_in += [_weighted_call(mapped, fam, args, inst, shared, w), None]
+        else:
+            terms.append((grow, gcol, int(w.numel()), off))
+            args_in += [fun.map(m)(*args, inst, shared), w]  # values (nnz, m), weights
     if not terms:
         return None
     nz_total = int(bs * nb)
@@ -444,13 +473,15 @@ def _assemble(
     to, keep, size, n_terms = _destinations(terms, nz_total, select, nx)
     if to.shape[0] <= STRAIGHT_MAX_TERMS:
         scatter = _scatter_matrix(to, keep, size, n_terms)
-        symbols = []
+        symbols: list[Any] = []
         for k, (grow, _, n_weights, _) in enumerate(terms):
             symbols += [
                 ca.SX.sym(f"v{k}", grow.shape[1], grow.shape[0]),
-                ca.SX.sym(f"w{k}", n_weights),
+                ca.SX.sym(f"w{k}", n_weights) if n_weights else None,
             ]
         summed = ca.reshape(ca.mtimes(scatter, _weighted(terms, symbols)), size, size)
+        symbols = [v for v in symbols if v is not None]  # values weighted already: no weights
+        args_in = [v for v in args_in if v is not None]
         # in a graph (MX) that may be compiled, the columns in SCATTER_PARTS functions: C
         # files of their own that compile in parallel (each entry the same sum, so the same
         # bits); an SX caller inlines one function (a split would repeat the shared products)
@@ -505,14 +536,17 @@ def _balanced_columns(to: NDArray[np.intp], size: int, parts: int) -> NDArray[np
 
 def _weighted(terms: Sequence[_Term], args: Sequence[Any]) -> Any:
     """The weighted values of every family (``args``: its values (nnz, m) and weights, m or
-    1 of them, in turn; SX or MX), each family's followed by the mirrors of its strict lower
-    half: the terms :func:`_scatter_matrix` places."""
+    1 of them, in turn; SX or MX; no weights, None, for values weighted already), each
+    family's followed by the mirrors of its strict lower half: the terms
+    :func:`_scatter_matrix` places."""
     entries = []
     for k, (grow, _, n_weights, off) in enumerate(terms):
         m, nnz = grow.shape
         vals, w = args[2 * k], args[2 * k + 1]
-        rep = ca.repmat(w.T if n_weights == m else w, nnz, 1 if n_weights == m else m)
-        weighted = ca.vec(vals * rep)  # column-major: instance t, entry r at t * nnz + r
+        if n_weights:
+            rep = ca.repmat(w.T if n_weights == m else w, nnz, 1 if n_weights == m else m)
+            vals = vals * rep
+        weighted = ca.vec(vals)  # column-major: instance t, entry r at t * nnz + r
         entries.append(weighted)
         if off.size:
             entries.append(weighted[off.tolist()])
