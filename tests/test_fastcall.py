@@ -100,6 +100,8 @@ def test_blas_runs_one_thread_inside_and_its_own_count_again_after():
         found = threadpoolctl.threadpool_info()
         return [i["num_threads"] for i in found if i["user_api"] == "blas"]
 
+    with single_threaded_blas():  # its first use loads SciPy's BLAS, which then is counted
+        pass
     before = counts()
     if not before:
         pytest.skip("no BLAS library found")
@@ -157,3 +159,89 @@ def test_dense_call_equals_a_casadi_call_in_every_thread():
     assert not _failures_in_threads(same, len(args))
     with pytest.raises(ValueError):
         fast(np.zeros(4), np.zeros(2))
+
+
+def test_large_sparse_outputs_reuse_arrays_no_result_refers_to(monkeypatch):
+    # from REUSED_MIN entries a sparse output is written into an array of its own that no
+    # earlier result still refers to: each result right, read-only, and unchanged by the
+    # calls after it while it (or a view of it) is kept
+    from magchain.solve import fastcall
+
+    monkeypatch.setattr(fastcall, "REUSED_MIN", 0)
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("f", [x], [ca.jacobian(ca.vertcat(x[0] * x[1], ca.SX(1, 1), x[3] ** 2), x)])
+    call = DenseCall(f)
+    rng = np.random.default_rng(3)
+    args = [rng.normal(size=4) for _ in range(6)]
+
+    def want(a: np.ndarray) -> np.ndarray:
+        return f(a).full()
+
+    kept = call(args[0])[0]
+    view = call(args[1])[0][2:]  # a view keeps its array too
+    for a in args[2:]:
+        got = call(a)[0]
+        np.testing.assert_array_equal(got, want(a))
+        assert not got.flags.writeable
+        with pytest.raises(ValueError):
+            got[0, 0] = 1.0
+    np.testing.assert_array_equal(kept, want(args[0]))
+    np.testing.assert_array_equal(view, want(args[1])[2:])
+    pool = next(c.cell_contents for c in _closure(call) if isinstance(c.cell_contents, list))
+    # the two kept, and two the loop's results take turns in (each alive during the next call)
+    assert len(pool) == 4
+    del kept, view, got
+    for a in args:
+        np.testing.assert_array_equal(call(a)[0], want(a))
+    assert len(pool) == 4
+
+
+def _closure(call: DenseCall) -> list:
+    """The cells of the output functions of ``call``'s buffers in this thread."""
+    outs = call._local.bound[3]
+    return [c for o in outs for c in (getattr(o, "__closure__", None) or ())]
+
+
+def test_every_sparse_output_reused_gives_the_same_results(tmp_path):
+    # a solve, a plan and a channel navigation with every sparse output's arrays reused give
+    # the JSON they give without: nothing changes a result in place
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    runs = [
+        ["solve", "problems/validation_down.toml"],
+        ["plan", "problems/plan_validation.toml", "--targets", "problems/plan_circle.csv"],
+        ["navigate", "problems/channel_90.toml", "--no-progress"],
+    ]
+    code = (
+        "import sys\nfrom magchain.solve import fastcall\n"
+        "fastcall.REUSED_MIN = int(sys.argv[1])\n"
+        "from magchain.cli import main\nsys.exit(main(sys.argv[2:]))\n"
+    )
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+
+    def untimed(value):
+        if isinstance(value, dict):
+            return {k: untimed(v) for k, v in value.items() if not k.endswith("time_s")}
+        if isinstance(value, list):
+            return [untimed(v) for v in value]
+        return value
+
+    for k, args in enumerate(runs):
+        got = []
+        for reuse in ("0", str(1 << 40)):
+            out = tmp_path / f"{k}-{reuse}.json"
+            done = subprocess.run(
+                [sys.executable, "-c", code, reuse, *args, "--out", str(out)],
+                cwd=root,
+                env=env,
+                capture_output=True,
+                text=True,
+            )
+            assert done.returncode == 0, done.stderr
+            got.append(untimed(json.loads(out.read_text())))
+        assert got[0] == got[1], args

@@ -541,13 +541,14 @@ def compiled_by_policy(
 
 
 def compile_kernels(kernels: list[ca.Function], size: int) -> list[ca.Function] | None:
-    """The kernel Hessians a model's KKT graph calls, compiled (into one library, cached like
-    the others), where the default method will not compile the whole graph: its other
-    functions have ``size`` instructions, more than the policy compiles. None where they stay
-    graphs: the policy is ``off``, the whole graph is compiled, or compiling fails. The
-    kernels are the same for every chain length of a rung, so one small library serves them
-    all; called from the interpreted graph, a 100-sphere chain's 4950 pair Hessians take a
-    tenth of the time."""
+    """The kernels a model's interpreted graphs call (its kernel Hessians or gradients, each
+    mapped over its family's instances, :func:`magchain.models.assembly._compiled_maps`),
+    compiled into one library (cached like the others), where the default method will not
+    compile the whole graph: its other functions have ``size`` instructions, more than the
+    policy compiles. None where they stay graphs: the policy is ``off``, the whole graph is
+    compiled, or compiling fails. The maps are a few kernels and their loops, one small
+    library per chain length; called from the interpreted graph, a 100-sphere chain's 4950
+    pair Hessians take a tenth of the time of the graphs'."""
     policy = compile_policy()
     if policy == "off" or size <= _policy_limit(policy):
         return None

@@ -18,6 +18,7 @@ solver (``ca.conic``), a fraction of the cost of CasADi's keyword call for the p
 
 from __future__ import annotations
 
+import sys
 import threading
 from collections.abc import Callable
 
@@ -101,19 +102,56 @@ class DenseCall:
         return tuple([out() for out in outs])
 
 
+def _references(arrays: list[NDArray[np.float64]]) -> list[int]:
+    """The reference counts of ``arrays`` as this function sees them."""
+    return [sys.getrefcount(a) for a in arrays]
+
+
+_FREE = _references([np.zeros(1)])[0]
+"""What :func:`_references` counts for an array only its list refers to (measured, not
+assumed: interpreters count the references of their own frames differently)."""
+
+REUSED_MIN = 1 << 17
+"""Entries (1 MiB) from which a sparse output's dense arrays are reused (:func:`_scatter`)."""
+
+
 def _scatter(
     arr: NDArray[np.float64], r: int, c: int, flat: NDArray[np.intp]
 ) -> Callable[[], NDArray[np.float64]]:
-    """A function returning the nonzeros ``arr`` as a new dense array, (r, c) or (r,) for a
-    column, each at its row-major index in ``flat``."""
+    """A function returning the nonzeros ``arr`` as a dense array, (r, c) or (r,) for a
+    column, each at its row-major index in ``flat``: a new array, or from
+    :data:`REUSED_MIN` entries on a read-only view of one of this output's own arrays that no
+    earlier result refers to any more.
+
+    The zeros of a sparse output are the same every call, so an array whose nonzeros are
+    written again is the new result. Allocating and zeroing a new one each call cost more than
+    the evaluation for a long chain's constraint Jacobian (5148 × 594, 24 MB at 100 spheres,
+    4.4 of the KKT function's 15.7 ms). Read-only, a result cannot be changed in place, which
+    would leave its changes in the next one; a view of it, or a copy of the reference, keeps
+    its array from being reused."""
     size, mat = r * c, c > 1
+    if size < REUSED_MIN:
 
-    def dense() -> NDArray[np.float64]:
-        out = np.zeros(size)
-        out[flat] = arr
-        return out.reshape(r, c) if mat else out
+        def dense() -> NDArray[np.float64]:
+            out = np.zeros(size)
+            out[flat] = arr
+            return out.reshape(r, c) if mat else out
 
-    return dense
+        return dense
+    pool: list[NDArray[np.float64]] = []
+
+    def reused() -> NDArray[np.float64]:
+        counts = _references(pool)
+        buf = next((b for b, k in zip(pool, counts, strict=True) if k <= _FREE), None)
+        if buf is None:
+            buf = np.zeros(size)
+            pool.append(buf)
+        buf[flat] = arr
+        out = buf.reshape(r, c) if mat else buf[:]
+        out.flags.writeable = False
+        return out
+
+    return reused
 
 
 class NamedCall:

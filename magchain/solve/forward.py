@@ -318,9 +318,11 @@ KERNEL_GRADIENT_MIN_NX = 200
 """Fewest variables (34 spheres) from which a model whose KKT Hessian calls compiled kernels
 has its residual's gradient from the compiled kernel gradients too
 (:func:`~magchain.models.assembly.lagrangian_gradient_function`), not the interpreted
-gradient of the expanded sum: 1.3 against 4.6 ms a call at 100 spheres. The sums are made in
-another order, so the residual may differ in the last bits; from this length on no shipped
-scene runs (the design comparison's longest chain has 23 spheres)."""
+gradient of the expanded sum: 1.7 against 4.7 ms a call at 100 spheres, and the expanded
+gradient (0.4 s to build there) is not built. The sums are made in another order, so the
+residual may differ in the last bits; no shipped scene has a chain this long (the design
+comparison's longest has 23 spheres). Where the kernels are compiled, the size the policy
+weighs counts the residual as the objective's gradient and the constraint Jacobian."""
 
 
 def _kernel_residual(grad: ca.Function, g: ca.Function) -> ca.Function:
