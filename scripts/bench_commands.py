@@ -1,9 +1,10 @@
 """Wall times of the commands a user runs, start to exit, each in a new process.
 
-    python scripts/bench_commands.py [--repeats 5] [--long] [--out bench/commands.md]
+    python scripts/bench_commands.py [--repeats 5] [--long-repeats 3] [--long] [--out FILE]
 
-Each command runs ``--repeats`` times (the long ones once) with the compile cache as a user's
-second run finds it (warm: every command is run once, untimed, and the background compiler it
+Each command runs ``--repeats`` times (the long ones ``--long-repeats`` times: a shared
+machine's speed changes by a third from one minute to the next) with the compile cache as a
+user's second run finds it (warm: every command is run once, untimed, and the background compiler it
 queued is waited for, before the timed runs), and the
 table gives the fastest and the median wall time with the 1-minute load average before each
 run. The chain scenes of the long-chain goal (0.9 mm N52 spheres in a 0.05 mm Ecoflex skin,
@@ -60,7 +61,8 @@ def chain_scene(folder: Path, n: int) -> Path:
 
 
 def commands(folder: Path, long: bool) -> list[tuple[str, list[str], int]]:
-    """(label, arguments after ``magchain``, repeats: 0 = the --repeats value)."""
+    """(label, arguments after ``magchain``, repeats: 0 = the --repeats value, 1 = the
+    --long-repeats value)."""
     out = folder / "out.json"
     rows = [
         ("solve, validation chain (5 steps)", ["solve", "problems/validation_down.toml"], 0),
@@ -107,6 +109,7 @@ def settle(marker: Path, timeout_s: float = 900.0) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--long-repeats", type=int, default=3, help="runs of the long commands")
     ap.add_argument("--long", action="store_true", help="also the 100-sphere chain")
     ap.add_argument("--out", default=str(ROOT / "bench" / "commands.md"))
     args = ap.parse_args(argv)
@@ -126,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         for label, cmd, repeats in commands(Path(tmp), args.long):
             run(cmd)  # the cache as a user's second run finds it
             settle(marker)
-            runs = [run(cmd) for _ in range(repeats or args.repeats)]
+            count = args.repeats if repeats == 0 else args.long_repeats
+            runs = [run(cmd) for _ in range(max(count, 1))]
             walls = [r[0] for r in runs]
             exits = ", ".join(sorted({str(r[1]) for r in runs}))
             loads = ", ".join(f"{r[2]:.1f}" for r in runs)
@@ -139,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(
         [
             f"Measured by `scripts/bench_commands.py{' --long' if args.long else ''}` in "
-            f"{time.perf_counter() - t_run:.0f} s on {os.cpu_count()} cores ({reference}): wall"
+            f"{time.perf_counter() - t_run:.0f} s on {os.cpu_count()} cores ({reference}; at "
+            f"the end: {machine_reference().removeprefix('machine reference: ')}): wall"
             " time of each "
             "command from start to exit in a new process, the compile cache warm (a user's "
             "second run). The chain scenes are those of the module doc.",
