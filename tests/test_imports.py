@@ -93,3 +93,22 @@ def test_a_chain_scene_is_solved_without_importing_scipy_linalg(tmp_path):
     assert _loaded_after("import magchain.solve.lapack\nimport scipy.linalg", watched) == [
         "scipy.linalg"
     ]
+
+
+def test_a_long_all_pairs_chain_is_certified_without_scipy_sparse(tmp_path):
+    """A 40-sphere chain with all pairs (its stability certificate tried first, from 200
+    variables) has a dense Hessian: the certificate's products are dense and no band ordering
+    is looked for, so neither SciPy's sparse matrices nor their graphs are imported."""
+    scene = tmp_path / "chain.toml"
+    scene.write_text(
+        'name = "chain-40"\n[robot]\ndesign = "ball_chain"\nspheres = 40\n'
+        "sphere_diameter = 0.9e-3\nsphere_remanence = 1.48\nskin_youngs_modulus = 42.7e3\n"
+        'skin_thickness = 0.05e-3\n[model]\nfidelity = "full"\n[[steps]]\nlabel = "30 deg"\n'
+        "field = { strength = 0.01, direction = [0.866025403784, 0.5, 0.0] }\n"
+    )
+    out = tmp_path / "out.json"
+    args = ["solve", str(scene), "--out", str(out)]
+    code = f"from magchain.cli import main\nassert main({args!r}) == 0"
+    assert _loaded_after(code, ("scipy.sparse",)) == []
+    step = json.loads(out.read_text())["steps"][0]
+    assert step["success"] and step["stable"]

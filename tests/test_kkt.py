@@ -188,3 +188,28 @@ def test_independent_rows_drop_duplicates_and_combinations(rng):
     np.testing.assert_allclose(rows @ np.linalg.pinv(rows[keep]) @ rows[keep], rows, atol=1e-10)
     np.testing.assert_array_equal(independent_rows(a), np.arange(4))
     assert independent_rows(np.zeros((0, 9))).size == 0
+
+
+def test_a_pattern_too_wide_for_any_ordering_skips_the_ordering(rng):
+    # the lower bound of _too_wide never refuses a pattern an ordering would make narrow: on
+    # random symmetric patterns, wherever it says too wide the reverse Cuthill-McKee layout is
+    # too wide as well; a band scrambled by a permutation is narrow again, a full one is not
+    from magchain.solve import kkt
+
+    n = 240
+    limit = kkt._BAND_MAX_WIDTH * n
+    for width in (2, 6, 14, 30, 60, 120):
+        for _ in range(3):
+            i, j = np.nonzero(np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= width)
+            keep = rng.random(i.size) < 0.7
+            perm = rng.permutation(n)
+            rows, cols = perm[i[keep]], perm[j[keep]]
+            rows, cols = np.r_[rows, cols], np.r_[cols, rows]
+            _, inv = kkt._ordering(rows, cols, n)
+            rcm = int(np.max(np.abs(inv[rows] - inv[cols]), initial=0))
+            if kkt._too_wide(rows, cols, n):
+                assert rcm > limit
+            if width <= 6:
+                assert not kkt._too_wide(rows, cols, n)
+    full_i, full_j = np.nonzero(np.ones((n, n)))
+    assert kkt._too_wide(full_i, full_j, n)

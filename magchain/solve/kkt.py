@@ -223,6 +223,8 @@ class KKTPattern:
         ar = a_row + nx
         rows = np.concatenate([self._hr, ar, ac])
         cols = np.concatenate([self._hc, ac, ar])
+        if _too_wide(rows, cols, n):
+            return None
         perm, inv = _ordering(rows, cols, n)
         pr, pc = inv[rows], inv[cols]
         kl, ku = int(np.max(pr - pc, initial=0)), int(np.max(pc - pr, initial=0))
@@ -258,6 +260,8 @@ class KKTPattern:
         e2 = np.concatenate(e2) if e2 else np.zeros(0, dtype=np.intp)
         rows = np.concatenate([self._hr, a_col[e1], np.arange(nx)])
         cols = np.concatenate([self._hc, a_col[e2], np.arange(nx)])
+        if _too_wide(rows, cols, nx):
+            return None
         _, inv = _ordering(rows, cols, nx)
         pr, pc = inv[rows], inv[cols]
         width = int(np.max(np.abs(pr - pc), initial=0))
@@ -389,6 +393,20 @@ class _CertificatePlan:
             if lapack.dpbtrf(ab, lower=0, overwrite_ab=1)[1] == 0:
                 return True
         return False
+
+
+def _too_wide(rows: NDArray[np.intp], cols: NDArray[np.intp], n: int) -> bool:
+    """Whether every ordering of the pattern (``rows``, ``cols``) of an n × n matrix leaves it
+    wider than the widest band factorized (:data:`_BAND_MAX_WIDTH`), so that no ordering
+    need be computed: a row with d distinct columns (its own place counted) reaches at least
+    (d − 1)/2 places from the diagonal on one side in any ordering. An all-pairs chain's
+    Hessian has full rows; its reverse Cuthill–McKee ordering (SciPy's sparse graphs, 0.4 s
+    to import) would only have found it too wide."""
+    seen = np.zeros(n * n, dtype=bool)
+    seen[rows * n + cols] = True
+    seen[np.arange(n) * (n + 1)] = True
+    widest = int(np.max(np.count_nonzero(seen.reshape(n, n), axis=1), initial=0))
+    return (widest - 1) / 2 > _BAND_MAX_WIDTH * n
 
 
 def _ordering(

@@ -227,18 +227,18 @@ def certify_stable(hess: NDArray[np.float64], a: NDArray[np.float64]) -> bool:
     if scales is None:
         return False
     scale, row_sq = scales
-    import scipy.sparse  # 20 ms to import: where a certificate is asked for
-
-    rows = scipy.sparse.csr_array(a)
-    ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
     sparse = sparse_hessian(hess)
     if sparse:
+        import scipy.sparse  # where a sparse Hessian asks for it (0.3 s to import)
+
+        rows = scipy.sparse.csr_array(a)
+        ata = rows.T @ rows if a.shape[0] else scipy.sparse.csr_array((nx, nx))
         h = scipy.sparse.csr_array(hess)
         h = 0.5 * (h + h.T)
         eye = scipy.sparse.eye_array(nx, format="csr")
-    else:
+    else:  # a dense Hessian (all pairs): AᵀA dense too
         h = 0.5 * (hess + hess.T)
-        ata = ata.toarray()
+        ata = a.T @ a
     for c in CERTIFY_PENALTIES:
         m = h + (c * scale / row_sq) * ata
         tau = certificate_shift(float(np.max(m.diagonal())))
