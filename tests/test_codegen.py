@@ -197,6 +197,24 @@ def test_cli_compile_option_and_the_json_field(tmp_path):
     assert done.returncode == 2 and "MAGCHAIN_COMPILE" in done.stderr
 
 
+_SIX = BallChain(
+    spheres=6,
+    sphere_diameter=0.9e-3,
+    sphere_moment=5e-4,
+    sphere_mass=3e-6,
+    skin_youngs_modulus=4e4,
+    skin_thickness=1e-4,
+)
+
+
+def _kernels_compiled(tmp_path, monkeypatch):
+    """Every graph "too large" to compile whole, so that its kernels are compiled, into a
+    cache of the test's own."""
+    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("MAGCHAIN_COMPILE", "auto")
+    monkeypatch.setattr(codegen, "AUTO_MAX_INSTRUCTIONS", 10)
+
+
 @needs_cc
 def test_kernels_compiled_where_the_whole_graph_is_not(tmp_path, monkeypatch):
     # a graph larger than the policy compiles calls its kernel Hessians compiled; the same KKT
@@ -204,18 +222,8 @@ def test_kernels_compiled_where_the_whole_graph_is_not(tmp_path, monkeypatch):
     from magchain.models.ball_chain import build_ball_chain
     from magchain.solve import forward
 
-    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
-    monkeypatch.setenv("MAGCHAIN_COMPILE", "auto")
-    monkeypatch.setattr(codegen, "AUTO_MAX_INSTRUCTIONS", 10)
-    robot = BallChain(
-        spheres=6,
-        sphere_diameter=0.9e-3,
-        sphere_moment=5e-4,
-        sphere_mass=3e-6,
-        skin_youngs_modulus=4e4,
-        skin_thickness=1e-4,
-    )
-    model = build_ball_chain(robot)
+    _kernels_compiled(tmp_path, monkeypatch)
+    model = build_ball_chain(_SIX)
     funcs = forward.model_functions(model)
     assert funcs.kernels == "compiled"
     assert list(tmp_path.glob("magchain_kernels-*.so"))
@@ -331,20 +339,8 @@ def _long_chain_policy(tmp_path, monkeypatch):
     "too large") and the residual from their gradients from any length."""
     from magchain.solve import forward
 
-    monkeypatch.setenv("MAGCHAIN_CACHE_DIR", str(tmp_path))
-    monkeypatch.setenv("MAGCHAIN_COMPILE", "auto")
-    monkeypatch.setattr(codegen, "AUTO_MAX_INSTRUCTIONS", 10)
+    _kernels_compiled(tmp_path, monkeypatch)
     monkeypatch.setattr(forward, "KERNEL_GRADIENT_MIN_NX", 0)
-
-
-_SIX = BallChain(
-    spheres=6,
-    sphere_diameter=0.9e-3,
-    sphere_moment=5e-4,
-    sphere_mass=3e-6,
-    skin_youngs_modulus=4e4,
-    skin_thickness=1e-4,
-)
 
 
 @needs_cc

@@ -76,6 +76,13 @@ class Family:
         return ca.SX(0, self.size) if self.inst is None else self.inst
 
 
+CompilerAndSize = tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int]
+"""(compile, size): ``compile(functions, size)`` returns the kernel functions compiled (the
+same functions as C, called from a graph) or None to keep them graphs; ``size`` is the
+instructions of the model's other functions, which decide whether the whole graph is compiled
+instead (:func:`magchain.solve.codegen.compile_kernels`)."""
+
+
 def _columns(blocks: ca.SX, idx: NDArray[np.intp]) -> ca.SX:
     return blocks[:, [int(i) for i in idx]]
 
@@ -171,8 +178,7 @@ def lagrangian_hessian_function(
     shared: ca.SX,
     x: ca.SX,
     symbols: Sequence[ca.SX],
-    compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int]
-    | None = None,
+    compiler: CompilerAndSize | None = None,
 ) -> tuple[ca.Function, bool]:
     """:func:`lagrangian_hessian` as a Function of ``symbols`` (the SX symbols the blocks,
     weights and per-instance numbers depend on, ``x`` and ``shared`` among them) whose graph
@@ -224,7 +230,7 @@ def lagrangian_gradient_function(
     shared: ca.SX,
     x: ca.SX,
     symbols: Sequence[ca.SX],
-    compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int],
+    compiler: CompilerAndSize,
 ) -> ca.Function | None:
     """The gradient in ``x`` (dense, (nx,)) of Σ over families of Σₜ wₜ·kernel(instance t), as
     a Function of ``symbols`` whose graph calls each family's kernel gradient compiled, mapped
@@ -280,7 +286,7 @@ def lagrangian_gradient_function(
 def _compiled_maps(
     weighted: Sequence[tuple[Family, Any]],
     funs: dict[int, ca.Function],
-    compiler: tuple[Callable[[list[ca.Function], int], list[ca.Function] | None], int],
+    compiler: CompilerAndSize,
 ) -> dict[tuple[int, int, bool], ca.Function] | None:
     """Each function of ``funs`` (by its family's kernel) times the family's weight, mapped
     over each family's instances and compiled, by (kernel, instances, whether the weight is
