@@ -608,8 +608,9 @@ def chain_state(robot: BallChain, x3: NDArray[np.float64], p: NDArray[np.float64
     """The configuration of 3-D variables ``x3`` (shape (6(n − 1),)) under parameters ``p``."""
     n = robot.spheres
     x3 = np.asarray(x3, dtype=float)
-    centres = np.vstack([np.zeros(3), x3[: 3 * (n - 1)].reshape(n - 1, 3)])
-    dipoles = np.vstack([p[PARAM_SLICES["base_dir"]], x3[3 * (n - 1) :].reshape(n - 1, 3)])
+    centres, dipoles = np.zeros((n, 3)), np.empty((n, 3))
+    centres[1:] = x3[: 3 * (n - 1)].reshape(n - 1, 3)
+    dipoles[0], dipoles[1:] = p[PARAM_SLICES["base_dir"]], x3[3 * (n - 1) :].reshape(n - 1, 3)
     positions = p[PARAM_SLICES["base_pos"]] + robot.sphere_diameter * centres
     return ChainState(centres, dipoles, positions)
 

@@ -190,13 +190,19 @@ def cylinder_field_and_gradient(
     """
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     h = GRADIENT_STEP * 0.5 * diameter
-    shifted = [pts] + [pts + s * h * e for e in np.eye(3) for s in (1.0, -1.0)]
+    # the observers, then each shifted by +h and -h along x, y and z: one array, one call
+    steps = _SIGNS[:, None] * h * np.eye(3).repeat(2, 0)
+    shifted = np.concatenate([pts[None, :, :], pts[None, :, :] + steps[:, None, :]])
     b = cylinder_field(
-        np.vstack(shifted), diameter, length, remanence, position, direction, backend
+        shifted.reshape(-1, 3), diameter, length, remanence, position, direction, backend
     )
     b = b.reshape(7, pts.shape[0], 3)
-    grad = np.stack([(b[1 + 2 * j] - b[2 + 2 * j]) / (2.0 * h) for j in range(3)], axis=-1)
+    grad = np.ascontiguousarray(np.moveaxis((b[1::2] - b[2::2]) / (2.0 * h), 0, -1))
     return b[0], grad
+
+
+_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+"""The central difference's shifts along x, y and z in turn: +h, −h."""
 
 
 def dipole_field_and_gradient(
