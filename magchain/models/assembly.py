@@ -87,6 +87,13 @@ def _columns(blocks: ca.SX, idx: NDArray[np.intp]) -> ca.SX:
     return blocks[:, [int(i) for i in idx]]
 
 
+def _entries(fam: Family, local: NDArray[np.intp], bs: int) -> NDArray[np.intp]:
+    """Where the kernel's local entries ``local`` (rows of its stacked blocks of size ``bs``)
+    sit among all blocks' entries, for every instance: (m, len(local)); local entry r of
+    instance t is entry r % bs of block index[t, r // bs]."""
+    return fam.index[:, local // bs] * bs + local % bs
+
+
 def family_values(fam: Family, blocks: ca.SX, shared: ca.SX) -> ca.SX:
     """The kernel of ``fam`` at every instance, shape (m, 1).
 
@@ -189,35 +196,22 @@ def lagrangian_hessian_function(
     few dozen operations around the small kernels, built in milliseconds and generated as
     compact C (a loop over the instances per kernel). The values are the same sums.
 
-    ``compiler`` = (compile, size): ``compile(kernel Hessians, size)`` returns them compiled
-    (the same functions as C, called from the graph) or None to keep them graphs; the second
-    value returned says which.
+    ``compiler`` = (compile, size) (:data:`CompilerAndSize`): the kernel Hessians compiled
+    as weighted maps over their instances (:func:`_compiled_maps`), or kept graphs where it
+    returns None; the second value returned says which.
     """
     fams = [f for f, _ in weighted]
     jac = ca.jacobian(ca.vec(blocks), x)
-    pre_out = [ca.vec(blocks), jac, shared]
-    pre_out += [f._inst() for f in fams] + [ca.SX(w) for _, w in weighted]
-    pre = ca.Function("hessian_inputs", list(symbols), pre_out)
-    args = [ca.MX.sym(f"in{i}", sym.sparsity()) for i, sym in enumerate(symbols)]
-    got = pre(*args)
-    k = len(fams)
-    bs, nb = blocks.shape
-    blocks_mx = ca.reshape(got[0], bs, nb)
+    args, blocks_mx, shared_mx, insts, weights, (jac_mx,) = _called_inputs(
+        "hessian_inputs", symbols, weighted, blocks, shared, [jac]
+    )
     hessians = _kernel_hessians(fams)
     mapped = None
     if compiler is not None:
         funs = {key: fun for key, (fun, rows, _) in hessians.items() if rows.shape[0]}
         mapped = _compiled_maps(weighted, funs, compiler)
     out = _assemble(
-        fams,
-        got[3 + k :],
-        got[3 : 3 + k],
-        blocks_mx,
-        got[2],
-        got[1],
-        _selection(jac),
-        hessians,
-        mapped,
+        fams, weights, insts, blocks_mx, shared_mx, jac_mx, _selection(jac), hessians, mapped
     )
     compiled = mapped is not None
     n = int(x.numel())
@@ -246,34 +240,28 @@ def lagrangian_gradient_function(
     kernels are not compiled, or a block entry is not one variable or a constant (a planar
     embedding): then differentiate the sum.
     """
-    jac = ca.jacobian(ca.vec(blocks), x)
-    select = _selection(jac)
-    fams = [f for f, _ in weighted if f.size]
-    if select is None or not fams:
+    select = _selection(ca.jacobian(ca.vec(blocks), x))
+    used = [(f, w) for f, w in weighted if f.size]
+    if select is None or not used:
         return None
-    grads = {id(f.kernel): _dense_gradient(f.kernel) for f in fams}
+    grads = {id(f.kernel): _dense_gradient(f.kernel) for f, _ in used}
     funs = {key: fun for key, (fun, rows) in grads.items() if rows.shape[0]}
-    mapped = _compiled_maps([(f, w) for f, w in weighted if f.size], funs, compiler)
+    mapped = _compiled_maps(used, funs, compiler)
     if mapped is None:
         return None
-    pre_out = [ca.vec(blocks), shared]
-    pre_out += [f._inst() for f, _ in weighted if f.size]
-    pre_out += [ca.SX(w) for f, w in weighted if f.size]
-    pre = ca.Function("gradient_inputs", list(symbols), pre_out)
-    args = [ca.MX.sym(f"in{i}", sym.sparsity()) for i, sym in enumerate(symbols)]
-    got = pre(*args)
-    bs, nb = blocks.shape
-    blocks_mx = ca.reshape(got[0], bs, nb)
-    k = len(fams)
+    args, blocks_mx, shared_mx, insts, weights, _ = _called_inputs(
+        "gradient_inputs", symbols, used, blocks, shared
+    )
+    bs = int(blocks.shape[0])
     values, targets = [], []
-    for fam, inst, w in zip(fams, got[2 : 2 + k], got[2 + k :], strict=True):
-        _, rows = grads[id(fam.kernel)]
+    for (fam, _), inst, w in zip(used, insts, weights, strict=True):
+        rows = grads[id(fam.kernel)][1]
         if rows.shape[0] == 0:
             continue
         cols = [_columns(blocks_mx, fam.index[:, c]) for c in range(fam.index.shape[1])]
-        vals = _weighted_call(mapped, fam, cols, inst, got[1], w)  # (nnz, m)
+        vals = _weighted_call(mapped, fam, cols, inst, shared_mx, w)  # (nnz, m)
         values.append(ca.vec(vals))  # instance t, entry r at t * nnz + r
-        targets.append(select[fam.index[:, rows // bs] * bs + rows % bs].ravel())
+        targets.append(select[_entries(fam, rows, bs)].ravel())
     n = int(x.numel())
     if not values:
         return ca.Function("lagrangian_gradient", args, [ca.MX.zeros(n)])
@@ -281,6 +269,27 @@ def lagrangian_gradient_function(
     keep = np.flatnonzero(to >= 0)  # a constant block entry (the base sphere) has no variable
     summed = _added(to[keep], keep, n, ca.vertcat(*values))
     return ca.Function("lagrangian_gradient", args, [ca.densify(summed)])
+
+
+def _called_inputs(
+    name: str,
+    symbols: Sequence[ca.SX],
+    weighted: Sequence[tuple[Family, Any]],
+    blocks: ca.SX,
+    shared: ca.SX,
+    extra: Sequence[ca.SX] = (),
+) -> tuple[list[ca.MX], ca.MX, ca.MX, list[ca.MX], list[ca.MX], list[ca.MX]]:
+    """The inputs of a graph that calls the families' kernels, as MX: symbols for ``symbols``
+    (the graph's own inputs) and, from one SX function ``name`` of them, the blocks (block
+    size, number of blocks), the shared parameters, each family's per-instance numbers and
+    weights, and the ``extra`` expressions."""
+    k = len(weighted)
+    out = [ca.vec(blocks), shared, *[f._inst() for f, _ in weighted]]
+    out += [ca.SX(w) for _, w in weighted] + list(extra)
+    args = [ca.MX.sym(f"in{i}", sym.sparsity()) for i, sym in enumerate(symbols)]
+    got = ca.Function(name, list(symbols), out)(*args)
+    blocks_mx = ca.reshape(got[0], *blocks.shape)
+    return args, blocks_mx, got[1], got[2 : 2 + k], got[2 + k : 2 + 2 * k], got[2 + 2 * k :]
 
 
 def _compiled_maps(
@@ -301,8 +310,8 @@ def _compiled_maps(
     makes, so the values are those of the kernels called one by one and weighted."""
     wanted: dict[tuple[int, int, bool], ca.Function] = {}
     for fam, w in weighted:
-        per_instance = int(w.numel()) == fam.size and fam.size > 1
-        key = (id(fam.kernel), fam.size, per_instance)
+        key = _map_key(fam, w)
+        per_instance = key[2]
         if fam.size and id(fam.kernel) in funs and key not in wanted:
             fun = funs[id(fam.kernel)]
             ins = [ca.SX.sym(f"i{i}", fun.sparsity_in(i)) for i in range(fun.n_in())]
@@ -328,28 +337,25 @@ def _weighted_call(
     w: Any,
 ) -> Any:
     """The family's weighted values (nnz, m) from its compiled map (:func:`_compiled_maps`)."""
-    per_instance = int(w.numel()) == fam.size and fam.size > 1
-    return mapped[id(fam.kernel), fam.size, per_instance](
-        *args, inst, shared, w.T if per_instance else w
-    )
+    key = _map_key(fam, w)
+    return mapped[key](*args, inst, shared, w.T if key[2] else w)
+
+
+def _map_key(fam: Family, w: Any) -> tuple[int, int, bool]:
+    """A compiled map's key (:func:`_compiled_maps`): the family's kernel, its instances, and
+    whether its weights are one per instance (else one shared by all)."""
+    return id(fam.kernel), fam.size, int(w.numel()) == fam.size and fam.size > 1
 
 
 def _dense_gradient(kernel: ca.Function) -> tuple[ca.Function, NDArray[np.intp]]:
-    """The structural nonzeros of :func:`_kernel_gradient` as a dense column, a Function of
-    the kernel's inputs, and their rows in the stacked local blocks."""
+    """The structural nonzeros of the kernel's gradient in its stacked local blocks (the
+    entries it depends on) as a dense column, a Function of the kernel's inputs, and their
+    rows in the stacked local blocks."""
     local, inst, shared, value = _kernel_symbols(kernel)
     grad = ca.jacobian(value, ca.vertcat(*local)).T
     rows = np.asarray(grad.sparsity().row(), dtype=np.intp)
     nz = ca.vertcat(*grad.nonzeros()) if grad.nnz() else ca.SX(0, 1)
     return ca.Function(kernel.name() + "_gradient", [*local, inst, shared], [nz]), rows
-
-
-def _kernel_gradient(kernel: ca.Function) -> ca.Function:
-    """The kernel's gradient in its stacked local blocks with its structural sparsity (the
-    entries it depends on), a Function of the kernel's inputs."""
-    local, inst, shared, value = _kernel_symbols(kernel)
-    grad = ca.jacobian(value, ca.vertcat(*local)).T
-    return ca.Function(kernel.name() + "_grad", [*local, inst, shared], [grad])
 
 
 def constraint_jacobian(
@@ -366,19 +372,18 @@ def constraint_jacobian(
         return None
     bs = int(blocks.shape[0])
     rows, cols, vals = [], [], []
-    grads: dict[int, ca.Function] = {}
+    grads: dict[int, tuple[ca.Function, NDArray[np.intp]]] = {}
     row0 = 0
     for fam in fams:
         m = fam.size
         if m == 0:
             continue
         if id(fam.kernel) not in grads:
-            grads[id(fam.kernel)] = _kernel_gradient(fam.kernel)
-        fun = grads[id(fam.kernel)]
-        local = np.asarray(fun.sparsity_out(0).row(), dtype=np.intp)  # its structural nonzeros
+            grads[id(fam.kernel)] = _dense_gradient(fam.kernel)
+        fun, local = grads[id(fam.kernel)]  # its structural nonzeros and their rows
         args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
         nz = fun.map(m)(*args, fam._inst(), shared).nonzeros()  # instance by instance
-        var = select[fam.index[:, local // bs] * bs + local % bs].ravel()
+        var = select[_entries(fam, local, bs)].ravel()
         keep = np.flatnonzero(var >= 0)  # a constant block entry (the base sphere) has none
         rows.append(row0 + keep // max(local.size, 1))
         cols.append(var[keep])
@@ -434,7 +439,7 @@ def _assemble(
     jac: Any,
     select: NDArray[np.intp] | None,
     hessians: dict[int, tuple[ca.Function, NDArray[np.intp], NDArray[np.intp]]] | None = None,
-    mapped: dict[tuple[int, int], ca.Function] | None = None,
+    mapped: dict[tuple[int, int, bool], ca.Function] | None = None,
 ) -> Any:
     """Σ over families of the weighted kernel Hessians scattered into their blocks, mapped to
     x by Jᵀ·H_z·J (``jac`` = ∂vec(blocks)/∂x), or straight into x's Hessian when ``select``
@@ -462,9 +467,7 @@ def _assemble(
         if rows.shape[0] == 0:  # a term linear in the blocks
             continue
         args = [_columns(blocks, fam.index[:, c]) for c in range(fam.index.shape[1])]
-        # local row r of instance t sits in block index[t, r // bs], entry r % bs
-        grow = fam.index[:, rows // bs] * bs + rows % bs  # (m, nnz)
-        gcol = fam.index[:, cols // bs] * bs + cols % bs
+        grow, gcol = _entries(fam, rows, bs), _entries(fam, cols, bs)  # (m, nnz) each
         off = np.flatnonzero((grow != gcol).ravel())  # the strict lower half, mirrored
         if mapped:  # weighted in the compiled map: no weights left to apply
             terms.append((grow, gcol, 0, off))

@@ -197,13 +197,11 @@ class SymbolicModel:
         core, compiled = self.lagrangian_hessian(
             sigma, lam[:n], self.hessian_factors, symbols, compiler
         )
-        if self.g.numel() <= n:
-            return core, compiled
-        rest = ca.Function(
-            "hessian_rest", symbols, [ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]]
-        )
-        args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
-        return ca.Function("lagrangian_hessian", args, [core(*args) + rest(*args)]), compiled
+
+        def rest() -> ca.SX:
+            return ca.hessian(ca.dot(lam[n:], self.g[n:]), self.x)[0]
+
+        return self._plus_rest("hessian", core, symbols, rest), compiled
 
     def gradient_function(
         self,
@@ -223,13 +221,29 @@ class SymbolicModel:
         core = self.lagrangian_gradient(
             lam[:n], self.hessian_factors, symbols, (compile_kernels, size)
         )
-        if core is None or self.g.numel() <= n:
+        if core is None:
+            return None
+
+        def rest() -> ca.SX:
+            return ca.gradient(ca.dot(lam[n:], self.g[n:]), self.x)
+
+        return self._plus_rest("gradient", core, symbols, rest)
+
+    def _plus_rest(
+        self,
+        what: str,
+        core: ca.Function,
+        symbols: tuple[ca.SX, ...],
+        rest: Callable[[], ca.SX],
+    ) -> ca.Function:
+        """``core`` (a Function of ``symbols`` for the first :attr:`hessian_rows` rows of g)
+        plus ``rest()``, the same derivative (``what``) of the rows beyond them, an SX
+        expression of ``symbols``; ``core`` itself where there are none."""
+        if self.g.numel() <= self.hessian_rows:
             return core
-        rest = ca.Function(
-            "gradient_rest", symbols, [ca.gradient(ca.dot(lam[n:], self.g[n:]), self.x)]
-        )
+        rest_fn = ca.Function(what + "_rest", list(symbols), [rest()])
         args = [ca.MX.sym(f"in{i}", s.sparsity()) for i, s in enumerate(symbols)]
-        return ca.Function("lagrangian_gradient", args, [core(*args) + rest(*args)])
+        return ca.Function("lagrangian_" + what, args, [core(*args) + rest_fn(*args)])
 
     @functools.cached_property
     def nx(self) -> int:

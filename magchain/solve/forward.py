@@ -365,8 +365,7 @@ def _build_functions(model: SymbolicModel, graph: bool) -> Mapping[str, ca.Funct
             model.nx >= KERNEL_GRADIENT_MIN_NX and model.lagrangian_gradient is not None
         )
         if kernel_gradient:  # the residual, ∇f + Jᵀλ, taken as the size of ∇f and J
-            size = sum(graph_size(f) for f in others) + graph_size(objective)
-            size += graph_size(kkt_rest)
+            size = sum(graph_size(f) for f in [*others, objective, kkt_rest])
         else:
             residual = expanded_residual()
             size = sum(graph_size(f) for f in [*others, residual])
